@@ -16,27 +16,14 @@ canceled); the loop turns that into the outcome. Lengths are metres inside the l
 from __future__ import annotations
 
 import dataclasses
-import enum
 import math
 import time
 from typing import Callable, Optional
 
 import numpy as np
 
-from targeting_core import law, se3
-
-
-class Status(enum.IntEnum):
-    """Terminal statuses; values equal the IterativeTargeting.Result constants."""
-
-    CONVERGED = 0
-    MAX_ITERATIONS = 1
-    DIVERGED = 2
-    TOOL_NOT_VISIBLE = 3
-    ROBOT_FAILED = 4
-    INVALID_GOAL = 5
-    NO_CALIBRATION = 6
-    CANCELED = 7
+from targeting_core import contract, law, se3
+from targeting_core.contract import Status
 
 
 class TargetingAborted(Exception):
@@ -48,20 +35,14 @@ class TargetingAborted(Exception):
         self.message = message
 
 
-DEFAULT_TOLERANCE_MM = 0.8
-DEFAULT_TOLERANCE_DEG = 0.05
-DEFAULT_MAX_ITERATIONS = 100
-DEFAULT_GAIN = 1.0
-
-
 @dataclasses.dataclass
 class LoopConfig:
     """Tolerances, gain and safety limits of one goal."""
 
-    tolerance_mm: float = DEFAULT_TOLERANCE_MM
-    tolerance_deg: float = DEFAULT_TOLERANCE_DEG
-    max_iterations: int = DEFAULT_MAX_ITERATIONS
-    gain: float = DEFAULT_GAIN
+    tolerance_mm: float = contract.TOLERANCE_MM
+    tolerance_deg: float = contract.TOLERANCE_DEG
+    max_iterations: int = contract.MAX_ITERATIONS
+    gain: float = contract.GAIN
     max_correction_mm: float = 50.0
     max_correction_deg: float = 20.0
     divergence_window: int = 5
@@ -85,10 +66,10 @@ def config_from_goal(translation_tolerance_mm: float, rotation_tolerance_deg: fl
                      max_iterations: int, gain: float, **limits) -> LoopConfig:
     """LoopConfig from the action goal's fields, where 0 means the default (DESIGN.md §4)."""
     config = LoopConfig(
-        tolerance_mm=translation_tolerance_mm if translation_tolerance_mm != 0 else DEFAULT_TOLERANCE_MM,
-        tolerance_deg=rotation_tolerance_deg if rotation_tolerance_deg != 0 else DEFAULT_TOLERANCE_DEG,
-        max_iterations=int(max_iterations) if max_iterations != 0 else DEFAULT_MAX_ITERATIONS,
-        gain=gain if gain != 0 else DEFAULT_GAIN, **limits)
+        tolerance_mm=translation_tolerance_mm if translation_tolerance_mm != 0 else contract.TOLERANCE_MM,
+        tolerance_deg=rotation_tolerance_deg if rotation_tolerance_deg != 0 else contract.TOLERANCE_DEG,
+        max_iterations=int(max_iterations) if max_iterations != 0 else contract.MAX_ITERATIONS,
+        gain=gain if gain != 0 else contract.GAIN, **limits)
     config.validate()
     return config
 

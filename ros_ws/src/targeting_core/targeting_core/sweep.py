@@ -33,7 +33,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from targeting_core import se3
+from targeting_core import contract, se3
 
 __all__ = ["simulate", "SimulationResult", "DEFAULT_CHUNK_SIZE"]
 
@@ -258,8 +258,9 @@ def _take(arr: np.ndarray, flat: np.ndarray, batch: tuple[int, ...], trailing: i
     return arr.reshape(full + tail)[idx]
 
 
-def simulate(base_T_tcp0, loc_T_target, N, tol_mm: float = 0.8, tol_deg: float = 0.05,
-             max_iter: int = 100, gain=1.0, *, tcp_T_tool=None, noise_mm: float = 0.0,
+def simulate(base_T_tcp0, loc_T_target, N, tol_mm: float = contract.TOLERANCE_MM,
+             tol_deg: float = contract.TOLERANCE_DEG, max_iter: int = contract.MAX_ITERATIONS,
+             gain=contract.GAIN, *, tcp_T_tool=None, noise_mm: float = 0.0,
              noise_deg: float = 0.0, seed: Optional[int] = None,
              chunk_size: int = DEFAULT_CHUNK_SIZE, workers: Optional[int] = None,
              return_details: bool = False,

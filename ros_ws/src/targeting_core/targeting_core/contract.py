@@ -1,0 +1,158 @@
+"""The graph contract, owned once: frames, topics, actions, services, QoS kinds, statuses and
+defaults (``docs/design.md`` §"Graph contract"). ROS-free: plain strings and numbers, so the
+nodes, the clients, the recorder, the analysis and the batch tools import the same names.
+
+Type names are the ROS 2 ``pkg/msg/Type`` strings a bag stores; the ROS glue turns QoS kinds
+into rclpy profiles (:func:`targeting_core.ros_node.qos_profile`) and the recorder into
+rosbags records (:func:`targeting_bag.topics.rosbags_qos`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+
+# ---------------------------------------------------------------------------------- frames
+
+LOCALIZER = "localizer"
+"""The tracker's own frame ("World" in the paper)."""
+BASE_DRF = "base_drf"
+"""The DRF fixed to the robot base."""
+TOOL = "tool"
+"""The DRF on the end effector; the tool frame coincides with it."""
+LWR_BASE = "lwr_base"
+"""The robot's internal base frame."""
+LWR_TCP = "lwr_tcp"
+"""The robot's tool centre point (flange)."""
+TARGET = "target"
+"""The planned tool pose."""
+PATIENT_DRF = "patient_drf"
+"""The DRF fixed to the head clamp (the patient reference)."""
+TIP = "tip"
+"""The guide's tip on the tool, z along the guide."""
+TOOL_MODEL = "tool_model"
+"""Where the robot believes the tool is: ``lwr_tcp`` through X̂."""
+
+# ---------------------------------------------------------------------------------- topics
+
+TRACKER_BASE_DRF_POSE = "/tracker/base_drf/pose"
+TRACKER_TOOL_POSE = "/tracker/tool/pose"
+TRACKER_STATUS = "/tracker/status"
+JOINT_STATES = "/joint_states"
+LWR_TCP_POSE = "/lwr/tcp_pose"
+LWR_GROUND_TRUTH_TCP_POSE = "/lwr/ground_truth/tcp_pose"
+CALIBRATION_HAND_EYE = "/calibration/hand_eye"
+TARGETING_ITERATION = "/targeting/iteration"
+TARGETING_RESULT = "/targeting/result"
+
+# -------------------------------------------------------------------- actions and services
+
+MOVE_TO_POSE = "/lwr/move_to_pose"
+ITERATIVE_TARGETING = "/targeting/iterative_targeting"
+AUTO_CALIBRATE = "/calibration/auto_calibrate"
+CALIBRATION_ADD_SAMPLE = "/calibration/add_sample"
+CALIBRATION_COMPUTE = "/calibration/compute"
+CALIBRATION_SAVE = "/calibration/save"
+CALIBRATION_LOAD = "/calibration/load"
+
+ACTIONS = (MOVE_TO_POSE, ITERATIVE_TARGETING, AUTO_CALIBRATE)
+SERVICES = (CALIBRATION_ADD_SAMPLE, CALIBRATION_COMPUTE, CALIBRATION_SAVE, CALIBRATION_LOAD)
+
+
+def action_status_topic(action: str) -> str:
+    """The hidden status topic an action server publishes its goals' states on."""
+    return f"{action}/_action/status"
+
+
+# -------------------------------------------------------------------------------- nodes
+
+NODES = ("tracker_sim", "lwr_sim", "calibration", "targeting", "recorder")
+"""Node names (one process each); the executable has the node's name."""
+NODE_PACKAGES = {"tracker_sim": "tracker_sim", "lwr_sim": "lwr_sim", "calibration": "calibration",
+                 "targeting": "targeting_core", "recorder": "targeting_bag"}
+
+
+def set_parameters_service(node: str) -> str:
+    """The parameter service every rclpy node offers."""
+    return f"/{node}/set_parameters"
+
+
+# ------------------------------------------------------------------------------ QoS kinds
+
+SENSOR_DATA = "sensor_data"
+"""Best effort, volatile, keep last 5 (rclpy's ``qos_profile_sensor_data``)."""
+RELIABLE = "reliable"
+"""Reliable, volatile, keep last 10: rclpy's default for plain topics."""
+TRANSIENT_LOCAL = "transient_local"
+"""Reliable, transient local, keep last 1: latched state such as the calibration."""
+ACTION_STATUS = "action_status"
+"""Reliable, transient local, keep last 1 (rclpy's ``qos_profile_action_status_default``)."""
+
+QOS_KINDS = (SENSOR_DATA, RELIABLE, TRANSIENT_LOCAL, ACTION_STATUS)
+
+
+@dataclasses.dataclass(frozen=True)
+class TopicSpec:
+    """One topic of the graph: name, ROS 2 type (``pkg/msg/Type``) and QoS kind."""
+
+    name: str
+    msgtype: str
+    qos: str
+
+
+POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
+
+TOPICS: tuple[TopicSpec, ...] = (
+    TopicSpec(TRACKER_BASE_DRF_POSE, POSE_STAMPED, SENSOR_DATA),
+    TopicSpec(TRACKER_TOOL_POSE, POSE_STAMPED, SENSOR_DATA),
+    TopicSpec(TRACKER_STATUS, "targeting_interfaces/msg/TrackerStatus", SENSOR_DATA),
+    TopicSpec(JOINT_STATES, "sensor_msgs/msg/JointState", RELIABLE),
+    TopicSpec(LWR_TCP_POSE, POSE_STAMPED, RELIABLE),
+    TopicSpec(LWR_GROUND_TRUTH_TCP_POSE, POSE_STAMPED, RELIABLE),
+    TopicSpec(CALIBRATION_HAND_EYE, "targeting_interfaces/msg/HandEyeCalibration", TRANSIENT_LOCAL),
+    TopicSpec(TARGETING_ITERATION, "targeting_interfaces/msg/TargetingIteration", RELIABLE),
+    TopicSpec(TARGETING_RESULT, "targeting_interfaces/msg/TargetingResult", RELIABLE),
+    *(TopicSpec(action_status_topic(action), "action_msgs/msg/GoalStatusArray", ACTION_STATUS)
+      for action in (ITERATIVE_TARGETING, MOVE_TO_POSE, AUTO_CALIBRATE)),
+)
+"""Every topic of the graph, as published; the recorder records these by default."""
+TOPICS_BY_NAME = {spec.name: spec for spec in TOPICS}
+
+# ---------------------------------------------------------------------- targeting results
+
+
+class Status(enum.IntEnum):
+    """Terminal statuses of a targeting goal; values equal the IterativeTargeting.Result
+    constants (a test checks them)."""
+
+    CONVERGED = 0
+    MAX_ITERATIONS = 1
+    DIVERGED = 2
+    TOOL_NOT_VISIBLE = 3
+    ROBOT_FAILED = 4
+    INVALID_GOAL = 5
+    NO_CALIBRATION = 6
+    CANCELED = 7
+
+
+def status_name(code: int) -> str:
+    """The name of a status code, or the number where it is none of :class:`Status`."""
+    try:
+        return Status(code).name
+    except ValueError:
+        return str(code)
+
+
+# ------------------------------------------------------------------------------ defaults
+# The paper's figures (docs/design.md §"Defaults"); a goal field of 0 means these.
+
+TOLERANCE_MM = 0.8
+TOLERANCE_DEG = 0.05
+MAX_ITERATIONS = 100
+GAIN = 1.0
+SETTLE_SAMPLES = 50
+"""Fresh tool frames averaged per measurement (the /targeting parameter's default)."""
+
+
+__all__ = [name for name in dir() if name.isupper() or name in (
+    "TopicSpec", "Status", "status_name", "action_status_topic", "set_parameters_service")]

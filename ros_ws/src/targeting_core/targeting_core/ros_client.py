@@ -1,0 +1,274 @@
+"""One blocking client of the graph, for every CLI, the demo, the sweeps and the tests.
+
+A :class:`GraphClient` owns a private rclpy context (its own ROS domain if asked), one node
+and a MultiThreadedExecutor spinning in a thread. It calls services with a timeout, sends
+action goals with feedback and cancels them when they time out, sets parameters of other
+nodes, and keeps the latest message of a topic. Clients and subscriptions live until
+:meth:`GraphClient.close`, which stops the executor before destroying anything: destroying
+an action client while an executor spins it crashes rclpy 7.1.6 ("action client pointer is
+invalid"). It never calls ``spin_until_future_complete``, which leaks a task per call there.
+
+Every failure is a :class:`GraphError` that says what did not answer.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+import time
+from typing import Any, Callable
+
+import rclpy
+from action_msgs.msg import GoalStatus
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+
+from targeting_core import contract
+from targeting_core.ros_actions import SafeActionClient
+from targeting_core.ros_node import RCLError, qos_profile, tune_interpreter
+
+
+class GraphError(RuntimeError):
+    """A service, action, parameter or topic of the graph did not answer as asked."""
+
+
+@dataclasses.dataclass
+class GoalOutcome:
+    """How an action goal ended: the GoalStatus code, its result message, and its id."""
+
+    status: int
+    result: Any
+    goal_id: bytes
+
+    @property
+    def succeeded(self) -> bool:
+        return self.status == GoalStatus.STATUS_SUCCEEDED
+
+
+_PARAMETER_TYPES = ((bool, ParameterType.PARAMETER_BOOL, "bool_value"),
+                    (int, ParameterType.PARAMETER_INTEGER, "integer_value"),
+                    (float, ParameterType.PARAMETER_DOUBLE, "double_value"),
+                    (str, ParameterType.PARAMETER_STRING, "string_value"))
+_ARRAY_TYPES = {bool: (ParameterType.PARAMETER_BOOL_ARRAY, "bool_array_value"),
+                int: (ParameterType.PARAMETER_INTEGER_ARRAY, "integer_array_value"),
+                float: (ParameterType.PARAMETER_DOUBLE_ARRAY, "double_array_value"),
+                str: (ParameterType.PARAMETER_STRING_ARRAY, "string_array_value")}
+
+
+def parameter_value(value: Any) -> ParameterValue:
+    """A ParameterValue of a Python bool, int, float, str or list of one of them."""
+    if isinstance(value, (list, tuple)):
+        item = type(value[0]) if value else float
+        if item not in _ARRAY_TYPES:
+            raise GraphError(f"parameter value {value!r}: unsupported array type {item.__name__}")
+        kind, field = _ARRAY_TYPES[item]
+        return ParameterValue(type=kind, **{field: [item(v) for v in value]})
+    for python_type, kind, field in _PARAMETER_TYPES:  # bool before int: bool is an int
+        if type(value) is python_type or (python_type is float and isinstance(value, float)):
+            return ParameterValue(type=kind, **{field: value})
+    raise GraphError(f"parameter value {value!r}: unsupported type {type(value).__name__}")
+
+
+class GraphClient:
+    """A private context, a node and an executor thread; see the module docstring.
+
+    ``domain_id`` None keeps ``ROS_DOMAIN_ID`` of the environment. Use it as a context
+    manager, or call :meth:`close`.
+    """
+
+    def __init__(self, name: str = "graph_client", *, domain_id: int | None = None,
+                 num_threads: int = 4) -> None:
+        tune_interpreter()
+        self.context = rclpy.Context()
+        if domain_id is None:
+            rclpy.init(context=self.context)
+        else:
+            rclpy.init(context=self.context, domain_id=domain_id)
+        self.executor = MultiThreadedExecutor(num_threads=num_threads, context=self.context)
+        self.node = Node(name, context=self.context)
+        self.executor.add_node(self.node)
+        self._nodes = [self.node]
+        self._actions: dict[tuple[Any, str], SafeActionClient] = {}
+        self._services: dict[tuple[Any, str], Any] = {}
+        self._latest: dict[str, tuple[threading.Condition, list]] = {}
+        self._lock = threading.Lock()
+        self._thread = threading.Thread(target=self._spin, name=f"{name}-executor", daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        try:
+            self.executor.spin()
+        except (ExternalShutdownException, RCLError):
+            pass  # the context went down: close() or a signal
+
+    # ------------------------------------------------------------------ lifetime
+
+    def __enter__(self) -> "GraphClient":
+        return self
+
+    def __exit__(self, *_exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Stop the executor, then destroy clients, nodes and the context (idempotent)."""
+        if self._thread is None:
+            return
+        self.executor.shutdown(timeout_sec=5.0)
+        self._thread.join(timeout=5.0)
+        self._thread = None
+        for client in self._actions.values():
+            client.destroy()
+        for node in self._nodes:
+            node.destroy_node()
+        if self.context.ok():
+            self.context.shutdown()
+
+    def add_node(self, node) -> None:
+        """Spin another node of this context (``context=client.context``) until close."""
+        self._nodes.append(node)
+        self.executor.add_node(node)
+
+    def now(self):
+        """The node's clock as a ``builtin_interfaces/Time``."""
+        return self.node.get_clock().now().to_msg()
+
+    # ------------------------------------------------------------------ waiting
+
+    @staticmethod
+    def wait(future, timeout: float, what: str = "future"):
+        """The result of an rclpy future; GraphError after ``timeout`` s."""
+        done = threading.Event()
+        future.add_done_callback(lambda _f: done.set())
+        if not done.wait(timeout):
+            raise GraphError(f"{what}: no answer within {timeout:g} s")
+        return future.result()
+
+    @staticmethod
+    def wait_until(predicate: Callable[[], Any], timeout: float, what: str = "condition",
+                   period: float = 0.02):
+        """Poll ``predicate`` until it returns a truthy value, which is returned."""
+        deadline = time.monotonic() + timeout
+        while True:
+            value = predicate()
+            if value:
+                return value
+            if time.monotonic() > deadline:
+                raise GraphError(f"{what} not met within {timeout:g} s")
+            time.sleep(period)
+
+    # ------------------------------------------------------------------ services
+
+    def service(self, srv_type, name: str):
+        """The (cached) service client of ``name``."""
+        with self._lock:
+            key = (srv_type, name)
+            if key not in self._services:
+                self._services[key] = self.node.create_client(srv_type, name)
+            return self._services[key]
+
+    def call(self, srv_type, name: str, request=None, timeout: float = 10.0,
+             server_timeout: float = 10.0):
+        """Call service ``name`` and return its response."""
+        client = self.service(srv_type, name)
+        if not client.wait_for_service(timeout_sec=server_timeout):
+            raise GraphError(f"no service {name} within {server_timeout:g} s (is scripts/bringup running?)")
+        return self.wait(client.call_async(request if request is not None else srv_type.Request()),
+                         timeout, f"service {name}")
+
+    def set_parameters(self, node_name: str, values: dict[str, Any], timeout: float = 10.0) -> None:
+        """Set parameters of node ``node_name`` (``targeting``, ``/tracker_sim``, ...); raises
+        GraphError naming each one the node refused."""
+        request = SetParameters.Request(parameters=[
+            Parameter(name=name, value=parameter_value(value)) for name, value in values.items()])
+        response = self.call(SetParameters, contract.set_parameters_service(node_name.lstrip("/")),
+                             request, timeout)
+        refused = [f"{name}: {r.reason}" for name, r in zip(values, response.results) if not r.successful]
+        if refused:
+            raise GraphError(f"/{node_name.lstrip('/')} refused " + "; ".join(refused))
+
+    # ------------------------------------------------------------------ actions
+
+    def action(self, action_type, name: str) -> SafeActionClient:
+        """The (cached) action client of ``name``."""
+        with self._lock:
+            key = (action_type, name)
+            if key not in self._actions:
+                self._actions[key] = SafeActionClient(self.node, action_type, name)
+            return self._actions[key]
+
+    def send_goal(self, action_type, name: str, goal, timeout: float, server_timeout: float = 10.0,
+                  on_feedback: Callable[[Any], None] | None = None,
+                  on_accepted: Callable[[Any], None] | None = None) -> GoalOutcome:
+        """Send ``goal`` to action ``name`` and block until it ends.
+
+        ``on_feedback`` gets each feedback message, ``on_accepted`` the goal handle. A goal
+        not done within ``timeout`` s is canceled and GraphError raised; so is a rejected goal.
+        """
+        client = self.action(action_type, name)
+        if not client.wait_for_server(timeout_sec=server_timeout):
+            raise GraphError(f"no action server {name} within {server_timeout:g} s "
+                             "(is scripts/bringup running?)")
+        deadline = time.monotonic() + timeout
+        feedback = (lambda msg: on_feedback(msg.feedback)) if on_feedback else None
+        sent = client.send_goal_async(goal, feedback_callback=feedback)
+        if not client.wait(sent, timeout):
+            raise GraphError(f"{name}: the goal was not answered within {timeout:g} s")
+        handle = sent.result()
+        if not handle.accepted:
+            raise GraphError(f"{name}: the goal was rejected (is another goal running?)")
+        if on_accepted is not None:
+            on_accepted(handle)
+        result = handle.get_result_async()
+        if not client.wait(result, max(0.0, deadline - time.monotonic())):
+            client.wait(handle.cancel_goal_async(), 5.0)
+            raise GraphError(f"{name}: no result within {timeout:g} s (goal canceled)")
+        response = result.result()
+        return GoalOutcome(response.status, response.result, bytes(handle.goal_id.uuid))
+
+    def cancel(self, handle, timeout: float = 5.0) -> None:
+        """Ask the server to cancel the goal of ``handle`` and wait for its answer."""
+        self.wait(handle.cancel_goal_async(), timeout, "cancel")
+
+    # ------------------------------------------------------------------ topics
+
+    def subscribe(self, msg_type, topic: str, callback: Callable[[Any], None], qos=None):
+        """Subscribe to ``topic`` until close; ``qos`` a profile or a contract QoS kind
+        (default: the contract's for the topic, else reliable)."""
+        return self.node.create_subscription(msg_type, topic, callback, self._qos(topic, qos))
+
+    def collect(self, msg_type, topic: str, qos=None) -> list:
+        """A list that every message of ``topic`` is appended to, from now until close."""
+        received: list = []
+        self.subscribe(msg_type, topic, received.append, qos)
+        return received
+
+    def latest(self, msg_type, topic: str, timeout: float = 10.0, qos=None):
+        """The newest message of ``topic`` (the first call subscribes and waits for one)."""
+        with self._lock:
+            if topic not in self._latest:
+                box: tuple[threading.Condition, list] = (threading.Condition(), [])
+                self._latest[topic] = box
+
+                def on_message(msg, box=box):
+                    with box[0]:
+                        box[1][:] = [msg]
+                        box[0].notify_all()
+
+                self.subscribe(msg_type, topic, on_message, qos)
+            condition, slot = self._latest[topic]
+        with condition:
+            if not condition.wait_for(lambda: bool(slot), timeout):
+                raise GraphError(f"no message on {topic} within {timeout:g} s")
+            return slot[0]
+
+    @staticmethod
+    def _qos(topic: str, qos):
+        if qos is None:
+            spec = contract.TOPICS_BY_NAME.get(topic)
+            return qos_profile(spec.qos if spec else contract.RELIABLE)
+        return qos_profile(qos) if isinstance(qos, str) else qos
+
+
+__all__ = ["GoalOutcome", "GraphClient", "GraphError", "parameter_value"]

@@ -1,0 +1,146 @@
+"""What every node of the graph shares: its ``main()``, its parameter declarations, its QoS.
+
+* :func:`run_node` is every node's ``main()``: interpreter tuning, init, a
+  MultiThreadedExecutor, the stop rules of rclpy 7.1.6, ordered shutdown.
+* :class:`Param` and :func:`declare_parameters`: one way to declare a node's parameters
+  (type, description, range, read-only) and log their values at start.
+* :func:`qos_profile`: the rclpy profile of a QoS kind of :mod:`targeting_core.contract`.
+
+rclpy's signal handler shuts the context down while the executor may be inside its wait;
+``spin()`` then raises RCLError ("the given context is not valid") instead of
+ExternalShutdownException. Once the context is down that is a normal stop.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from typing import Any, Callable, Iterable
+
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
+                       qos_profile_action_status_default, qos_profile_sensor_data)
+
+from targeting_core import contract
+
+try:  # rclpy's pybind11 module is an implementation detail; keep the import guarded
+    from rclpy._rclpy_pybind11 import RCLError
+except ImportError:  # pragma: no cover - other rclpy builds
+    RCLError = RuntimeError
+
+GIL_SWITCH_INTERVAL_S = 0.0002
+"""How long a busy Python thread keeps the GIL before another may take it (CPython: 5 ms)."""
+
+
+def tune_interpreter() -> None:
+    """Shorten the GIL switch interval for the nodes' many threads.
+
+    An executor thread woken by a response, or a publisher thread at its deadline, waits up
+    to the switch interval while another thread runs Python; with CPython's 5 ms that wait
+    lands on every hop of an action round trip, and a MultiThreadedExecutor starves its
+    subscriptions.
+    """
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
+
+
+def run_node(node_class: Callable[[], Any], args=None, num_threads: int = 4) -> None:
+    """Run one node until a signal stops it: the ``main()`` of every node of the graph.
+
+    ``node_class()`` builds the node after ``rclpy.init``; a node that needs to release
+    something before its publishers go (a recorder closing its bag) does it in
+    ``destroy_node``, which runs after the executor stopped.
+    """
+    tune_interpreter()
+    rclpy.init(args=args)
+    node = None
+    executor = MultiThreadedExecutor(num_threads=num_threads)
+    try:
+        node = node_class()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except RCLError:  # the signal handler shut the context down mid-wait: a normal stop
+        if rclpy.ok():
+            raise
+    finally:
+        executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+# ------------------------------------------------------------------------------ parameters
+
+_TYPES = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
+          float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING}
+_ARRAY_TYPES = {bool: ParameterType.PARAMETER_BOOL_ARRAY, int: ParameterType.PARAMETER_INTEGER_ARRAY,
+                float: ParameterType.PARAMETER_DOUBLE_ARRAY, str: ParameterType.PARAMETER_STRING_ARRAY}
+
+
+@dataclasses.dataclass(frozen=True)
+class Param:
+    """One node parameter: its default fixes its type (an int default of a float parameter is
+    written ``1.0``); ``low``/``high`` bound numbers; ``read_only`` ones are read at start."""
+
+    name: str
+    default: Any
+    description: str
+    low: float | None = None
+    high: float | None = None
+    read_only: bool = False
+
+    def descriptor(self) -> ParameterDescriptor:
+        default = self.default
+        if isinstance(default, (list, tuple)):
+            kind = _ARRAY_TYPES[type(default[0]) if default else float]
+        else:
+            kind = _TYPES[type(default)]
+        descriptor = ParameterDescriptor(type=kind, description=self.description, read_only=self.read_only)
+        if self.low is not None or self.high is not None:
+            if kind == ParameterType.PARAMETER_INTEGER:
+                descriptor.integer_range = [IntegerRange(from_value=int(self.low), to_value=int(self.high), step=1)]
+            elif kind == ParameterType.PARAMETER_DOUBLE:
+                descriptor.floating_point_range = [FloatingPointRange(
+                    from_value=float(self.low), to_value=float(self.high))]
+            else:
+                raise ValueError(f"parameter {self.name}: a range needs a number default")
+        return descriptor
+
+
+def declare_parameters(node, params: Iterable[Param]) -> dict[str, Any]:
+    """Declare ``params`` on ``node``, log each value, and return them by name."""
+    values = {}
+    for param in params:
+        default = list(param.default) if isinstance(param.default, tuple) else param.default
+        values[param.name] = node.declare_parameter(param.name, default, param.descriptor()).value
+        node.get_logger().info(f"parameter {param.name} = {values[param.name]}")
+    return values
+
+
+# ------------------------------------------------------------------------------------- QoS
+
+def qos_profile(kind: str) -> QoSProfile:
+    """The rclpy QoS profile of a QoS kind of :mod:`targeting_core.contract`."""
+    if kind == contract.SENSOR_DATA:
+        return qos_profile_sensor_data
+    if kind == contract.RELIABLE:
+        return QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
+                          reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+    if kind == contract.TRANSIENT_LOCAL:
+        return QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
+                          reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    if kind == contract.ACTION_STATUS:
+        return qos_profile_action_status_default
+    raise ValueError(f"unknown QoS kind {kind!r} (one of {', '.join(contract.QOS_KINDS)})")
+
+
+def topic_qos(topic: str) -> QoSProfile:
+    """The QoS profile a topic of the graph contract is published with."""
+    return qos_profile(contract.TOPICS_BY_NAME[topic].qos)
+
+
+__all__ = ["GIL_SWITCH_INTERVAL_S", "Param", "RCLError", "declare_parameters", "qos_profile",
+           "run_node", "topic_qos", "tune_interpreter"]
