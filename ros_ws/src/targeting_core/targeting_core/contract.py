@@ -143,6 +143,17 @@ def status_name(code: int) -> str:
         return str(code)
 
 
+class DrfVisibility(enum.IntEnum):
+    """Per-DRF tracker status; values equal the ``targeting_interfaces/msg/DrfStatus``
+    constants (a test checks them)."""
+
+    OK = 0
+    PARTIALLY_VISIBLE = 1
+    NOT_VISIBLE = 2
+    OUT_OF_VOLUME = 3
+    NO_GROUND_TRUTH = 4
+
+
 # ------------------------------------------------------------------------------ defaults
 # The paper's figures (docs/design.md §"Defaults"); a goal field of 0 means these.
 
@@ -155,4 +166,4 @@ SETTLE_SAMPLES = 50
 
 
 __all__ = [name for name in dir() if name.isupper() or name in (
-    "TopicSpec", "Status", "status_name", "action_status_topic", "set_parameters_service")]
+    "TopicSpec", "Status", "DrfVisibility", "status_name", "action_status_topic", "set_parameters_service")]

@@ -14,41 +14,42 @@ import time
 import uuid
 
 import numpy as np
-import rclpy
 import yaml
 from action_msgs.msg import GoalStatus
 from geometry_msgs.msg import PoseStamped
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.action import CancelResponse, GoalResponse
-from targeting_core.ros_actions import PromptActionServer, SafeActionClient
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import (DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data)
-from targeting_core.ros_main import RCLError, tune_interpreter
 from sensor_msgs.msg import JointState
 
-from targeting_core import law, se3
-from targeting_core.loop import (Iteration, Outcome, Status, TargetingAborted, config_from_goal,
-                                 run_targeting)
+from targeting_core import contract, law, se3
+from targeting_core.contract import LOCALIZER, LWR_BASE, Status
+from targeting_core.loop import Iteration, Outcome, TargetingAborted, config_from_goal, run_targeting
+from targeting_core.ros_actions import PromptActionServer, SafeActionClient
 from targeting_core.ros_conversions import (matrix_to_pose_stamped, pose_msg_to_matrix,
                                             pose_stamped_to_matrix, stamp_to_seconds)
+from targeting_core.ros_node import Param, declare_parameters, run_node, topic_qos
 from targeting_interfaces.action import IterativeTargeting, MoveToPose
 from targeting_interfaces.msg import (DrfStatus, HandEyeCalibration, TargetingIteration,
                                       TargetingResult, TrackerStatus)
 
-LOCALIZER = "localizer"
-LWR_BASE = "lwr_base"
-
-
-def _float(description: str, low: float | None = None, high: float | None = None) -> ParameterDescriptor:
-    ranges = [FloatingPointRange(from_value=low, to_value=high)] if low is not None else []
-    return ParameterDescriptor(description=description, floating_point_range=ranges)
-
-
-def _int(description: str, low: int, high: int) -> ParameterDescriptor:
-    return ParameterDescriptor(description=description,
-                               integer_range=[IntegerRange(from_value=low, to_value=high, step=1)])
+PARAMETERS = (
+    Param("calibration_file", "", f"Calibration YAML to use instead of {contract.CALIBRATION_HAND_EYE} ('' = topic)"),
+    Param("settle_samples", contract.SETTLE_SAMPLES, "Fresh tool poses averaged per measurement", 1, 1000),
+    Param("settle_time", 0.0, "Wait after the robot stopped before sampling [s]", 0.0, 10.0),
+    Param("tool_pose_timeout", 2.0, "No fresh tool pose within this ends the goal TOOL_NOT_VISIBLE [s]", 0.01, 60.0),
+    Param("still_velocity", 1e-3, "Joint speed below which the robot counts as still [rad/s]", 0.0, 1.0),
+    Param("motion_timeout", 60.0, "A motion not finished within this ends the goal ROBOT_FAILED [s]", 0.1, 3600.0),
+    Param("robot_state_timeout", 1.0, f"No {contract.JOINT_STATES} for this long ends the goal ROBOT_FAILED [s]", 0.05, 60.0),
+    Param("robot_server_timeout", 5.0, f"Wait for {contract.MOVE_TO_POSE} to appear [s]", 0.0, 60.0),
+    Param("max_correction_mm", 50.0, "Clamp of one correction's translation [mm]", 0.01, 1000.0),
+    Param("max_correction_deg", 20.0, "Clamp of one correction's rotation [deg]", 0.001, 180.0),
+    Param("divergence_window", 5, "Consecutive error increases that end the goal DIVERGED", 1, 1000),
+    Param("injected_calibration_error_deg", 0.0,
+          "Paper's experiment knob: N^theta, the X_hat used is X_hat @ N [deg]", -180.0, 180.0),
+    Param("injected_calibration_error_axis", [1.0, 1.0, 1.0],
+          "Axis of N in the tool frame (normalised; default the trisectrix)"),
+)
 
 
 class TargetingNode(Node):
@@ -56,27 +57,7 @@ class TargetingNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__("targeting", **kwargs)
-        params = {
-            "calibration_file": ("", ParameterDescriptor(
-                description="Calibration YAML to use instead of /calibration/hand_eye ('' = topic)")),
-            "settle_samples": (50, _int("Fresh tool poses averaged per measurement", 1, 1000)),
-            "settle_time": (0.0, _float("Wait after the robot stopped before sampling [s]", 0.0, 10.0)),
-            "tool_pose_timeout": (2.0, _float("No fresh tool pose within this ends the goal TOOL_NOT_VISIBLE [s]", 0.01, 60.0)),
-            "still_velocity": (1e-3, _float("Joint speed below which the robot counts as still [rad/s]", 0.0, 1.0)),
-            "motion_timeout": (60.0, _float("A motion not finished within this ends the goal ROBOT_FAILED [s]", 0.1, 3600.0)),
-            "robot_state_timeout": (1.0, _float("No /joint_states for this long ends the goal ROBOT_FAILED [s]", 0.05, 60.0)),
-            "robot_server_timeout": (5.0, _float("Wait for /lwr/move_to_pose to appear [s]", 0.0, 60.0)),
-            "max_correction_mm": (50.0, _float("Clamp of one correction's translation [mm]", 0.01, 1000.0)),
-            "max_correction_deg": (20.0, _float("Clamp of one correction's rotation [deg]", 0.001, 180.0)),
-            "divergence_window": (5, _int("Consecutive error increases that end the goal DIVERGED", 1, 1000)),
-            "injected_calibration_error_deg": (0.0, _float(
-                "Paper's experiment knob: N^theta, the X_hat used is X_hat @ N [deg]", -180.0, 180.0)),
-            "injected_calibration_error_axis": ([1.0, 1.0, 1.0], ParameterDescriptor(
-                description="Axis of N in the tool frame (normalised; default the trisectrix)")),
-        }
-        for name, (default, descriptor) in params.items():
-            self.declare_parameter(name, default, descriptor)
-            self.get_logger().info(f"parameter {name} = {self.get_parameter(name).value}")
+        declare_parameters(self, PARAMETERS)
 
         self._lock = threading.Condition()
         self._busy = False
@@ -91,23 +72,20 @@ class TargetingNode(Node):
 
         sensors = MutuallyExclusiveCallbackGroup()
         self._actions = ReentrantCallbackGroup()
-        self.create_subscription(PoseStamped, "/tracker/tool/pose", self._on_tool_pose,
-                                 qos_profile_sensor_data, callback_group=sensors)
-        self.create_subscription(TrackerStatus, "/tracker/status", self._on_tracker_status,
-                                 qos_profile_sensor_data, callback_group=sensors)
-        self.create_subscription(PoseStamped, "/lwr/tcp_pose", self._on_tcp_pose, 10,
-                                 callback_group=sensors)
-        self.create_subscription(JointState, "/joint_states", self._on_joint_state, 10,
-                                 callback_group=sensors)
-        calibration_qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.create_subscription(HandEyeCalibration, "/calibration/hand_eye", self._on_calibration,
-                                 calibration_qos, callback_group=sensors)
-        self._iteration_pub = self.create_publisher(TargetingIteration, "/targeting/iteration", 100)
-        self._result_pub = self.create_publisher(TargetingResult, "/targeting/result", 10)
-        self._robot = SafeActionClient(self, MoveToPose, "/lwr/move_to_pose", callback_group=self._actions)
+        inputs = ((PoseStamped, contract.TRACKER_TOOL_POSE, self._on_tool_pose),
+                  (TrackerStatus, contract.TRACKER_STATUS, self._on_tracker_status),
+                  (PoseStamped, contract.LWR_TCP_POSE, self._on_tcp_pose),
+                  (JointState, contract.JOINT_STATES, self._on_joint_state),
+                  (HandEyeCalibration, contract.CALIBRATION_HAND_EYE, self._on_calibration))
+        for msg_type, topic, callback in inputs:
+            self.create_subscription(msg_type, topic, callback, topic_qos(topic), callback_group=sensors)
+        # A deeper queue than the contract's 10: a burst of iterations must not drop one.
+        self._iteration_pub = self.create_publisher(TargetingIteration, contract.TARGETING_ITERATION, 100)
+        self._result_pub = self.create_publisher(TargetingResult, contract.TARGETING_RESULT,
+                                                 topic_qos(contract.TARGETING_RESULT))
+        self._robot = SafeActionClient(self, MoveToPose, contract.MOVE_TO_POSE, callback_group=self._actions)
         self._server = PromptActionServer(
-            self, IterativeTargeting, "/targeting/iterative_targeting",
+            self, IterativeTargeting, contract.ITERATIVE_TARGETING,
             execute_callback=self._execute, goal_callback=self._on_goal,
             cancel_callback=self._on_cancel, handle_accepted_callback=self._on_accepted,
             callback_group=self._actions, result_timeout=30)
@@ -115,7 +93,7 @@ class TargetingNode(Node):
         calibration_file = self.get_parameter("calibration_file").value
         if calibration_file:
             self._load_calibration_file(calibration_file)
-        self.get_logger().info("ready: action /targeting/iterative_targeting")
+        self.get_logger().info(f"ready: action {contract.ITERATIVE_TARGETING}")
 
     # ------------------------------------------------------------------ inputs
 
@@ -127,7 +105,7 @@ class TargetingNode(Node):
             tcp_T_tool = se3.pose_from_dict(data.get("calibration", data)["tcp_T_tool"])
         except (OSError, yaml.YAMLError, KeyError, TypeError, AttributeError, se3.PoseError) as exc:
             self.get_logger().error(f"cannot use calibration file {path!r}: {exc}; "
-                                    "waiting for /calibration/hand_eye instead")
+                                    f"waiting for {contract.CALIBRATION_HAND_EYE} instead")
             return
         with self._lock:
             self._tcp_T_tool_hat = tcp_T_tool
@@ -140,11 +118,11 @@ class TargetingNode(Node):
         try:
             tcp_T_tool = pose_msg_to_matrix(msg.tcp_t_tool, "tcp_T_tool")
         except se3.PoseError as exc:
-            self.get_logger().error(f"ignoring malformed calibration on /calibration/hand_eye: {exc}")
+            self.get_logger().error(f"ignoring malformed calibration on {contract.CALIBRATION_HAND_EYE}: {exc}")
             return
         with self._lock:
             self._tcp_T_tool_hat = tcp_T_tool
-            self._calibration_source = f"/calibration/hand_eye ({msg.method}, {msg.sample_count} samples)"
+            self._calibration_source = f"{contract.CALIBRATION_HAND_EYE} ({msg.method}, {msg.sample_count} samples)"
         self.get_logger().info(f"calibration received: {self._calibration_source}")
 
     def _on_tool_pose(self, msg: PoseStamped) -> None:
@@ -245,7 +223,7 @@ class TargetingNode(Node):
         if tcp_T_tool_hat is None:
             return Outcome(Status.NO_CALIBRATION,
                            "no hand-eye calibration: run scripts/calibrate (or publish "
-                           "/calibration/hand_eye, or set the calibration_file parameter)"), config
+                           f"{contract.CALIBRATION_HAND_EYE}, or set the calibration_file parameter)"), config
         if injected_deg != 0.0:
             tcp_T_tool_hat = law.inject_calibration_error(tcp_T_tool_hat, injected_deg, axis)
         samples = goal.settle_samples or int(self.get_parameter("settle_samples").value)
@@ -312,9 +290,11 @@ class TargetingNode(Node):
                 self._lock.wait(timeout=0.05)
                 if time.monotonic() > deadline:
                     status = self._tool_status
-                    why = (f"tracker reports tool {('OK', 'PARTIALLY_VISIBLE', 'NOT_VISIBLE', 'OUT_OF_VOLUME', 'NO_GROUND_TRUTH')[status.status]}"
-                           f" ({status.markers_seen}/{status.markers_total} markers{': ' + status.message if status.message else ''})"
-                           if status is not None and status.status <= 4 else "no tracker status received")
+                    why = (f"tracker reports tool {contract.DrfVisibility(status.status).name}"
+                           f" ({status.markers_seen}/{status.markers_total} markers"
+                           f"{': ' + status.message if status.message else ''})"
+                           if status is not None and status.status in iter(contract.DrfVisibility)
+                           else "no tracker status received")
                     raise TargetingAborted(
                         Status.TOOL_NOT_VISIBLE,
                         f"only {len(fresh)} of {samples} fresh tool poses within {timeout:.1f} s; "
@@ -333,7 +313,7 @@ class TargetingNode(Node):
         limit = float(self.get_parameter("robot_state_timeout").value)
         if silent > limit:
             raise TargetingAborted(Status.ROBOT_FAILED,
-                                   f"robot silent: no /joint_states for {silent:.1f} s (is /lwr_sim running?)")
+                                   f"robot silent: no {contract.JOINT_STATES} for {silent:.1f} s (is /lwr_sim running?)")
 
     def _wait_future(self, future, handle, timeout: float, what: str, cancel_robot=None):
         """The result of a robot-client future; checks the robot, the cancel request and the
@@ -352,7 +332,7 @@ class TargetingNode(Node):
     def _move(self, base_T_tcp_next: np.ndarray, handle) -> float:
         """Command one motion and wait for it; returns the motion time the robot reported."""
         if not self._robot.wait_for_server(timeout_sec=float(self.get_parameter("robot_server_timeout").value)):
-            raise TargetingAborted(Status.ROBOT_FAILED, "robot action server /lwr/move_to_pose is not available")
+            raise TargetingAborted(Status.ROBOT_FAILED, f"robot action server {contract.MOVE_TO_POSE} is not available")
         goal = MoveToPose.Goal(target=matrix_to_pose_stamped(base_T_tcp_next, LWR_BASE, self.get_clock().now().to_msg()))
         motion_timeout = float(self.get_parameter("motion_timeout").value)
         robot_handle = self._wait_future(self._robot.send_goal_async(goal), handle, motion_timeout,
@@ -409,22 +389,7 @@ class TargetingNode(Node):
 
 
 def main(args=None) -> None:
-    tune_interpreter()
-    rclpy.init(args=args)
-    node = TargetingNode()
-    executor = MultiThreadedExecutor(num_threads=4)
-    executor.add_node(node)
-    try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RCLError:  # the signal handler shut the context down mid-wait: a normal stop
-        if rclpy.ok():
-            raise
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(TargetingNode, args)
 
 
 if __name__ == "__main__":

@@ -8,7 +8,7 @@ import pytest
 
 from targeting_core import se3
 from tracker_sim.optotrak import (
-    FaultConfig, Optotrak, RigidBody, Status, TrackerConfig, TrackerStream, fit_rigid,
+    FaultConfig, Optotrak, RigidBody, DrfVisibility, TrackerConfig, TrackerStream, fit_rigid,
     pose_error_mm_deg, predicted_pose_covariance,
 )
 from tracker_sim.scene import load_scene
@@ -27,7 +27,7 @@ def ready_poses(scene):
 def test_status_values_match_the_message_constants():
     from targeting_interfaces.msg import DrfStatus
 
-    for status in Status:
+    for status in DrfVisibility:
         assert getattr(DrfStatus, status.name) == status.value
 
 
@@ -130,18 +130,18 @@ def test_tilting_the_tool_past_the_cone_hides_it(scene, azimuth_deg):
         tool = tracker.measure(scene.true_body_poses(
             scene.tool_tilted(scene.ready_base_T_tcp, angle, azimuth_deg)))[1]
         statuses.append(tool.status)
-        if tool.status == Status.NOT_VISIBLE:
+        if tool.status == DrfVisibility.NOT_VISIBLE:
             assert tool.loc_T_body is None and not tool.visible and tool.markers_seen == 0
             assert np.isnan(tool.fit_rms_mm) and "visibility cone" in tool.message
         else:
             assert tool.visible and tool.markers_seen >= 3
     angles = np.arange(0.0, 60.0, 0.5)
-    first_lost = angles[statuses.index(Status.NOT_VISIBLE)]
+    first_lost = angles[statuses.index(DrfVisibility.NOT_VISIBLE)]
     assert 39.0 <= first_lost <= 45.0  # the markers vanish at about 42 deg of tilt
     # Once lost, it stays lost for larger tilts; before, it was fitted.
-    assert all(s == Status.NOT_VISIBLE for s in statuses[statuses.index(Status.NOT_VISIBLE):])
-    assert all(s in (Status.OK, Status.PARTIALLY_VISIBLE) for s in statuses[:statuses.index(Status.NOT_VISIBLE)])
-    assert statuses[0] == Status.OK
+    assert all(s == DrfVisibility.NOT_VISIBLE for s in statuses[statuses.index(DrfVisibility.NOT_VISIBLE):])
+    assert all(s in (DrfVisibility.OK, DrfVisibility.PARTIALLY_VISIBLE) for s in statuses[:statuses.index(DrfVisibility.NOT_VISIBLE)])
+    assert statuses[0] == DrfVisibility.OK
 
 
 def test_markers_facing_away_one_by_one_give_partial_visibility():
@@ -151,10 +151,10 @@ def test_markers_facing_away_one_by_one_give_partial_visibility():
     tracker = Optotrak([body], TrackerConfig(visibility_cone_deg=35.0))
     loc_T_body = se3.make_pose(None, [0.0, 0.0, 2.0])
     result = tracker.measure([loc_T_body])[0]
-    assert result.status == Status.OK and result.markers_seen == 4
+    assert result.status == DrfVisibility.OK and result.markers_seen == 4
     tilted = se3.make_pose(se3.axis_angle_rotation([1.0, 0, 0], np.radians(10.0)), [0.0, 0.0, 2.0])
     result = tracker.measure([tilted])[0]
-    assert result.status == Status.PARTIALLY_VISIBLE and result.markers_seen == 3
+    assert result.status == DrfVisibility.PARTIALLY_VISIBLE and result.markers_seen == 3
     assert result.visible and "1 of 4 markers face away" in result.message
     assert list(result.marker_used) == [True, True, True, False]
     assert np.all(np.isnan(result.marker_positions[3]))
@@ -168,12 +168,12 @@ def test_leaving_the_measurement_volume(scene):
         moved = loc_T_tool.copy()
         moved[:3, 3] *= depth / np.linalg.norm(moved[:3, 3])  # along the line of sight
         tool = tracker.measure([scene.loc_T_drf, moved])[1]
-        assert tool.status == Status.OUT_OF_VOLUME and tool.loc_T_body is None
+        assert tool.status == DrfVisibility.OUT_OF_VOLUME and tool.loc_T_body is None
         assert words in tool.message
     sideways = loc_T_tool.copy()
     sideways[0, 3] = sideways[2, 3] * np.tan(np.radians(volume.half_angle_horizontal_deg + 3.0))
     tool = tracker.measure([scene.loc_T_drf, sideways])[1]
-    assert tool.status == Status.OUT_OF_VOLUME and "off-axis horizontally" in tool.message
+    assert tool.status == DrfVisibility.OUT_OF_VOLUME and "off-axis horizontally" in tool.message
 
 
 # --------------------------------------------------------------------------- outliers
@@ -188,10 +188,10 @@ def test_outliers_are_rejected_or_flagged(scene, ready_poses):
                 flagged += 1
                 if body.visible:
                     fitted_after_rejection += 1
-                    assert body.status == Status.PARTIALLY_VISIBLE and body.markers_seen == 3
+                    assert body.status == DrfVisibility.PARTIALLY_VISIBLE and body.markers_seen == 3
                 else:
                     refused += 1
-                    assert body.status == Status.NOT_VISIBLE
+                    assert body.status == DrfVisibility.NOT_VISIBLE
             if body.visible:
                 # No fitted pose is dragged off by a reflection: a 5 mm outlier kept in a
                 # four-marker fit would shift it by about 1 mm.
@@ -207,7 +207,7 @@ def test_two_outliers_in_three_markers_cannot_be_fitted():
     tracker = Optotrak([body], TrackerConfig(noise_lateral_mm=0.0, noise_depth_mm=0.0),
                        FaultConfig(outlier_probability=1.0, outlier_min_mm=10.0, outlier_max_mm=10.0))
     result = tracker.measure([se3.make_pose(None, [0.0, 0.0, 2.0])])[0]
-    assert result.status == Status.NOT_VISIBLE and "do not fit the rigid body" in result.message
+    assert result.status == DrfVisibility.NOT_VISIBLE and "do not fit the rigid body" in result.message
 
 
 # --------------------------------------------------------------------------- the stream
@@ -217,7 +217,7 @@ def test_stream_without_ground_truth_reports_why(scene):
     frame = stream.next_frame(0.0, None, "ground truth is stale")
     assert frame.frame_number == 1
     for body in frame.bodies:
-        assert body.status == Status.NO_GROUND_TRUTH and body.loc_T_body is None
+        assert body.status == DrfVisibility.NO_GROUND_TRUTH and body.loc_T_body is None
         assert body.message == "ground truth is stale" and np.isnan(body.fit_rms_mm)
 
 

@@ -8,7 +8,8 @@ import pytest
 import yaml
 
 from targeting_core import se3
-from tracker_sim.optotrak import Optotrak, Status
+from targeting_core.contract import DrfVisibility
+from tracker_sim.optotrak import Optotrak
 from tracker_sim.scene import SceneError, default_scene_path, load_scene
 
 
@@ -67,7 +68,7 @@ def test_tool_faces_the_tracker_at_the_ready_pose(scene):
     sight = -loc_T_tool[:3, 3] / np.linalg.norm(loc_T_tool[:3, 3])
     assert np.degrees(np.arccos(np.clip(loc_T_tool[:3, 2] @ sight, -1.0, 1.0))) < 15.0
     frame = Optotrak(scene.bodies, scene.tracker).measure(scene.true_body_poses(ready))
-    assert [b.status for b in frame] == [Status.OK, Status.OK]
+    assert [b.status for b in frame] == [DrfVisibility.OK, DrfVisibility.OK]
 
 
 def test_tool_fully_visible_over_the_seeg_target_region(scene):
@@ -83,7 +84,7 @@ def test_tool_fully_visible_over_the_seeg_target_region(scene):
         spin = se3.axis_angle_rotation([0.0, 0.0, 1.0], np.radians(rng.uniform(-10.0, 10.0)))
         base_T_tcp = se3.make_pose(tilt @ ready_rot @ spin, position)
         frame = tracker.measure(scene.true_body_poses(base_T_tcp))
-        assert [b.status for b in frame] == [Status.OK, Status.OK], [b.message for b in frame]
+        assert [b.status for b in frame] == [DrfVisibility.OK, DrfVisibility.OK], [b.message for b in frame]
 
 
 def test_tool_tilted_rotates_about_the_tool_origin(scene):

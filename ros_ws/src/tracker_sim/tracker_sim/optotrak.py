@@ -25,30 +25,21 @@ axis, pointing away from the camera into the scene, the camera sits at the origi
 from __future__ import annotations
 
 import dataclasses
-import enum
 import math
 from typing import Mapping, Sequence
 
 import numpy as np
 
+from targeting_core.contract import DrfVisibility
+
 __all__ = [
-    "Status", "RigidBody", "MeasurementVolume", "TrackerConfig", "FaultConfig",
+    "RigidBody", "MeasurementVolume", "TrackerConfig", "FaultConfig",
     "BodyMeasurement", "Frame", "Optotrak", "TrackerStream", "fit_rigid",
     "predicted_pose_covariance", "pose_error_mm_deg",
 ]
 
 MM = 1e-3
 """Metres per millimetre."""
-
-
-class Status(enum.IntEnum):
-    """Per-DRF status; the values are those of ``targeting_interfaces/msg/DrfStatus``."""
-
-    OK = 0
-    PARTIALLY_VISIBLE = 1
-    NOT_VISIBLE = 2
-    OUT_OF_VOLUME = 3
-    NO_GROUND_TRUTH = 4
 
 
 # --------------------------------------------------------------------------- configuration
@@ -218,7 +209,7 @@ class BodyMeasurement:
     """One DRF in one frame. ``loc_T_body`` is None unless a pose was fitted."""
 
     name: str
-    status: Status
+    status: DrfVisibility
     loc_T_body: np.ndarray | None
     markers_seen: int
     markers_total: int
@@ -458,20 +449,20 @@ class Optotrak:
         for i, body in enumerate(self.bodies):
             n = body.marker_count
             if n_used[i] == n and ok[i]:  # the common case: every marker seen and fitted
-                results.append(BodyMeasurement(body.name, Status.OK, fit_pose[i], n, n, rms_mm[i], "",
+                results.append(BodyMeasurement(body.name, DrfVisibility.OK, fit_pose[i], n, n, rms_mm[i], "",
                                                positions[i, :n], used[i, :n]))
                 continue
             reasons = self._reasons(i, n, in_volume[i, :n], facing[i, :n], cos_view[i, :n],
                                     true[i, :n], rejected[i, :n] if any_rejected[i] else None)
             if ok[i] and n_used[i] >= cfg.min_markers:
-                results.append(BodyMeasurement(body.name, Status.PARTIALLY_VISIBLE, fit_pose[i],
+                results.append(BodyMeasurement(body.name, DrfVisibility.PARTIALLY_VISIBLE, fit_pose[i],
                                                n_used[i], n, rms_mm[i], "; ".join(reasons),
                                                positions[i, :n], used[i, :n]))
                 continue
             if n_in_volume[i] < cfg.min_markers:
-                status = Status.OUT_OF_VOLUME
+                status = DrfVisibility.OUT_OF_VOLUME
             else:
-                status = Status.NOT_VISIBLE
+                status = DrfVisibility.NOT_VISIBLE
                 if n_seen[i] >= cfg.min_markers:
                     reasons.append(f"the {n_seen[i]} markers seen do not fit the rigid body within "
                                    f"{cfg.max_marker_residual_mm:.2f} mm")
@@ -566,7 +557,7 @@ class TrackerStream:
         if self.faults.dropout_probability > 0.0 and self._rng.random() < self.faults.dropout_probability:
             return None
         if loc_T_bodies is None:
-            bodies = tuple(BodyMeasurement(b.name, Status.NO_GROUND_TRUTH, None, 0, b.marker_count,
+            bodies = tuple(BodyMeasurement(b.name, DrfVisibility.NO_GROUND_TRUTH, None, 0, b.marker_count,
                                            float("nan"), reason) for b in self.optotrak.bodies)
         else:
             bodies = self.optotrak.measure(loc_T_bodies)

@@ -35,7 +35,8 @@ from targeting_core.ros_main import RCLError, tune_interpreter
 from targeting_core import se3
 from targeting_core.ros_conversions import pose_stamped_to_matrix
 from targeting_interfaces.msg import TrackerStatus
-from tracker_sim.optotrak import FaultConfig, MeasurementVolume, Optotrak, Status, TrackerStream
+from targeting_core.contract import DrfVisibility
+from tracker_sim.optotrak import FaultConfig, MeasurementVolume, Optotrak, TrackerStream
 from tracker_sim.scene import BASE_DRF, TOOL, load_scene
 
 GROUND_TRUTH_TOPIC = "/lwr/ground_truth/tcp_pose"
@@ -326,7 +327,7 @@ class TrackerSimNode(Node):
                 self._log_transition(body.name, body.status, body.message)
         self._status_pub.publish(status)
 
-    def _log_transition(self, name: str, status: Status, message: str) -> None:
+    def _log_transition(self, name: str, status: DrfVisibility, message: str) -> None:
         """Log a DRF's status change, at most once a second per DRF (flicker at the edge of
         the visibility cone would otherwise flood the log); the status topic has them all."""
         now = time.monotonic()
@@ -335,7 +336,7 @@ class TrackerSimNode(Node):
         self._last_logged[name] = now
         self._last_status[name] = status
         text = f"{name}: {status.name}" + (f" ({message})" if message else "")
-        if status in (Status.OK, Status.PARTIALLY_VISIBLE):
+        if status in (DrfVisibility.OK, DrfVisibility.PARTIALLY_VISIBLE):
             self.get_logger().info(text)
         else:
             self.get_logger().warning(text)
