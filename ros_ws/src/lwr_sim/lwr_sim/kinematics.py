@@ -25,16 +25,15 @@ import pinocchio as pin
 from scipy.linalg.lapack import dposv as _dposv
 
 from targeting_core import se3
+from targeting_core.contract import LWR_TCP
 
 __all__ = [
-    "JOINT_NAMES", "BASE_FRAME", "TCP_FRAME", "READY_DEG", "READY", "READY_BASE_T_TCP",
+    "JOINT_NAMES", "READY_DEG", "READY", "READY_BASE_T_TCP",
     "IkStatus", "IkResult", "KinematicErrors", "LwrKinematics", "default_urdf_path",
     "sample_workspace_poses", "sample_kinematic_errors", "pose_difference",
 ]
 
 JOINT_NAMES = tuple(f"lwr_joint_{i}" for i in range(1, 8))
-BASE_FRAME = "lwr_base"
-TCP_FRAME = "lwr_tcp"
 
 READY_DEG = (0.0, -27.5, 0.0, 83.0, 0.0, -69.5, 0.0)
 """The "ready" configuration [deg]: elbow up, flange about (0.550, 0.000, 0.451) m in
@@ -201,10 +200,10 @@ class LwrKinematics:
         names = tuple(model.names[1:])
         if names != JOINT_NAMES:
             raise ValueError(f"{self.urdf_path}: expected joints {JOINT_NAMES}, got {names}")
-        if not model.existFrame(TCP_FRAME):
-            raise ValueError(f"{self.urdf_path}: no frame '{TCP_FRAME}'")
+        if not model.existFrame(LWR_TCP):
+            raise ValueError(f"{self.urdf_path}: no frame '{LWR_TCP}'")
         self.errors = errors if errors is not None else KinematicErrors.zero()
-        self._tcp_id = model.getFrameId(TCP_FRAME)
+        self._tcp_id = model.getFrameId(LWR_TCP)
         for i in range(7):
             model.jointPlacements[i + 1] = model.jointPlacements[i + 1] * pin.exp6(
                 np.asarray(self.errors.joint_placement_twists[i], dtype=float))

@@ -15,69 +15,50 @@ import threading
 import time
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import PoseStamped
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.action import CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
-from targeting_core.ros_actions import PromptActionServer
-from targeting_core.ros_main import RCLError, tune_interpreter
 from sensor_msgs.msg import JointState
 
-from lwr_sim.kinematics import (BASE_FRAME, JOINT_NAMES, READY, IkStatus, LwrKinematics,
+from lwr_sim.kinematics import (JOINT_NAMES, READY, IkStatus, LwrKinematics,
                                 sample_kinematic_errors)
 from lwr_sim.trajectory import QuinticTrajectory, motion_duration
-from targeting_core import se3
+from targeting_core import contract, se3
+from targeting_core.ros_actions import PromptActionServer
 from targeting_core.ros_conversions import matrix_to_pose_stamped, pose_stamped_to_matrix
+from targeting_core.ros_node import Param, declare_parameters, run_node, topic_qos
 from targeting_interfaces.action import MoveToPose
 
 Result = MoveToPose.Result
 
-
-def _float(description: str, low: float, high: float, read_only: bool = False) -> ParameterDescriptor:
-    return ParameterDescriptor(type=ParameterType.PARAMETER_DOUBLE, description=description,
-                               read_only=read_only,
-                               floating_point_range=[FloatingPointRange(from_value=low, to_value=high)])
-
-
-def _int(description: str, low: int, high: int) -> ParameterDescriptor:
-    return ParameterDescriptor(type=ParameterType.PARAMETER_INTEGER, description=description,
-                               read_only=True,
-                               integer_range=[IntegerRange(from_value=low, to_value=high, step=1)])
-
-
-PARAMETERS = {
-    "time_scale": (1.0, _float(
-        "Motion time multiplier: 1.0 = real time (a correction takes about 3 s), tests use ~0.01", 1e-4, 100.0)),
-    "joint_state_rate": (100.0, _float("Rate of /joint_states [Hz]", 1.0, 1000.0, read_only=True)),
-    "tcp_pose_rate": (100.0, _float(
-        "Rate of /lwr/tcp_pose and /lwr/ground_truth/tcp_pose [Hz]", 1.0, 1000.0, read_only=True)),
-    "feedback_rate": (20.0, _float("Rate of MoveToPose feedback [Hz]", 0.1, 1000.0)),
-    "initial_joint_positions": (READY.tolist(), ParameterDescriptor(
-        type=ParameterType.PARAMETER_DOUBLE_ARRAY, read_only=True,
-        description="Start configuration lwr_joint_1..7 [rad] (default: the ready pose, flange "
-                    "at (0.550, 0, 0.451) m pointing down)")),
-    "velocity_scaling": (0.2, _float("Fraction of the joint speed limits a motion may use", 0.01, 1.0)),
-    "min_motion_duration": (3.0, _float("Shortest motion [s] in real time, before time_scale", 0.0, 60.0)),
-    "ik_limit_margin_deg": (1.0, _float("IK solutions stay this far inside the joint limits [deg]", 0.0, 20.0)),
-    "kinematic_error.seed": (7, _int("Seed of the true robot's kinematic errors", 0, 2**31 - 1)),
-    "kinematic_error.position_mm": (1.18, _float(
-        "Median true-vs-nominal flange position error over the workspace [mm] (0 and 0: perfect robot)",
-        0.0, 100.0, read_only=True)),
-    "kinematic_error.orientation_deg": (0.95, _float(
-        "Median true-vs-nominal flange orientation error over the workspace [deg]", 0.0, 10.0, read_only=True)),
-    "repeatability_mm": (0.05, _float(
-        "Flange scatter of every executed motion, about 3 sigma per axis [mm] (LWR 4+: 0.05)", 0.0, 10.0)),
-    "repeatability_seed": (11, ParameterDescriptor(
-        type=ParameterType.PARAMETER_INTEGER, read_only=True,
-        description="Seed of the repeatability scatter (-1: different on every start)")),
-    "urdf_path": ("", ParameterDescriptor(
-        type=ParameterType.PARAMETER_STRING, read_only=True,
-        description="URDF of the robot ('' = the installed share/lwr_sim/urdf/lwr4plus.urdf)")),
-}
+PARAMETERS = (
+    Param("time_scale", 1.0,
+          "Motion time multiplier: 1.0 = real time (a correction takes about 3 s), tests use ~0.01", 1e-4, 100.0),
+    Param("joint_state_rate", 100.0, f"Rate of {contract.JOINT_STATES} [Hz]", 1.0, 1000.0, read_only=True),
+    Param("tcp_pose_rate", 100.0,
+          f"Rate of {contract.LWR_TCP_POSE} and {contract.LWR_GROUND_TRUTH_TCP_POSE} [Hz]", 1.0, 1000.0,
+          read_only=True),
+    Param("feedback_rate", 20.0, "Rate of MoveToPose feedback [Hz]", 0.1, 1000.0),
+    Param("initial_joint_positions", READY.tolist(),
+          "Start configuration lwr_joint_1..7 [rad] (default: the ready pose, flange "
+          "at (0.550, 0, 0.451) m pointing down)", read_only=True),
+    Param("velocity_scaling", 0.2, "Fraction of the joint speed limits a motion may use", 0.01, 1.0),
+    Param("min_motion_duration", 3.0, "Shortest motion [s] in real time, before time_scale", 0.0, 60.0),
+    Param("ik_limit_margin_deg", 1.0, "IK solutions stay this far inside the joint limits [deg]", 0.0, 20.0),
+    Param("kinematic_error.seed", 7, "Seed of the true robot's kinematic errors", 0, 2**31 - 1, read_only=True),
+    Param("kinematic_error.position_mm", 1.18,
+          "Median true-vs-nominal flange position error over the workspace [mm] (0 and 0: perfect robot)",
+          0.0, 100.0, read_only=True),
+    Param("kinematic_error.orientation_deg", 0.95,
+          "Median true-vs-nominal flange orientation error over the workspace [deg]", 0.0, 10.0, read_only=True),
+    Param("repeatability_mm", 0.05,
+          "Flange scatter of every executed motion, about 3 sigma per axis [mm] (LWR 4+: 0.05)", 0.0, 10.0),
+    Param("repeatability_seed", 11, "Seed of the repeatability scatter (-1: different on every start)",
+          read_only=True),
+    Param("urdf_path", "", "URDF of the robot ('' = the installed share/lwr_sim/urdf/lwr4plus.urdf)",
+          read_only=True),
+)
 
 
 class LwrSimNode(Node):
@@ -85,9 +66,7 @@ class LwrSimNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__("lwr_sim", **kwargs)
-        for name, (default, descriptor) in PARAMETERS.items():
-            self.declare_parameter(name, default, descriptor)
-            self.get_logger().info(f"parameter {name} = {self.get_parameter(name).value}")
+        declare_parameters(self, PARAMETERS)
         param = lambda name: self.get_parameter(name).value  # noqa: E731
 
         urdf = param("urdf_path") or None
@@ -117,10 +96,11 @@ class LwrSimNode(Node):
             q0, float(param("repeatability_mm")), self._rng)
         self._busy = False
 
-        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self._joint_pub = self.create_publisher(JointState, "/joint_states", qos)
-        self._tcp_pub = self.create_publisher(PoseStamped, "/lwr/tcp_pose", qos)
-        self._truth_pub = self.create_publisher(PoseStamped, "/lwr/ground_truth/tcp_pose", qos)
+        self._joint_pub = self.create_publisher(JointState, contract.JOINT_STATES,
+                                                topic_qos(contract.JOINT_STATES))
+        self._tcp_pub = self.create_publisher(PoseStamped, contract.LWR_TCP_POSE, topic_qos(contract.LWR_TCP_POSE))
+        self._truth_pub = self.create_publisher(PoseStamped, contract.LWR_GROUND_TRUTH_TCP_POSE,
+                                                topic_qos(contract.LWR_GROUND_TRUTH_TCP_POSE))
         # State is published from a dedicated thread on absolute deadlines rather than by
         # executor timers: steadier rates and less CPU than rclpy's executor wake-ups.
         self._periods = (1.0 / float(param("joint_state_rate")), 1.0 / float(param("tcp_pose_rate")))
@@ -128,14 +108,14 @@ class LwrSimNode(Node):
         self._publisher_thread = threading.Thread(target=self._publish_loop, name="lwr_sim_state",
                                                   daemon=True)
         self._server = PromptActionServer(
-            self, MoveToPose, "/lwr/move_to_pose", execute_callback=self._execute,
+            self, MoveToPose, contract.MOVE_TO_POSE, execute_callback=self._execute,
             goal_callback=self._on_goal, cancel_callback=self._on_cancel,
             handle_accepted_callback=self._on_accepted, callback_group=ReentrantCallbackGroup(),
             result_timeout=10)
         self._publisher_thread.start()
         ready = self._nominal.forward(q0)
         self.get_logger().info(
-            "ready: action /lwr/move_to_pose; flange at "
+            f"ready: action {contract.MOVE_TO_POSE}; flange at "
             f"{np.round(ready[:3, 3] * 1e3, 2).tolist()} mm (nominal), "
             f"{np.round(self._true.forward(q0)[:3, 3] * 1e3, 2).tolist()} mm (true)")
 
@@ -198,8 +178,8 @@ class LwrSimNode(Node):
     def _publish_poses(self) -> None:
         q, _, scatter = self._state()
         stamp = self.get_clock().now().to_msg()
-        self._tcp_pub.publish(matrix_to_pose_stamped(self._nominal.forward(q), BASE_FRAME, stamp))
-        self._truth_pub.publish(matrix_to_pose_stamped(self._true.forward(q + scatter), BASE_FRAME, stamp))
+        self._tcp_pub.publish(matrix_to_pose_stamped(self._nominal.forward(q), contract.LWR_BASE, stamp))
+        self._truth_pub.publish(matrix_to_pose_stamped(self._true.forward(q + scatter), contract.LWR_BASE, stamp))
 
     # ------------------------------------------------------------------ action
 
@@ -218,7 +198,7 @@ class LwrSimNode(Node):
     def _result(self, status: int, message: str, q: np.ndarray, ik=None, duration: float = 0.0):
         result = Result(status=status, message=message, final_joint_positions=[float(v) for v in q],
                         duration=float(duration))
-        result.final_tcp_pose = matrix_to_pose_stamped(self._nominal.forward(q), BASE_FRAME,
+        result.final_tcp_pose = matrix_to_pose_stamped(self._nominal.forward(q), contract.LWR_BASE,
                                                        self.get_clock().now().to_msg())
         if ik is not None and math.isfinite(ik.translation_residual_mm):
             result.ik_residual_translation_mm = float(ik.translation_residual_mm)
@@ -233,7 +213,7 @@ class LwrSimNode(Node):
     def _execute(self, goal_handle):
         goal = goal_handle.request
         try:
-            base_T_tcp_target = pose_stamped_to_matrix(goal.target, expected_frame=BASE_FRAME, name="target")
+            base_T_tcp_target = pose_stamped_to_matrix(goal.target, expected_frame=contract.LWR_BASE, name="target")
             if not (math.isfinite(goal.duration_scale) and goal.duration_scale >= 0.0):
                 raise se3.PoseError(f"duration_scale must be finite and >= 0, got {goal.duration_scale}")
         except se3.PoseError as exc:
@@ -312,27 +292,7 @@ class LwrSimNode(Node):
 
 
 def main(args=None) -> None:
-    tune_interpreter()
-    rclpy.init(args=args)
-    try:
-        node = LwrSimNode()
-    except (ValueError, FileNotFoundError) as exc:
-        print(f"lwr_sim: {exc}", flush=True)
-        rclpy.try_shutdown()
-        raise SystemExit(2) from None
-    executor = MultiThreadedExecutor(num_threads=6)
-    executor.add_node(node)
-    try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RCLError:  # the signal handler shut the context down mid-wait: a normal stop
-        if rclpy.ok():
-            raise
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(LwrSimNode, args, num_threads=6, startup_errors=(ValueError, FileNotFoundError))
 
 
 if __name__ == "__main__":

@@ -14,6 +14,7 @@ ExternalShutdownException. Once the context is down that is a normal stop.
 from __future__ import annotations
 
 import dataclasses
+import pathlib
 import sys
 from typing import Any, Callable, Iterable
 
@@ -45,20 +46,27 @@ def tune_interpreter() -> None:
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
 
 
-def run_node(node_class: Callable[[], Any], args=None, num_threads: int = 4) -> None:
+def run_node(node_class: Callable[[], Any], args=None, num_threads: int = 4,
+             startup_errors: tuple[type[BaseException], ...] = (ValueError, OSError)) -> None:
     """Run one node until a signal stops it: the ``main()`` of every node of the graph.
 
-    ``node_class()`` builds the node after ``rclpy.init``; a node that needs to release
-    something before its publishers go (a recorder closing its bag) does it in
-    ``destroy_node``, which runs after the executor stopped.
+    ``node_class()`` builds the node after ``rclpy.init``; one of ``startup_errors`` raised
+    there is a configuration error (a bad parameter, a missing file): its message is printed
+    and the process exits with code 2. A node that must release something before its
+    publishers go (a recorder closing its bag) does it in ``destroy_node``, which runs after
+    the executor stopped.
     """
     tune_interpreter()
     rclpy.init(args=args)
-    node = None
-    executor = MultiThreadedExecutor(num_threads=num_threads)
     try:
         node = node_class()
-        executor.add_node(node)
+    except startup_errors as exc:
+        print(f"{pathlib.Path(sys.argv[0]).name}: {exc}", flush=True)
+        rclpy.try_shutdown()
+        raise SystemExit(2) from None
+    executor = MultiThreadedExecutor(num_threads=num_threads)
+    executor.add_node(node)
+    try:
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -67,8 +75,7 @@ def run_node(node_class: Callable[[], Any], args=None, num_threads: int = 4) -> 
             raise
     finally:
         executor.shutdown()
-        if node is not None:
-            node.destroy_node()
+        node.destroy_node()
         rclpy.try_shutdown()
 
 
