@@ -13,12 +13,11 @@ import argparse
 import math
 import pathlib
 import sys
-import threading
 import time
 
 import numpy as np
 
-from targeting_core import se3
+from targeting_core import contract, se3
 
 HEAD_CENTRE_IN_BASE = np.array([0.55, 0.0, 0.20])
 """Centre of the phantom head in lwr_base [m]: under the tool in the ready pose."""
@@ -46,94 +45,29 @@ def seeg_plan(ready_base_T_tcp: np.ndarray, count: int = 5, standoff: float = 0.
 def true_tool_error(loc_T_target, base_T_tcp_true, scene) -> tuple[float, float]:
     """Error between the target and where the tool really is (mm, deg), from ground truth."""
     loc_T_tool_true = scene.loc_T_drf @ scene.drf_T_base @ base_T_tcp_true @ scene.tcp_T_tool
-    error_m, error_rad = se3.pose_error(se3.residual(loc_T_tool_true, loc_T_target))
-    return float(error_m) * 1e3, math.degrees(float(error_rad))
+    error_mm, error_deg = se3.distance_mm_deg(loc_T_tool_true, loc_T_target)
+    return float(error_mm), float(error_deg)
 
 
-class DemoClient:
-    """The demo's own rclpy node: calibration, parameters, goals and ground truth."""
+def calibrate(client, timeout: float = 300.0):
+    """Run the automatic calibration, one line per pose; returns the AutoCalibrate result."""
+    from targeting_interfaces.action import AutoCalibrate
 
-    def __init__(self) -> None:
-        import rclpy
-        from geometry_msgs.msg import PoseStamped
-        from rclpy.executors import MultiThreadedExecutor
+    def on_feedback(fb):
+        print(f"  calibration pose {fb.pose_index + 1:2d}/{fb.poses_planned}: {fb.state:9s} "
+              f"sampled {fb.poses_sampled}, skipped {fb.poses_skipped}", flush=True)
 
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context)
-        self.node = rclpy.create_node("demo_client", context=self.context)
-        self.executor = MultiThreadedExecutor(num_threads=3, context=self.context)
-        self.executor.add_node(self.node)
-        self._thread = threading.Thread(target=self.executor.spin, daemon=True)
-        self._thread.start()
-        self._truth = None
-        self._lock = threading.Lock()
-        self.node.create_subscription(PoseStamped, "/lwr/ground_truth/tcp_pose", self._on_truth, 10)
+    return client.send_goal(AutoCalibrate, contract.AUTO_CALIBRATE, AutoCalibrate.Goal(), timeout,
+                            on_feedback=on_feedback).result
 
-    def _on_truth(self, msg) -> None:
-        from targeting_core.ros_conversions import pose_stamped_to_matrix
 
-        with self._lock:
-            self._truth = pose_stamped_to_matrix(msg)
+def ground_truth(client) -> np.ndarray:
+    """The simulator's newest true flange pose ``base_T_tcp``."""
+    from geometry_msgs.msg import PoseStamped
 
-    def ground_truth(self) -> np.ndarray:
-        deadline = time.monotonic() + 5.0
-        while time.monotonic() < deadline:
-            with self._lock:
-                if self._truth is not None:
-                    return self._truth.copy()
-            time.sleep(0.05)
-        raise RuntimeError("no ground truth on /lwr/ground_truth/tcp_pose")
+    from targeting_core.ros_conversions import pose_stamped_to_matrix
 
-    def wait(self, future, timeout: float):
-        done = threading.Event()
-        future.add_done_callback(lambda _f: done.set())
-        if not done.wait(timeout):
-            raise TimeoutError(f"no answer within {timeout:.0f} s")
-        return future.result()
-
-    def calibrate(self, timeout: float = 300.0):
-        from targeting_core.ros_actions import SafeActionClient
-
-        from targeting_interfaces.action import AutoCalibrate
-
-        client = SafeActionClient(self.node, AutoCalibrate, "/calibration/auto_calibrate")
-        if not client.wait_for_server(timeout_sec=10.0):
-            raise RuntimeError("no /calibration/auto_calibrate server")
-
-        def on_feedback(msg):
-            fb = msg.feedback
-            print(f"  calibration pose {fb.pose_index + 1:2d}/{fb.poses_planned}: {fb.state:9s} "
-                  f"sampled {fb.poses_sampled}, skipped {fb.poses_skipped}", flush=True)
-
-        handle = self.wait(client.send_goal_async(AutoCalibrate.Goal(), feedback_callback=on_feedback), 10.0)
-        if not handle.accepted:
-            raise RuntimeError("auto_calibrate goal rejected")
-        # The client lives as long as the node: destroying it while the executor spins races.
-        return self.wait(handle.get_result_async(), timeout).result
-
-    def set_injected_error(self, angle_deg: float) -> None:
-        from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
-        from rcl_interfaces.srv import SetParameters
-
-        if not hasattr(self, "_param_client"):
-            # Created once: a client's first call right after discovery can lose its response.
-            self._param_client = self.node.create_client(SetParameters, "/targeting/set_parameters")
-            if not self._param_client.wait_for_service(timeout_sec=10.0):
-                raise RuntimeError("no /targeting/set_parameters service")
-            time.sleep(0.2)
-        client = self._param_client
-        request = SetParameters.Request(parameters=[Parameter(
-            name="injected_calibration_error_deg",
-            value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(angle_deg)))])
-        response = self.wait(client.call_async(request), 10.0)
-        if not response.results[0].successful:
-            raise RuntimeError(f"cannot set injected error: {response.results[0].reason}")
-
-    def close(self) -> None:
-        self.executor.shutdown()
-        self._thread.join(timeout=5.0)
-        self.node.destroy_node()
-        self.context.shutdown()
+    return pose_stamped_to_matrix(client.latest(PoseStamped, contract.LWR_GROUND_TRUTH_TCP_POSE, timeout=5.0))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -148,7 +82,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     from targeting_bringup.graph import Graph, NodeDied
-    from targeting_bringup.target import STATUS_NAMES, send_goal
+    from targeting_bringup.target import send_goal
+    from targeting_core.ros_client import GraphClient
     from tracker_sim.scene import load_scene
 
     scene = load_scene()
@@ -159,10 +94,10 @@ def main(argv: list[str] | None = None) -> int:
     graph = Graph(record_dir=args.record, config=args.config, log=lambda m: print(f"[bringup] {m}", flush=True))
     try:
         graph.start()
-        demo = DemoClient()
-        try:
+        with GraphClient("demo_client", num_threads=3) as client:
+            ground_truth(client)  # subscribe now: the truth is read right after each goal
             print("calibrating (auto_calibrate) ...", flush=True)
-            calibration = demo.calibrate()
+            calibration = calibrate(client)
             if not calibration.success:
                 print(f"calibration failed: {calibration.message}", file=sys.stderr)
                 return 1
@@ -170,16 +105,14 @@ def main(argv: list[str] | None = None) -> int:
             print(f"calibration: {cal.method}, {cal.sample_count} samples, residual RMS "
                   f"{cal.translation_rms_mm:.3f} mm / {cal.rotation_rms_deg:.4f} deg", flush=True)
             for injected in args.injected_deg:
-                demo.set_injected_error(injected)
+                client.set_parameters("targeting", {"injected_calibration_error_deg": float(injected)})
                 for index, loc_T_target in enumerate(targets, 1):
                     graph.check_alive()
                     print(f"target {index} with N = {injected:g} deg ...", flush=True)
-                    status, result = send_goal(loc_T_target, node=demo.node, timeout=300.0)
-                    true_mm, true_deg = true_tool_error(loc_T_target, demo.ground_truth(), scene)
-                    rows.append((index, injected, STATUS_NAMES[status], result.iterations,
+                    status, result = send_goal(client, loc_T_target, timeout=300.0)
+                    true_mm, true_deg = true_tool_error(loc_T_target, ground_truth(client), scene)
+                    rows.append((index, injected, contract.status_name(status), result.iterations,
                                  result.translation_error_mm, result.rotation_error_deg, true_mm, true_deg))
-        finally:
-            demo.close()
     except (NodeDied, TimeoutError, RuntimeError) as exc:
         print(f"demo: {exc}", file=sys.stderr)
         graph.stop()

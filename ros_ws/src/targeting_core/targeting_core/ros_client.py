@@ -22,12 +22,16 @@ import rclpy
 from action_msgs.msg import GoalStatus
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
 
 from targeting_core import contract
 from targeting_core.ros_actions import SafeActionClient
 from targeting_core.ros_node import RCLError, qos_profile, tune_interpreter
+
+
+SERVICE_MATCH_S = 0.2
+"""Pause before a new service client's first call, for the server to match its response reader."""
 
 
 class GraphError(RuntimeError):
@@ -74,8 +78,10 @@ def parameter_value(value: Any) -> ParameterValue:
 class GraphClient:
     """A private context, a node and an executor thread; see the module docstring.
 
-    ``domain_id`` None keeps ``ROS_DOMAIN_ID`` of the environment. Use it as a context
-    manager, or call :meth:`close`.
+    ``domain_id`` None keeps ``ROS_DOMAIN_ID`` of the environment. ``num_threads=1`` spins a
+    SingleThreadedExecutor: callbacks run on the spinning thread itself, one thread hop less
+    per message (for receivers that measure latency). Use it as a context manager, or call
+    :meth:`close`.
     """
 
     def __init__(self, name: str = "graph_client", *, domain_id: int | None = None,
@@ -86,12 +92,14 @@ class GraphClient:
             rclpy.init(context=self.context)
         else:
             rclpy.init(context=self.context, domain_id=domain_id)
-        self.executor = MultiThreadedExecutor(num_threads=num_threads, context=self.context)
+        self.executor = (SingleThreadedExecutor(context=self.context) if num_threads == 1 else
+                         MultiThreadedExecutor(num_threads=num_threads, context=self.context))
         self.node = Node(name, context=self.context)
         self.executor.add_node(self.node)
         self._nodes = [self.node]
         self._actions: dict[tuple[Any, str], SafeActionClient] = {}
         self._services: dict[tuple[Any, str], Any] = {}
+        self._matched: set[tuple[Any, str]] = set()
         self._latest: dict[str, tuple[threading.Condition, list]] = {}
         self._lock = threading.Lock()
         self._thread = threading.Thread(target=self._spin, name=f"{name}-executor", daemon=True)
@@ -174,6 +182,12 @@ class GraphClient:
         client = self.service(srv_type, name)
         if not client.wait_for_service(timeout_sec=server_timeout):
             raise GraphError(f"no service {name} within {server_timeout:g} s (is scripts/bringup running?)")
+        key = (srv_type, name)
+        if key not in self._matched:
+            # The server may not have matched this client's response reader yet when the
+            # request topic is discovered: the response of a first call right away is lost.
+            time.sleep(SERVICE_MATCH_S)
+            self._matched.add(key)
         return self.wait(client.call_async(request if request is not None else srv_type.Request()),
                          timeout, f"service {name}")
 
@@ -271,4 +285,4 @@ class GraphClient:
         return qos_profile(qos) if isinstance(qos, str) else qos
 
 
-__all__ = ["GoalOutcome", "GraphClient", "GraphError", "parameter_value"]
+__all__ = ["SERVICE_MATCH_S", "GoalOutcome", "GraphClient", "GraphError", "parameter_value"]
