@@ -14,10 +14,10 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-import threading
-import time
 
 import numpy as np
+
+from targeting_core import contract
 
 
 def rpy_matrix(roll_deg: float, pitch_deg: float, yaw_deg: float) -> np.ndarray:
@@ -66,7 +66,7 @@ def target_pose(args: argparse.Namespace, base_T_tcp_now: np.ndarray | None) -> 
     if args.ready:
         return READY_BASE_T_TCP.copy()
     if base_T_tcp_now is None:
-        raise RuntimeError("no /lwr/tcp_pose received: is /lwr_sim running?")
+        raise RuntimeError(f"no {contract.LWR_TCP_POSE} received: is /lwr_sim running?")
     target = base_T_tcp_now.copy()
     if args.relative:
         if args.xyz_mm:
@@ -83,69 +83,42 @@ def target_pose(args: argparse.Namespace, base_T_tcp_now: np.ndarray | None) -> 
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    import rclpy
     from geometry_msgs.msg import PoseStamped
-    from targeting_core.ros_actions import SafeActionClient
-    from rclpy.executors import SingleThreadedExecutor
 
+    from targeting_core.ros_client import GraphClient, GraphError
     from targeting_core.ros_conversions import matrix_to_pose_stamped, pose_stamped_to_matrix
     from targeting_interfaces.action import MoveToPose
 
-    rclpy.init()
-    node = rclpy.create_node("lwr_move_cli")
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    spinner = threading.Thread(target=executor.spin, daemon=True)
-    spinner.start()
-    current: list[np.ndarray] = []
-    node.create_subscription(PoseStamped, "/lwr/tcp_pose",
-                             lambda msg: current.append(pose_stamped_to_matrix(msg)), 10)
-    client = SafeActionClient(node, MoveToPose, "/lwr/move_to_pose")
-
-    def wait(future, timeout):
-        done = threading.Event()
-        future.add_done_callback(lambda _f: done.set())
-        if not done.wait(timeout):
-            raise TimeoutError(f"no answer within {timeout:.0f} s")
-        return future.result()
-
-    code = 1
     try:
-        if not client.wait_for_server(timeout_sec=10.0):
-            raise RuntimeError("/lwr/move_to_pose is not available: start the robot with "
-                               "'scripts/run lwr_sim lwr_sim'")
-        deadline = time.monotonic() + 5.0
-        while not current and not args.ready and time.monotonic() < deadline:
-            time.sleep(0.02)
-        target = target_pose(args, current[-1] if current else None)
-        roll, pitch, yaw = rpy_from_matrix(target[:3, :3])
-        print(f"moving the flange to xyz {np.round(target[:3, 3] * 1e3, 2).tolist()} mm, "
-              f"rpy ({roll:.2f}, {pitch:.2f}, {yaw:.2f}) deg in lwr_base", flush=True)
-        goal = MoveToPose.Goal(target=matrix_to_pose_stamped(target, "lwr_base", node.get_clock().now().to_msg()),
-                               duration_scale=args.duration_scale)
-        handle = wait(client.send_goal_async(goal), 10.0)
-        if not handle.accepted:
-            raise RuntimeError("goal rejected by /lwr_sim")
-        result = wait(handle.get_result_async(), args.timeout).result
-        names = {v: k for k, v in vars(MoveToPose.Result).items() if k.isupper() and isinstance(v, int)}
-        print(f"{names.get(result.status, result.status)}: {result.message}")
-        if result.final_joint_positions:
-            print("joints [deg]:", np.round(np.degrees(result.final_joint_positions), 3).tolist())
-            final = pose_stamped_to_matrix(result.final_tcp_pose)
-            print("flange [mm]:", np.round(final[:3, 3] * 1e3, 3).tolist(),
-                  f"(motion {result.duration:.2f} s)")
-        code = 0 if result.status == MoveToPose.Result.REACHED else 1
-    except (RuntimeError, TimeoutError) as exc:
+        with GraphClient("lwr_move_cli", num_threads=1) as client:
+            if not client.action(MoveToPose, contract.MOVE_TO_POSE).wait_for_server(timeout_sec=10.0):
+                raise GraphError(f"{contract.MOVE_TO_POSE} is not available: start the robot with "
+                                 "'scripts/run lwr_sim lwr_sim'")
+            base_T_tcp_now = None
+            if not args.ready:
+                try:
+                    base_T_tcp_now = pose_stamped_to_matrix(client.latest(PoseStamped, contract.LWR_TCP_POSE, 5.0))
+                except GraphError:
+                    pass  # target_pose says what is missing
+            target = target_pose(args, base_T_tcp_now)
+            roll, pitch, yaw = rpy_from_matrix(target[:3, :3])
+            print(f"moving the flange to xyz {np.round(target[:3, 3] * 1e3, 2).tolist()} mm, "
+                  f"rpy ({roll:.2f}, {pitch:.2f}, {yaw:.2f}) deg in {contract.LWR_BASE}", flush=True)
+            goal = MoveToPose.Goal(target=matrix_to_pose_stamped(target, contract.LWR_BASE, client.now()),
+                                   duration_scale=args.duration_scale)
+            result = client.send_goal(MoveToPose, contract.MOVE_TO_POSE, goal, args.timeout).result
+    except RuntimeError as exc:  # GraphError, or target_pose without a current pose
         print(f"lwr_sim.move: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
-        code = 130
-    finally:  # an action client is destroyed only once nothing spins it (rclpy crashes otherwise)
-        executor.shutdown()
-        spinner.join(timeout=2.0)
-        client.destroy()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+        return 130
+    names = {v: k for k, v in vars(MoveToPose.Result).items() if k.isupper() and isinstance(v, int)}
+    print(f"{names.get(result.status, result.status)}: {result.message}")
+    if result.final_joint_positions:
+        print("joints [deg]:", np.round(np.degrees(result.final_joint_positions), 3).tolist())
+        final = pose_stamped_to_matrix(result.final_tcp_pose)
+        print("flange [mm]:", np.round(final[:3, 3] * 1e3, 3).tolist(), f"(motion {result.duration:.2f} s)")
+    return 0 if result.status == MoveToPose.Result.REACHED else 1
 
 
 if __name__ == "__main__":

@@ -28,6 +28,8 @@ import time
 
 import numpy as np
 
+from targeting_core import contract
+
 AVERAGE_FRAMES = 50
 
 
@@ -39,9 +41,8 @@ def summarise(name: str, loc_T_expected: np.ndarray, loc_T_measured: np.ndarray,
               predicted_rms: tuple[float, float]) -> tuple[list[str], bool]:
     """Report lines for one DRF and whether it agrees with the truth within the noise."""
     from targeting_core import se3
-    from tracker_sim.optotrak import pose_error_mm_deg
 
-    t_mm, r_deg = pose_error_mm_deg(loc_T_expected, loc_T_measured)
+    t_mm, r_deg = se3.distance_mm_deg(loc_T_expected, loc_T_measured)
     lines = [f"{name}: {len(t_mm)} frames compared",
              f"  per frame      translation {t_mm.mean():.4f} +- {t_mm.std():.4f} mm (RMS {np.sqrt(np.mean(t_mm ** 2)):.4f}, "
              f"max {t_mm.max():.4f}); rotation {r_deg.mean():.4f} +- {r_deg.std():.4f} deg "
@@ -55,7 +56,7 @@ def summarise(name: str, loc_T_expected: np.ndarray, loc_T_measured: np.ndarray,
         and np.sqrt(np.mean(r_deg ** 2)) < 2.0 * predicted_rms[1]
     if blocks:
         averaged = se3.average_poses(error[: blocks * AVERAGE_FRAMES].reshape(blocks, AVERAGE_FRAMES, 4, 4))
-        at_mm, ar_deg = pose_error_mm_deg(np.eye(4), averaged)
+        at_mm, ar_deg = se3.distance_mm_deg(averaged)
         lines.append(f"  {AVERAGE_FRAMES}-frame mean translation {at_mm.mean():.4f} mm (max {at_mm.max():.4f}); "
                      f"rotation {ar_deg.mean():.4f} deg (max {ar_deg.max():.4f}) over {blocks} blocks")
         # An average of 50 frames should be ~7x closer than one frame; a bias would show here.
@@ -83,53 +84,44 @@ def main(argv: list[str] | None = None) -> int:
                              "flange poses and report the tool's visibility at each, then back")
     args = parser.parse_args(argv)
 
-    import rclpy
     from geometry_msgs.msg import PoseStamped
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
-    from rclpy.qos import qos_profile_sensor_data
 
+    from targeting_core.ros_client import GraphClient
     from targeting_core.ros_conversions import pose_stamped_to_matrix
     from targeting_interfaces.msg import TrackerStatus
     from tracker_sim.scene import load_scene
 
     scene = load_scene(args.scene or None)
-    rclpy.init()
-    node = Node("tracker_sim_check")
     lock = threading.Lock()
     truth_stamps: list[float] = []
     truth_poses: list[np.ndarray] = []
     received = {"tool": [], "base_drf": []}
     statuses: list = []
-
-    def on_truth(msg):
-        with lock:
-            stamp = _stamp(msg)
-            if truth_stamps and stamp < truth_stamps[-1]:
-                truth_stamps.clear()
-                truth_poses.clear()
-            truth_stamps.append(stamp)
-            truth_poses.append(pose_stamped_to_matrix(msg, expected_frame="lwr_base"))
-
-    def on_pose(name):
-        def callback(msg):
-            arrival = node.get_clock().now().nanoseconds * 1e-9
-            with lock:
-                received[name].append((_stamp(msg), arrival, msg.header.frame_id,
-                                       pose_stamped_to_matrix(msg)))
-        return callback
-
-    node.create_subscription(PoseStamped, "/lwr/ground_truth/tcp_pose", on_truth, qos_profile_sensor_data)
-    node.create_subscription(PoseStamped, "/tracker/tool/pose", on_pose("tool"), qos_profile_sensor_data)
-    node.create_subscription(PoseStamped, "/tracker/base_drf/pose", on_pose("base_drf"), qos_profile_sensor_data)
-    node.create_subscription(TrackerStatus, "/tracker/status", statuses.append, 50)
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    thread = threading.Thread(target=executor.spin, daemon=True)
-    thread.start()
-    deadline = time.monotonic() + args.timeout
     tour_ok = True
-    try:
+    with GraphClient("tracker_sim_check", num_threads=1) as client:
+
+        def on_truth(msg):
+            with lock:
+                stamp = _stamp(msg)
+                if truth_stamps and stamp < truth_stamps[-1]:
+                    truth_stamps.clear()
+                    truth_poses.clear()
+                truth_stamps.append(stamp)
+                truth_poses.append(pose_stamped_to_matrix(msg, expected_frame=contract.LWR_BASE))
+
+        def on_pose(name):
+            def callback(msg):
+                arrival = client.node.get_clock().now().nanoseconds * 1e-9
+                with lock:
+                    received[name].append((_stamp(msg), arrival, msg.header.frame_id,
+                                           pose_stamped_to_matrix(msg)))
+            return callback
+
+        client.subscribe(PoseStamped, contract.LWR_GROUND_TRUTH_TCP_POSE, on_truth, contract.SENSOR_DATA)
+        client.subscribe(PoseStamped, contract.TRACKER_TOOL_POSE, on_pose("tool"))
+        client.subscribe(PoseStamped, contract.TRACKER_BASE_DRF_POSE, on_pose("base_drf"))
+        client.subscribe(TrackerStatus, contract.TRACKER_STATUS, statuses.append)
+        deadline = time.monotonic() + args.timeout
         while time.monotonic() < deadline:
             with lock:
                 if len(received["tool"]) >= args.frames + 5:
@@ -138,12 +130,7 @@ def main(argv: list[str] | None = None) -> int:
         with lock:
             snapshot = {name: list(values) for name, values in received.items()}
         if args.tour > 0:
-            tour_ok = _tour(node, scene, args.tour, lock, received, statuses)
-    finally:
-        executor.shutdown()
-        thread.join(timeout=5.0)
-        node.destroy_node()
-        rclpy.try_shutdown()
+            tour_ok = _tour(client, scene, args.tour, lock, received, statuses)
     received = snapshot
 
     print(f"tracker_sim.check: scene {scene.path}")
@@ -169,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
     all_ok = True
     for name in ("tool", "base_drf"):
         expected, measured, skipped, unmatched, latency = [], [], 0, 0, []
-        bad_frames = {r[2] for r in received[name]} - {"localizer"}
+        bad_frames = {r[2] for r in received[name]} - {contract.LOCALIZER}
         if bad_frames:
             print(f"  {name}: wrong frame_id(s) {sorted(bad_frames)}")
             all_ok = False
@@ -222,38 +209,29 @@ def seeg_poses(ready_base_T_tcp: np.ndarray, count: int, seed: int = 0) -> np.nd
     return np.array(poses)
 
 
-def _tour(node, scene, count, lock, received, statuses) -> bool:
+def _tour(client, scene, count, lock, received, statuses) -> bool:
     """Move through ``count`` SEEG-like poses and back to the ready pose; True if the tool
     was fitted with every marker at each stop."""
-    from targeting_core.ros_actions import SafeActionClient
-
+    from targeting_core import se3
+    from targeting_core.ros_client import GraphError
     from targeting_core.ros_conversions import matrix_to_pose_stamped
     from targeting_interfaces.action import MoveToPose
-    from tracker_sim.optotrak import pose_error_mm_deg
 
-    client = SafeActionClient(node, MoveToPose, "/lwr/move_to_pose")
-    if not client.wait_for_server(timeout_sec=10.0):
-        print("tour: /lwr/move_to_pose not available (is lwr_sim running?)", file=sys.stderr)
+    if not client.action(MoveToPose, contract.MOVE_TO_POSE).wait_for_server(timeout_sec=10.0):
+        print(f"tour: {contract.MOVE_TO_POSE} not available (is lwr_sim running?)", file=sys.stderr)
         return False
-
-    def wait(future, timeout):
-        done = threading.Event()
-        future.add_done_callback(lambda _f: done.set())
-        if not done.wait(timeout):
-            raise TimeoutError("no answer from /lwr/move_to_pose")
-        return future.result()
 
     ok_everywhere = True
     targets = list(seeg_poses(scene.ready_base_T_tcp, count)) + [scene.ready_base_T_tcp]
     print(f"tour: {count} SEEG-like poses, then back to ready")
     for index, target in enumerate(targets):
-        goal = MoveToPose.Goal(target=matrix_to_pose_stamped(target, "lwr_base"), duration_scale=0.1)
-        handle = wait(client.send_goal_async(goal), 10.0)
-        if not handle.accepted:
-            print(f"  pose {index}: goal rejected")
+        goal = MoveToPose.Goal(target=matrix_to_pose_stamped(target, contract.LWR_BASE), duration_scale=0.1)
+        try:
+            result = client.send_goal(MoveToPose, contract.MOVE_TO_POSE, goal, 70.0).result
+        except GraphError as exc:  # rejected, or no result in time
+            print(f"  pose {index}: {exc}")
             ok_everywhere = False
             continue
-        result = wait(handle.get_result_async(), 60.0).result
         if result.status != MoveToPose.Result.REACHED:
             print(f"  pose {index}: robot did not reach it ({result.status}: {result.message})")
             continue
@@ -269,14 +247,14 @@ def _tour(node, scene, count, lock, received, statuses) -> bool:
                 f"tool status {last_status.status}, markers {last_status.markers_seen}/{last_status.markers_total}")
         if recent:
             loc_T_tool = scene.loc_T_tool(target)  # nominal target; the true pose differs by ~1 mm
-            error_mm, error_deg = pose_error_mm_deg(loc_T_tool, np.array([r[3] for r in recent]))
+            error_mm, error_deg = se3.distance_mm_deg(loc_T_tool, np.array([r[3] for r in recent]))
             line += f", |measured - nominal target| {error_mm.mean():.2f} mm / {error_deg.mean():.2f} deg"
         view = scene.loc_T_tool(target)
         sight = -view[:3, 3] / np.linalg.norm(view[:3, 3])
         line += f", DRF normal {np.degrees(np.arccos(np.clip(view[:3, 2] @ sight, -1, 1))):.1f} deg off the line of sight"
         print(line + ("" if last_status.status == 0 else f" ({last_status.message})"))
         ok_everywhere = ok_everywhere and last_status.status == 0
-    return ok_everywhere  # the client goes with the node, after the executor has stopped
+    return ok_everywhere
 
 
 if __name__ == "__main__":
