@@ -7,7 +7,7 @@ import numpy as np
 from calibration.storage import Sample
 from targeting_core import se3
 
-__all__ = ["SamplingError", "pair_by_stamp", "spread", "average_sample", "is_still"]
+__all__ = ["SamplingError", "pair_by_stamp", "spread", "average_sample", "is_still", "visibility_problem"]
 
 
 class SamplingError(ValueError):
@@ -30,9 +30,8 @@ def pair_by_stamp(drf: list[tuple[float, np.ndarray]], tool: list[tuple[float, n
 
 def spread(poses: np.ndarray, mean: np.ndarray) -> tuple[float, float]:
     """RMS ``(translation mm, rotation deg)`` of poses about their mean."""
-    deviation = se3.inverse(mean) @ poses
-    trans, angle = se3.pose_error(deviation)
-    return float(np.sqrt(np.mean(trans ** 2)) * 1e3), float(np.degrees(np.sqrt(np.mean(angle ** 2))))
+    trans_mm, angle_deg = se3.distance_mm_deg(mean, poses)
+    return float(np.sqrt(np.mean(trans_mm ** 2))), float(np.sqrt(np.mean(angle_deg ** 2)))
 
 
 def average_sample(drf: list[tuple[float, np.ndarray]], tool: list[tuple[float, np.ndarray]],
@@ -91,3 +90,19 @@ def is_still(joint_states: list[tuple[float, np.ndarray, np.ndarray]], now: floa
     span = window[-1][0] - window[0][0]
     drift = np.max(np.abs(positions[-1] - positions[0])) if len(positions) > 1 else 0.0
     return bool(drift <= velocity_threshold * max(span, 1e-3))
+
+
+def visibility_problem(statuses: list, consecutive: int) -> str | None:
+    """Why no sample can be taken when the last ``consecutive`` tracker statuses (objects with
+    ``base_drf`` and ``tool`` DRF statuses: ``visible``, ``markers_seen``, ``markers_total``,
+    ``message``) all miss the same DRF; None while either DRF was seen among them, or while
+    fewer statuses arrived."""
+    recent = statuses[-consecutive:]
+    if len(recent) < consecutive:
+        return None
+    for attr, label in (("base_drf", "base DRF"), ("tool", "tool DRF")):
+        if not any(getattr(s, attr).visible for s in recent):
+            last = getattr(recent[-1], attr)
+            return (f"{label} not visible ({last.markers_seen}/{last.markers_total} markers): "
+                    f"{last.message or 'no pose'}")
+    return None

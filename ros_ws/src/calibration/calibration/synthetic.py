@@ -4,6 +4,8 @@ A robot cell like the design's: the flange around (0.55, 0, 0.45) m pointing dow
 tracker about 2 m in front looking at it, a base DRF on the robot base and a tool DRF on the
 flange, both facing the tracker. Tracker noise is applied where a marker-fitting tracker makes
 it, in each DRF's own (body) frame: ``loc_T_drf_measured = loc_T_drf @ exp(noise)``.
+:func:`make_dataset` draws a whole sample set at once; :class:`SimulatedCell` is a cell that
+:func:`calibration.procedure.auto_calibrate` drives pose by pose.
 """
 
 from __future__ import annotations
@@ -13,9 +15,10 @@ import math
 
 import numpy as np
 
+from calibration import procedure, sampling, storage
 from targeting_core import se3
 
-__all__ = ["SyntheticDataset", "default_cell", "look_at", "make_dataset"]
+__all__ = ["SimulatedCell", "SyntheticDataset", "default_cell", "look_at", "make_dataset"]
 
 READY_POSITION_M = np.array([0.55, 0.0, 0.45])
 """Flange position at the robot's ready pose in lwr_base [m]."""
@@ -108,3 +111,71 @@ def make_dataset(seed: int | np.random.Generator = 0, n_poses: int = 20,
         drf_T_tool=se3.inverse(loc_T_drf) @ loc_T_tool, base_T_tcp=base_T_tcp,
         loc_T_drf=loc_T_drf, loc_T_tool=loc_T_tool, tcp_T_tool=cell["tcp_T_tool"],
         drf_T_base=cell["drf_T_base"], base_T_tcp_true=base_T_tcp_true, outliers=outliers)
+
+
+class SimulatedCell:
+    """A cell whose robot reaches every commanded pose exactly and reports it, watched by a
+    noisy tracker: the ``move`` and ``sample`` of :func:`calibration.procedure.auto_calibrate`.
+
+    ``reach_m``: poses whose flange is farther from the base origin are refused
+    (MotionFailed). ``max_view_angle_deg``: the tool DRF is invisible (SamplingError) when its
+    normal (z axis) turns more than this from the direction to the tracker. A sample averages
+    ``frames`` tracker frames of per-frame body noise through
+    :func:`calibration.sampling.average_sample`.
+    """
+
+    def __init__(self, seed: int | np.random.Generator = 0, cell: dict | None = None, frames: int = 20,
+                 frame_noise_mm: float = 0.5, frame_noise_deg: float = 0.2,
+                 reach_m: float = math.inf, max_view_angle_deg: float = 180.0) -> None:
+        self.rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+        self.cell = cell or default_cell()
+        self.frames, self.frame_noise_mm, self.frame_noise_deg = frames, frame_noise_mm, frame_noise_deg
+        self.reach_m, self.max_view_angle_deg = reach_m, max_view_angle_deg
+        self.base_T_tcp = self.cell["base_T_tcp_ready"].copy()
+        self.moves: list[np.ndarray] = []
+        """Every pose reached, in order."""
+        self.sampled: list[np.ndarray] = []
+        """The flange pose of every sample taken, in order."""
+        self._clock = 0.0
+
+    @property
+    def tcp_T_tool(self) -> np.ndarray:
+        """True X."""
+        return self.cell["tcp_T_tool"]
+
+    @property
+    def drf_T_base(self) -> np.ndarray:
+        """True Y."""
+        return self.cell["drf_T_base"]
+
+    def move(self, base_T_tcp: np.ndarray) -> None:
+        distance_m = float(np.linalg.norm(base_T_tcp[:3, 3]))
+        if distance_m > self.reach_m:
+            raise procedure.MotionFailed(f"out of reach ({distance_m:.3f} m from the base)")
+        self.base_T_tcp = np.array(base_T_tcp, dtype=float)
+        self.moves.append(self.base_T_tcp)
+
+    def view_angle_deg(self) -> float:
+        """Angle between the tool DRF's normal and the direction to the tracker [deg]."""
+        base_T_tool = self.base_T_tcp @ self.tcp_T_tool
+        to_tracker = self.cell["base_T_loc"][:3, 3] - base_T_tool[:3, 3]
+        cosine = base_T_tool[:3, 2] @ to_tracker / np.linalg.norm(to_tracker)
+        return math.degrees(math.acos(float(np.clip(cosine, -1.0, 1.0))))
+
+    def sample(self) -> storage.Sample:
+        angle_deg = self.view_angle_deg()
+        if angle_deg > self.max_view_angle_deg:
+            raise sampling.SamplingError(f"tool DRF not visible (facing {angle_deg:.1f} deg away from the tracker)")
+        loc_T_base = se3.inverse(self.cell["base_T_loc"])
+        loc_T_drf = loc_T_base @ se3.inverse(self.drf_T_base)
+        loc_T_tool = loc_T_base @ self.base_T_tcp @ self.tcp_T_tool
+        stamps = self._clock + 0.01 * np.arange(self.frames)
+        self._clock += 1.0
+        drf = list(zip(stamps, self._frames_of(loc_T_drf)))
+        tool = list(zip(stamps, self._frames_of(loc_T_tool)))
+        taken = sampling.average_sample(drf, tool, [(stamps[0] - 0.005, self.base_T_tcp)], self.frames)
+        self.sampled.append(self.base_T_tcp)
+        return taken
+
+    def _frames_of(self, loc_T_x: np.ndarray) -> np.ndarray:
+        return loc_T_x @ _body_noise(self.rng, self.frames, self.frame_noise_mm, self.frame_noise_deg)
