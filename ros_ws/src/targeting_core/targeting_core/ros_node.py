@@ -20,7 +20,7 @@ from typing import Any, Callable, Iterable
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
                        qos_profile_action_status_default, qos_profile_sensor_data)
 
@@ -50,7 +50,8 @@ def run_node(node_class: Callable[[], Any], args=None, num_threads: int = 4,
              startup_errors: tuple[type[BaseException], ...] = (ValueError, OSError)) -> None:
     """Run one node until a signal stops it: the ``main()`` of every node of the graph.
 
-    ``node_class()`` builds the node after ``rclpy.init``; one of ``startup_errors`` raised
+    ``num_threads`` 1 spins a SingleThreadedExecutor. ``node_class()`` builds the node after
+    ``rclpy.init``; one of ``startup_errors`` raised
     there is a configuration error (a bad parameter, a missing file): its message is printed
     and the process exits with code 2. A node that must release something before its
     publishers go (a recorder closing its bag) does it in ``destroy_node``, which runs after
@@ -61,10 +62,10 @@ def run_node(node_class: Callable[[], Any], args=None, num_threads: int = 4,
     try:
         node = node_class()
     except startup_errors as exc:
-        print(f"{pathlib.Path(sys.argv[0]).name}: {exc}", flush=True)
+        print(f"{pathlib.Path(sys.argv[0]).name}: cannot start: {exc}", flush=True)
         rclpy.try_shutdown()
         raise SystemExit(2) from None
-    executor = MultiThreadedExecutor(num_threads=num_threads)
+    executor = SingleThreadedExecutor() if num_threads == 1 else MultiThreadedExecutor(num_threads=num_threads)
     executor.add_node(node)
     try:
         executor.spin()
@@ -99,8 +100,17 @@ class Param:
     high: float | None = None
     read_only: bool = False
 
+    def typed_default(self):
+        """The default as declared: tuples become lists, an int default of a parameter with
+        a float range becomes a float (scene files write ``0`` for ``0.0``)."""
+        if isinstance(self.default, tuple):
+            return list(self.default)
+        if type(self.default) is int and isinstance(self.low, float):
+            return float(self.default)
+        return self.default
+
     def descriptor(self) -> ParameterDescriptor:
-        default = self.default
+        default = self.typed_default()
         if isinstance(default, (list, tuple)):
             kind = _ARRAY_TYPES[type(default[0]) if default else float]
         else:
@@ -121,8 +131,7 @@ def declare_parameters(node, params: Iterable[Param]) -> dict[str, Any]:
     """Declare ``params`` on ``node``, log each value, and return them by name."""
     values = {}
     for param in params:
-        default = list(param.default) if isinstance(param.default, tuple) else param.default
-        values[param.name] = node.declare_parameter(param.name, default, param.descriptor()).value
+        values[param.name] = node.declare_parameter(param.name, param.typed_default(), param.descriptor()).value
         node.get_logger().info(f"parameter {param.name} = {values[param.name]}")
     return values
 

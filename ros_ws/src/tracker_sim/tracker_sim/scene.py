@@ -24,13 +24,11 @@ import numpy as np
 import yaml
 
 from targeting_core import se3
+from targeting_core.contract import BASE_DRF, TOOL
 from tracker_sim.optotrak import MM, MeasurementVolume, RigidBody, TrackerConfig
 
-__all__ = ["Scene", "SceneError", "load_scene", "scene_from_dict", "default_scene_path",
-           "BASE_DRF", "TOOL"]
+__all__ = ["Scene", "SceneError", "load_scene", "scene_from_dict", "default_scene_path"]
 
-BASE_DRF = "base_drf"
-TOOL = "tool"
 _PACKAGE = "tracker_sim"
 _SCENE_RELATIVE = pathlib.Path("config") / "scene.yaml"
 

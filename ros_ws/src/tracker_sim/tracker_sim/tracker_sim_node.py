@@ -23,27 +23,62 @@ import threading
 import time
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Time as TimeMsg
 from geometry_msgs.msg import PoseStamped
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from targeting_core.ros_main import RCLError, tune_interpreter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from targeting_core import se3
+from targeting_core import contract, se3
+from targeting_core.contract import BASE_DRF, LOCALIZER, LWR_BASE, TOOL, DrfVisibility
 from targeting_core.ros_conversions import pose_stamped_to_matrix
+from targeting_core.ros_node import Param, declare_parameters, run_node, topic_qos
 from targeting_interfaces.msg import TrackerStatus
-from targeting_core.contract import DrfVisibility
-from tracker_sim.optotrak import FaultConfig, MeasurementVolume, Optotrak, TrackerStream
-from tracker_sim.scene import BASE_DRF, TOOL, load_scene
+from tracker_sim.optotrak import FaultConfig, MeasurementVolume, Optotrak, TrackerConfig, TrackerStream
+from tracker_sim.scene import load_scene
 
-GROUND_TRUTH_TOPIC = "/lwr/ground_truth/tcp_pose"
-POSE_TOPICS = {BASE_DRF: "/tracker/base_drf/pose", TOOL: "/tracker/tool/pose"}
-STATUS_TOPIC = "/tracker/status"
-LOCALIZER_FRAME = "localizer"
-GROUND_TRUTH_FRAME = "lwr_base"
+POSE_TOPICS = {BASE_DRF: contract.TRACKER_BASE_DRF_POSE, TOOL: contract.TRACKER_TOOL_POSE}
+
+
+def tracker_parameters(tracker: TrackerConfig) -> tuple[Param, ...]:
+    """The node's parameters; the tracker model's defaults come from the scene file."""
+    volume = tracker.volume
+    return (
+        Param("frame_rate_hz", 100.0, "tracker frame rate [Hz]", 1.0, 4000.0, read_only=True),
+        Param("latency_ms", 0.0, "measurement-to-publication latency [ms]: each frame measures the robot "
+              "as it was this long ago and is stamped with that time", 0.0, 200.0, read_only=True),
+        Param("ground_truth_timeout_s", 0.25, "ground truth older than this (by arrival) is stale: no pose "
+              "is published and the status says NO_GROUND_TRUTH [s]", 0.001, 60.0, read_only=True),
+        Param("noise_lateral_mm", tracker.noise_lateral_mm,
+              "per-axis RMS marker noise across the view (x, y) [mm]", 0.0, 10.0, read_only=True),
+        Param("noise_depth_mm", tracker.noise_depth_mm, "RMS marker noise along the viewing axis (z) [mm]",
+              0.0, 10.0, read_only=True),
+        Param("resolution_mm", tracker.resolution_mm, "quantisation step of marker coordinates [mm]; 0: none",
+              0.0, 1.0, read_only=True),
+        Param("visibility_cone_deg", tracker.visibility_cone_deg, "markers are lost beyond this angle "
+              "between their emission axis and the camera [deg]", 1.0, 90.0, read_only=True),
+        Param("max_marker_residual_mm", tracker.max_marker_residual_mm,
+              "markers fitting worse are rejected as outliers [mm]", 0.01, 100.0, read_only=True),
+        Param("volume_near_m", volume.near_m, "near limit of the measurement volume along the viewing "
+              "axis [m]", 0.01, 100.0, read_only=True),
+        Param("volume_far_m", volume.far_m, "far limit of the measurement volume [m]", 0.02, 100.0,
+              read_only=True),
+        Param("volume_half_angle_horizontal_deg", volume.half_angle_horizontal_deg,
+              "horizontal (localizer x) half-angle of the volume [deg]", 0.1, 89.9, read_only=True),
+        Param("volume_half_angle_vertical_deg", volume.half_angle_vertical_deg,
+              "vertical (localizer y) half-angle of the volume [deg]", 0.1, 89.9, read_only=True),
+        Param("seed", 0, "seed of the noise and fault generators (same seed, same measurements)",
+              0, 2 ** 31 - 1, read_only=True),
+        Param("fault_dropout_probability", 0.0, "probability that a frame is lost entirely (fault "
+              "injection; 0: off)", 0.0, 1.0, read_only=True),
+        Param("fault_outlier_probability", 0.0, "per marker and frame: probability of a reflection far "
+              "from the marker (fault injection; 0: off)", 0.0, 1.0, read_only=True),
+        Param("fault_outlier_min_mm", 5.0, "smallest outlier displacement [mm]", 0.0, 10000.0, read_only=True),
+        Param("fault_outlier_max_mm", 50.0, "largest outlier displacement [mm]", 0.0, 10000.0, read_only=True),
+        Param("fault_freeze_after_s", 0.0, "freeze the stream (repeat the last frame verbatim) this long "
+              "after the first frame (fault injection; 0: off) [s]", 0.0, 1e6, read_only=True),
+        Param("fault_freeze_duration_s", 0.0, "how long the freeze lasts; 0: for good [s]", 0.0, 1e6,
+              read_only=True),
+    )
 
 
 def quat_xyzw(rotation_matrix: np.ndarray) -> tuple[float, float, float, float]:
@@ -80,79 +115,31 @@ def fill_pose_stamped(msg: PoseStamped, a_T_b: np.ndarray, stamp: TimeMsg) -> Po
     return msg
 
 
-def _float_range(low: float, high: float) -> list[FloatingPointRange]:
-    return [FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)]
-
-
 class TrackerSimNode(Node):
     """Thin adapter: ground truth in, :class:`TrackerStream` frames out as messages."""
 
     def __init__(self, **kwargs) -> None:
         super().__init__("tracker_sim", **kwargs)
-        scene_file = self._param("scene_file", "", "scene YAML with the true loc_T_drf, drf_T_base, "
-                                 "tcp_T_tool, marker geometry and noise model; empty: the default "
-                                 "share/tracker_sim/config/scene.yaml")
-        scene = load_scene(scene_file or None)
-        t = scene.tracker
-        v = t.volume
-        self.frame_rate_hz = self._param("frame_rate_hz", 100.0, "tracker frame rate [Hz]",
-                                         _float_range(1.0, 4000.0))
-        self.latency_s = self._param("latency_ms", 0.0, "measurement-to-publication latency [ms]: "
-                                     "each frame measures the robot as it was this long ago and is "
-                                     "stamped with that time", _float_range(0.0, 200.0)) * 1e-3
-        self.ground_truth_timeout_s = self._param(
-            "ground_truth_timeout_s", 0.25, "ground truth older than this (by arrival) is stale: "
-            "no pose is published and the status says NO_GROUND_TRUTH [s]", _float_range(0.001, 60.0))
-        tracker = dict(
-            noise_lateral_mm=self._param("noise_lateral_mm", t.noise_lateral_mm,
-                                         "per-axis RMS marker noise across the view (x, y) [mm]",
-                                         _float_range(0.0, 10.0)),
-            noise_depth_mm=self._param("noise_depth_mm", t.noise_depth_mm,
-                                       "RMS marker noise along the viewing axis (z) [mm]",
-                                       _float_range(0.0, 10.0)),
-            resolution_mm=self._param("resolution_mm", t.resolution_mm,
-                                      "quantisation step of marker coordinates [mm]; 0: none",
-                                      _float_range(0.0, 1.0)),
-            visibility_cone_deg=self._param("visibility_cone_deg", t.visibility_cone_deg,
-                                            "markers are lost beyond this angle between their "
-                                            "emission axis and the camera [deg]", _float_range(1.0, 90.0)),
-            max_marker_residual_mm=self._param("max_marker_residual_mm", t.max_marker_residual_mm,
-                                               "markers fitting worse are rejected as outliers [mm]",
-                                               _float_range(0.01, 100.0)),
-            volume=MeasurementVolume(
-                near_m=self._param("volume_near_m", v.near_m, "near limit of the measurement "
-                                   "volume along the viewing axis [m]", _float_range(0.01, 100.0)),
-                far_m=self._param("volume_far_m", v.far_m, "far limit of the measurement volume [m]",
-                                  _float_range(0.02, 100.0)),
-                half_angle_horizontal_deg=self._param(
-                    "volume_half_angle_horizontal_deg", v.half_angle_horizontal_deg,
-                    "horizontal (localizer x) half-angle of the volume [deg]", _float_range(0.1, 89.9)),
-                half_angle_vertical_deg=self._param(
-                    "volume_half_angle_vertical_deg", v.half_angle_vertical_deg,
-                    "vertical (localizer y) half-angle of the volume [deg]", _float_range(0.1, 89.9))),
-        )
-        seed = self._param("seed", 0, "seed of the noise and fault generators (same seed, same "
-                           "measurements)", integer_range=(0, 2 ** 31 - 1))
+        scene_file = declare_parameters(self, [Param(
+            "scene_file", "", "scene YAML with the true loc_T_drf, drf_T_base, tcp_T_tool, marker geometry "
+            "and noise model; empty: the default share/tracker_sim/config/scene.yaml", read_only=True)])
+        scene = load_scene(scene_file["scene_file"] or None)
+        p = declare_parameters(self, tracker_parameters(scene.tracker))
+        self.frame_rate_hz = p["frame_rate_hz"]
+        self.latency_s = p["latency_ms"] * 1e-3
+        self.ground_truth_timeout_s = p["ground_truth_timeout_s"]
+        tracker = {name: p[name] for name in ("noise_lateral_mm", "noise_depth_mm", "resolution_mm",
+                                              "visibility_cone_deg", "max_marker_residual_mm")}
+        tracker["volume"] = MeasurementVolume(
+            near_m=p["volume_near_m"], far_m=p["volume_far_m"],
+            half_angle_horizontal_deg=p["volume_half_angle_horizontal_deg"],
+            half_angle_vertical_deg=p["volume_half_angle_vertical_deg"])
+        seed = p["seed"]
         faults = FaultConfig(
-            dropout_probability=self._param("fault_dropout_probability", 0.0,
-                                            "probability that a frame is lost entirely (fault "
-                                            "injection; 0: off)", _float_range(0.0, 1.0)),
-            outlier_probability=self._param("fault_outlier_probability", 0.0,
-                                            "per marker and frame: probability of a reflection far "
-                                            "from the marker (fault injection; 0: off)",
-                                            _float_range(0.0, 1.0)),
-            outlier_min_mm=self._param("fault_outlier_min_mm", 5.0, "smallest outlier displacement [mm]",
-                                       _float_range(0.0, 10000.0)),
-            outlier_max_mm=self._param("fault_outlier_max_mm", 50.0, "largest outlier displacement [mm]",
-                                       _float_range(0.0, 10000.0)),
-            freeze_after_s=self._param("fault_freeze_after_s", 0.0,
-                                       "freeze the stream (repeat the last frame verbatim) this long "
-                                       "after the first frame (fault injection; 0: off) [s]",
-                                       _float_range(0.0, 1e6)),
-            freeze_duration_s=self._param("fault_freeze_duration_s", 0.0,
-                                          "how long the freeze lasts; 0: for good [s]",
-                                          _float_range(0.0, 1e6)),
-        )
+            dropout_probability=p["fault_dropout_probability"],
+            outlier_probability=p["fault_outlier_probability"],
+            outlier_min_mm=p["fault_outlier_min_mm"], outlier_max_mm=p["fault_outlier_max_mm"],
+            freeze_after_s=p["fault_freeze_after_s"], freeze_duration_s=p["fault_freeze_duration_s"])
         self.scene = scene.with_tracker(**tracker)
         self._loc_T_base = self.scene.loc_T_base
         self._loc_T_drf = self.scene.loc_T_drf
@@ -171,17 +158,19 @@ class TrackerSimNode(Node):
         # topic every frame is safe and avoids constructing messages at 400 Hz.
         self._pose_msgs = {name: PoseStamped() for name in POSE_TOPICS}
         for msg in self._pose_msgs.values():
-            msg.header.frame_id = LOCALIZER_FRAME
+            msg.header.frame_id = LOCALIZER
         self._status_msg = TrackerStatus()
-        self._status_msg.header.frame_id = LOCALIZER_FRAME
+        self._status_msg.header.frame_id = LOCALIZER
         self._status_msg.base_drf.name, self._status_msg.tool.name = BASE_DRF, TOOL
 
-        self._pose_pubs = {name: self.create_publisher(PoseStamped, topic, qos_profile_sensor_data)
+        self._pose_pubs = {name: self.create_publisher(PoseStamped, topic, topic_qos(topic))
                            for name, topic in POSE_TOPICS.items()}
+        # Reliable with a deep queue: a reliable subscriber sees every status change; the
+        # contract's sensor-data subscribers are matched by it too.
         status_qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
-        self._status_pub = self.create_publisher(TrackerStatus, STATUS_TOPIC, status_qos)
-        self.create_subscription(PoseStamped, GROUND_TRUTH_TOPIC, self._on_ground_truth,
-                                 qos_profile_sensor_data)
+        self._status_pub = self.create_publisher(TrackerStatus, contract.TRACKER_STATUS, status_qos)
+        self.create_subscription(PoseStamped, contract.LWR_GROUND_TRUTH_TCP_POSE, self._on_ground_truth,
+                                 topic_qos(contract.TRACKER_TOOL_POSE))
         # Frames come from a dedicated thread on an absolute schedule rather than an rclpy
         # timer: a timer drops every tick that a busy moment delays, a schedule catches up,
         # so the average rate holds as long as a frame costs less than its period.
@@ -232,25 +221,12 @@ class TrackerSimNode(Node):
                     break  # shutting down: publishers are gone
                 self.get_logger().error(f"frame failed: {exc!r}", throttle_duration_sec=1.0)
 
-    # ------------------------------------------------------------------ parameters
-
-    def _param(self, name, default, description, float_range=None, integer_range=None):
-        descriptor = ParameterDescriptor(description=description, read_only=True)
-        if float_range is not None:
-            descriptor.floating_point_range = float_range
-        if integer_range is not None:
-            descriptor.integer_range = [IntegerRange(from_value=integer_range[0],
-                                                     to_value=integer_range[1], step=1)]
-        if isinstance(default, float):
-            default = float(default)
-        return self.declare_parameter(name, default, descriptor).value
-
     # ------------------------------------------------------------------ ground truth
 
     def _on_ground_truth(self, msg: PoseStamped) -> None:
         try:
-            base_T_tcp = pose_stamped_to_matrix(msg, expected_frame=GROUND_TRUTH_FRAME,
-                                                name=GROUND_TRUTH_TOPIC)
+            base_T_tcp = pose_stamped_to_matrix(msg, expected_frame=LWR_BASE,
+                                                name=contract.LWR_GROUND_TRUTH_TCP_POSE)
         except se3.PoseError as exc:
             self._gt_rejected = str(exc)
             self.get_logger().warning(f"rejected ground truth: {exc}", throttle_duration_sec=2.0)
@@ -273,11 +249,11 @@ class TrackerSimNode(Node):
 
     def _ground_truth_locked(self, time_s: float) -> tuple[np.ndarray | None, str]:
         if not self._gt_poses:
-            why = f"no ground truth received on {GROUND_TRUTH_TOPIC}"
+            why = f"no ground truth received on {contract.LWR_GROUND_TRUTH_TCP_POSE}"
             return None, why + (f" (last message rejected: {self._gt_rejected})" if self._gt_rejected else "")
         age = time.monotonic() - self._gt_arrival
         if age > self.ground_truth_timeout_s:
-            why = (f"ground truth on {GROUND_TRUTH_TOPIC} is stale: last accepted message "
+            why = (f"ground truth on {contract.LWR_GROUND_TRUTH_TCP_POSE} is stale: last accepted message "
                    f"{age:.3f} s ago (timeout {self.ground_truth_timeout_s:g} s)")
             return None, why + (f"; last message rejected: {self._gt_rejected}" if self._gt_rejected else "")
         if self.latency_s == 0.0:
@@ -343,27 +319,9 @@ class TrackerSimNode(Node):
 
 
 def main(args=None) -> None:
-    tune_interpreter()  # frames and the executor share the GIL: no 5 ms latency spikes
-    rclpy.init(args=args)
-    try:
-        node = TrackerSimNode()
-    except Exception as exc:  # bad scene file or parameter: say what, exit non-zero
-        print(f"tracker_sim: cannot start: {exc}", flush=True)
-        rclpy.try_shutdown()
-        raise SystemExit(2) from None
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RCLError:  # the signal handler shut the context down mid-wait: a normal stop
-        if rclpy.ok():
-            raise
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
+    # Frames come from the node's own thread: one executor thread is enough. A bad scene file or
+    # parameter ends the start with the reason.
+    run_node(TrackerSimNode, args, num_threads=1, startup_errors=(Exception,))
 
 
 if __name__ == "__main__":
