@@ -7,10 +7,18 @@
   <maintainer email="maintainers@keyhole-targeting.invalid">keyhole-targeting maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>targeting_interfaces</exec_depend>
   <exec_depend>targeting_core</exec_depend>
-  <test_depend>python3-pytest</test_depend>
+  <exec_depend>tracker_sim</exec_depend>
+  <exec_depend>lwr_sim</exec_depend>
+  <exec_depend>calibration</exec_depend>
+  <exec_depend>targeting_bag</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
 
   <export>
     <build_type>ament_python</build_type>
