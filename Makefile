@@ -2,20 +2,25 @@
 SHELL := /bin/bash
 .DEFAULT_GOAL := help
 PYTEST_ARGS ?=
+LINT_PATHS := ros_ws/src test bench conftest.py $(wildcard scripts/*.py)
 
-.PHONY: help setup test demo bench clean
+.PHONY: help setup lint test demo bench clean
 
 help:
 	@echo "make setup   create .venv, install pinned dependencies, build ros_ws (idempotent)"
 	@echo "make demo    bring up the graph, calibrate, run targeting goals, record a bag"
-	@echo "make test    setup if needed, then run every test"
+	@echo "make lint    ruff check of every Python file (ruff.toml)"
+	@echo "make test    setup if needed, lint, then run every test"
 	@echo "make bench   run every benchmark and print one table"
 	@echo "make clean   remove ros_ws build output (keeps .venv)"
 
 setup:
 	@scripts/setup
 
-test: setup
+lint: setup
+	@scripts/ros ruff check $(LINT_PATHS)
+
+test: setup lint
 	@scripts/ros python -m pytest $(PYTEST_ARGS)
 
 demo: setup

@@ -116,7 +116,7 @@ def _package_of(path: pathlib.Path) -> list[str]:
     return parts if path.name == "__init__.py" else parts[:-1]
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def imports(path: pathlib.Path) -> tuple[Import, ...]:
     """Every import of one file, in source order."""
     tree = ast.parse(path.read_text(), filename=str(path))

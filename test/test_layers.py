@@ -29,7 +29,7 @@ import sys
 import pytest
 
 sys.path.insert(0, str(pathlib.Path(__file__).parent))
-import project_imports as pi  # noqa: E402
+import project_imports as pi
 
 LAYERS = {
     "targeting_interfaces": 0,

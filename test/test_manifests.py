@@ -30,7 +30,7 @@ from ament_index_python.packages import get_packages_with_prefixes
 from targeting_core import contract
 
 sys.path.insert(0, str(pathlib.Path(__file__).parent))
-import project_imports as pi  # noqa: E402
+import project_imports as pi
 
 ROSDEP_KEYS = {
     "numpy": "python3-numpy",
