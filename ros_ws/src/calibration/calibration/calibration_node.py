@@ -1,45 +1,97 @@
 """The /calibration node: samples (tracker + robot), AX = YB solving, save/load, and the
-automatic calibration action. A thin adapter around calibration.solvers, .sampling, .planning
-and .storage."""
+automatic calibration action.
+
+A thin adapter: :func:`calibration.procedure.auto_calibrate` runs the automatic calibration,
+and this node supplies its world — motions through MoveToPose, samples averaged from the
+tracker streams once the robot is still — and serves single samples, solving, save and load
+around :mod:`calibration.sampling`, :mod:`calibration.procedure` and :mod:`calibration.storage`.
+Every wait is on one condition that the subscriptions notify.
+"""
 
 from __future__ import annotations
 
 import collections
+import dataclasses
 import math
 import threading
 import time
+from collections.abc import Callable
 
 import numpy as np
-import rclpy
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.action import CancelResponse, GoalResponse
-from targeting_core.ros_actions import PromptActionServer, SafeActionClient
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
-from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from targeting_core.ros_main import RCLError, tune_interpreter
 from geometry_msgs.msg import PoseStamped
+from rclpy.action import CancelResponse, GoalResponse
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.node import Node
 from sensor_msgs.msg import JointState
+
+from calibration import planning, procedure, sampling, solvers, storage
+from calibration.procedure import Canceled, MotionFailed, ProcedureConfig, SolverOptions
+from targeting_core import contract, se3
+from targeting_core.ros_actions import PromptActionServer, SafeActionClient
+from targeting_core.ros_conversions import (
+    matrix_to_pose_msg,
+    matrix_to_pose_stamped,
+    pose_stamped_to_matrix,
+    stamp_to_seconds,
+)
+from targeting_core.ros_node import Param, declare_parameters, run_node, topic_qos
 from targeting_interfaces.action import AutoCalibrate, MoveToPose
 from targeting_interfaces.msg import HandEyeCalibration, TrackerStatus
 from targeting_interfaces.srv import AddSample, ComputeCalibration, LoadCalibration, SaveCalibration
 
-from calibration import planning, sampling, solvers, storage
-from targeting_core import se3
-from targeting_core.ros_conversions import (matrix_to_pose_msg, matrix_to_pose_stamped,
-                                            pose_stamped_to_matrix, stamp_to_seconds)
-
-HAND_EYE_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
-                          reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 BUFFER_FRAMES = 1000
+CANCEL_CHECK_S = 0.05
+"""Longest wait between looks at a goal's cancel state: rclpy marks a goal canceling only
+after the cancel callback returned, so no callback can notify that moment."""
+FRESH_TCP_S = 2.0
+"""auto_calibrate starts from a flange pose received at most this long ago."""
+ROBOT_SERVER_TIMEOUT_S = 5.0
+ROBOT_GOAL_TIMEOUT_S = 10.0
+
+_DEFAULTS, _NOISE, _WORKSPACE = ProcedureConfig(), solvers.NoiseModel(), planning.Workspace()
+PARAMS = (
+    Param("frames_per_sample", 20, "tracker frames averaged per sample", 1, 1000),
+    Param("sample_timeout", 5.0, "give up on a sample after this long [s]", 0.1, 600.0),
+    Param("still_velocity_threshold", 1e-3, "robot is still when every joint is slower than this [rad/s]",
+          0.0, 1.0),
+    Param("still_duration", 0.2, "how long the robot must have been still [s]", 0.0, 10.0),
+    Param("invisible_frames", 5, "consecutive tracker frames without a DRF before a sample is refused",
+          1, 1000),
+    Param("default_method", _DEFAULTS.method, f"solver when none is given: {', '.join(solvers.METHODS)}"),
+    Param("reject_outliers", _DEFAULTS.solver.reject_outliers,
+          "drop samples whose noise-whitened residual is an outlier"),
+    Param("outlier_threshold", _DEFAULTS.solver.outlier_threshold,
+          "outlier threshold on the whitened residual norm (x robust noise scale)", 1.0, 100.0),
+    Param("robust_loss", "", "robust loss of 'refined': '', 'huber' or 'cauchy'"),
+    Param("tracker_noise_mm", _NOISE.tracker_translation_mm, "per-axis tracker position noise of a DRF pose [mm]",
+          1e-4, 100.0),
+    Param("tracker_noise_deg", _NOISE.tracker_rotation_deg, "per-axis tracker rotation noise of a DRF pose [deg]",
+          1e-5, 10.0),
+    Param("robot_noise_mm", _NOISE.robot_translation_mm, "per-axis noise of the reported flange position [mm]",
+          0.0, 100.0),
+    Param("robot_noise_deg", _NOISE.robot_rotation_deg, "per-axis noise of the reported flange rotation [deg]",
+          0.0, 10.0),
+    Param("pose_count", _DEFAULTS.pose_count, "auto_calibrate: poses planned when the goal says 0", 3, 500),
+    Param("rotation_range_deg", _DEFAULTS.rotation_range_deg,
+          "auto_calibrate: rotation amplitude about the flange [deg]", 1.0, 89.0),
+    Param("translation_range_mm", _DEFAULTS.translation_range_mm,
+          "auto_calibrate: translation amplitude per axis [mm]", 0.0, 500.0),
+    Param("seed", _DEFAULTS.seed, "auto_calibrate: seed of the pose plan when the goal says 0", 0, 2 ** 31 - 1),
+    Param("workspace_min", _WORKSPACE.minimum, "lowest flange position allowed [m] (x, y, z)"),
+    Param("workspace_max", _WORKSPACE.maximum, "highest flange position allowed [m] (x, y, z)"),
+    Param("move_duration_scale", 0.0, "duration_scale sent with each motion (0: the robot's own time_scale)",
+          0.0, 100.0),
+    Param("motion_timeout", 60.0, "give up on one robot motion after this long [s]", 1.0, 3600.0),
+    Param("return_to_start", _DEFAULTS.return_to_start, "auto_calibrate: move back to the start pose at the end"),
+    Param("calibration_file", "", "calibration YAML loaded and published at start (optional)"),
+)
 
 
 def calibration_msg(calibration: storage.StoredCalibration, stamp) -> HandEyeCalibration:
     """HandEyeCalibration message of a stored calibration."""
     msg = HandEyeCalibration()
     msg.header.stamp = stamp
-    msg.header.frame_id = "base_drf"
+    msg.header.frame_id = contract.BASE_DRF
     msg.tcp_t_tool = matrix_to_pose_msg(calibration.tcp_T_tool)
     msg.drf_t_base = matrix_to_pose_msg(calibration.drf_T_base)
     msg.method = calibration.method
@@ -55,8 +107,8 @@ def calibration_msg(calibration: storage.StoredCalibration, stamp) -> HandEyeCal
     return msg
 
 
-class Canceled(Exception):
-    """The action goal was canceled while waiting."""
+def _never() -> bool:
+    return False
 
 
 class CalibrationNode(Node):
@@ -65,57 +117,28 @@ class CalibrationNode(Node):
 
     def __init__(self):
         super().__init__("calibration")
-        p = self._param
-        self.frames_per_sample = p("frames_per_sample", 20, "tracker frames averaged per sample",
-                                   IntegerRange(from_value=1, to_value=1000, step=1))
-        self.sample_timeout = p("sample_timeout", 5.0, "give up on a sample after this long [s]",
-                                FloatingPointRange(from_value=0.1, to_value=600.0))
-        self.still_velocity = p("still_velocity_threshold", 1e-3,
-                                "robot is still when every joint is slower than this [rad/s]",
-                                FloatingPointRange(from_value=0.0, to_value=1.0))
-        self.still_duration = p("still_duration", 0.2, "how long the robot must have been still [s]",
-                                FloatingPointRange(from_value=0.0, to_value=10.0))
-        self.invisible_frames = p("invisible_frames", 5,
-                                  "consecutive tracker frames without a DRF before a sample is refused",
-                                  IntegerRange(from_value=1, to_value=1000, step=1))
-        self.default_method = p("default_method", "refined", f"solver when none is given: {', '.join(solvers.METHODS)}")
-        self.reject_outliers = p("reject_outliers", True, "drop samples whose noise-whitened residual is an outlier")
-        self.outlier_threshold = p("outlier_threshold", 5.0,
-                                   "outlier threshold on the whitened residual norm (x robust noise scale)",
-                                   FloatingPointRange(from_value=1.0, to_value=100.0))
-        self.robust_loss = p("robust_loss", "", "robust loss of 'refined': '', 'huber' or 'cauchy'")
-        self.tracker_noise_mm = p("tracker_noise_mm", 0.15, "per-axis tracker position noise of a DRF pose [mm]",
-                                  FloatingPointRange(from_value=1e-4, to_value=100.0))
-        self.tracker_noise_deg = p("tracker_noise_deg", 0.05, "per-axis tracker rotation noise of a DRF pose [deg]",
-                                   FloatingPointRange(from_value=1e-5, to_value=10.0))
-        self.robot_noise_mm = p("robot_noise_mm", 0.0, "per-axis noise of the reported flange position [mm]",
-                                FloatingPointRange(from_value=0.0, to_value=100.0))
-        self.robot_noise_deg = p("robot_noise_deg", 0.0, "per-axis noise of the reported flange rotation [deg]",
-                                 FloatingPointRange(from_value=0.0, to_value=10.0))
-        self.pose_count = p("pose_count", 20, "auto_calibrate: poses planned when the goal says 0",
-                            IntegerRange(from_value=3, to_value=500, step=1))
-        self.rotation_range_deg = p("rotation_range_deg", 25.0,
-                                    "auto_calibrate: rotation amplitude about the flange [deg]",
-                                    FloatingPointRange(from_value=1.0, to_value=89.0))
-        self.translation_range_mm = p("translation_range_mm", 100.0,
-                                      "auto_calibrate: translation amplitude per axis [mm]",
-                                      FloatingPointRange(from_value=0.0, to_value=500.0))
-        self.plan_seed = p("seed", 1, "auto_calibrate: seed of the pose plan when the goal says 0",
-                           IntegerRange(from_value=0, to_value=2 ** 31 - 1, step=1))
-        self.workspace_min = p("workspace_min", [0.35, -0.25, 0.25], "lowest flange position allowed [m] (x, y, z)")
-        self.workspace_max = p("workspace_max", [0.75, 0.25, 0.60], "highest flange position allowed [m] (x, y, z)")
-        self.move_duration_scale = p("move_duration_scale", 0.0,
-                                     "duration_scale sent with each motion (0: the robot's own time_scale)",
-                                     FloatingPointRange(from_value=0.0, to_value=100.0))
-        self.motion_timeout = p("motion_timeout", 60.0, "give up on one robot motion after this long [s]",
-                                FloatingPointRange(from_value=1.0, to_value=3600.0))
-        self.return_to_start = p("return_to_start", True, "auto_calibrate: move back to the start pose at the end")
-        self.calibration_file = p("calibration_file", "", "calibration YAML loaded and published at start (optional)")
-        self.workspace = planning.Workspace(tuple(self.workspace_min), tuple(self.workspace_max))
-        if self.robust_loss not in ("", "huber", "cauchy"):
-            raise ValueError(f"robust_loss must be '', 'huber' or 'cauchy', got '{self.robust_loss}'")
+        p = declare_parameters(self, PARAMS)
+        self.frames_per_sample = p["frames_per_sample"]
+        self.sample_timeout = p["sample_timeout"]
+        self.still_velocity = p["still_velocity_threshold"]
+        self.still_duration = p["still_duration"]
+        self.invisible_frames = p["invisible_frames"]
+        self.move_duration_scale = p["move_duration_scale"]
+        self.motion_timeout = p["motion_timeout"]
+        if p["robust_loss"] not in ("", "huber", "cauchy"):
+            raise ValueError(f"robust_loss must be '', 'huber' or 'cauchy', got '{p['robust_loss']}'")
+        self.solver = SolverOptions(
+            solvers.NoiseModel(p["tracker_noise_mm"], p["tracker_noise_deg"], p["robot_noise_mm"],
+                               p["robot_noise_deg"]),
+            robust_loss=p["robust_loss"] or None, reject_outliers=p["reject_outliers"],
+            outlier_threshold=p["outlier_threshold"])
+        self.config = ProcedureConfig(
+            pose_count=p["pose_count"], rotation_range_deg=p["rotation_range_deg"],
+            translation_range_mm=p["translation_range_mm"], seed=p["seed"], method=p["default_method"],
+            workspace=planning.Workspace(tuple(p["workspace_min"]), tuple(p["workspace_max"])),
+            return_to_start=p["return_to_start"], solver=self.solver)
 
-        self._lock = threading.Lock()          # buffers and state
+        self._data = threading.Condition()     # buffers and state; notified by every message
         self._busy = threading.Lock()          # one sampling / calibration job at a time
         self._drf = collections.deque(maxlen=BUFFER_FRAMES)    # (stamp, pose, receipt)
         self._tool = collections.deque(maxlen=BUFFER_FRAMES)
@@ -128,57 +151,41 @@ class CalibrationNode(Node):
 
         sub_group = MutuallyExclusiveCallbackGroup()
         serve_group = ReentrantCallbackGroup()
-        self._client_group = MutuallyExclusiveCallbackGroup()   # rclpy action clients are not thread-safe
-        self.create_subscription(PoseStamped, "/tracker/base_drf/pose",
-                                 lambda m: self._on_pose(m, self._drf, "localizer", "base DRF"),
-                                 qos_profile_sensor_data, callback_group=sub_group)
-        self.create_subscription(PoseStamped, "/tracker/tool/pose",
-                                 lambda m: self._on_pose(m, self._tool, "localizer", "tool"),
-                                 qos_profile_sensor_data, callback_group=sub_group)
-        self.create_subscription(PoseStamped, "/lwr/tcp_pose",
-                                 lambda m: self._on_pose(m, self._tcp, "lwr_base", "robot tcp"),
-                                 qos_profile_sensor_data, callback_group=sub_group)
-        self.create_subscription(TrackerStatus, "/tracker/status", self._on_status, 10, callback_group=sub_group)
-        self.create_subscription(JointState, "/joint_states", self._on_joints, qos_profile_sensor_data,
-                                 callback_group=sub_group)
-        self._hand_eye_pub = self.create_publisher(HandEyeCalibration, "/calibration/hand_eye", HAND_EYE_QOS)
-        self.create_service(AddSample, "/calibration/add_sample", self._on_add_sample, callback_group=serve_group)
-        self.create_service(ComputeCalibration, "/calibration/compute", self._on_compute, callback_group=serve_group)
-        self.create_service(SaveCalibration, "/calibration/save", self._on_save, callback_group=serve_group)
-        self.create_service(LoadCalibration, "/calibration/load", self._on_load, callback_group=serve_group)
-        self._move_client = SafeActionClient(self, MoveToPose, "/lwr/move_to_pose", callback_group=self._client_group)
+        client_group = MutuallyExclusiveCallbackGroup()   # rclpy action clients are not thread-safe
+        for topic, buffer, frame, what in (
+                (contract.TRACKER_BASE_DRF_POSE, self._drf, contract.LOCALIZER, "base DRF"),
+                (contract.TRACKER_TOOL_POSE, self._tool, contract.LOCALIZER, "tool"),
+                (contract.LWR_TCP_POSE, self._tcp, contract.LWR_BASE, "robot tcp")):
+            self.create_subscription(PoseStamped, topic,
+                                     lambda m, b=buffer, f=frame, w=what: self._on_pose(m, b, f, w),
+                                     topic_qos(topic), callback_group=sub_group)
+        self.create_subscription(TrackerStatus, contract.TRACKER_STATUS, self._on_status,
+                                 topic_qos(contract.TRACKER_STATUS), callback_group=sub_group)
+        self.create_subscription(JointState, contract.JOINT_STATES, self._on_joints,
+                                 topic_qos(contract.JOINT_STATES), callback_group=sub_group)
+        self._hand_eye_pub = self.create_publisher(HandEyeCalibration, contract.CALIBRATION_HAND_EYE,
+                                                   topic_qos(contract.CALIBRATION_HAND_EYE))
+        for srv_type, name, callback in (
+                (AddSample, contract.CALIBRATION_ADD_SAMPLE, self._on_add_sample),
+                (ComputeCalibration, contract.CALIBRATION_COMPUTE, self._on_compute),
+                (SaveCalibration, contract.CALIBRATION_SAVE, self._on_save),
+                (LoadCalibration, contract.CALIBRATION_LOAD, self._on_load)):
+            self.create_service(srv_type, name, callback, callback_group=serve_group)
+        self._move_client = SafeActionClient(self, MoveToPose, contract.MOVE_TO_POSE, callback_group=client_group)
         self._auto_server = PromptActionServer(
-            self, AutoCalibrate, "/calibration/auto_calibrate", self._execute_auto,
-            goal_callback=self._on_auto_goal, cancel_callback=self._on_auto_cancel,
-            handle_accepted_callback=self._on_auto_accepted, callback_group=serve_group, result_timeout=10)
+            self, AutoCalibrate, contract.AUTO_CALIBRATE, self._execute_auto,
+            goal_callback=lambda _goal: GoalResponse.ACCEPT,   # malformed goals get a message in the result
+            cancel_callback=lambda _handle: CancelResponse.ACCEPT,
+            handle_accepted_callback=lambda handle: handle.execute(), callback_group=serve_group,
+            result_timeout=10)
 
-        for name, value in sorted(self._params.items()):
-            self.get_logger().info(f"parameter {name} = {value}")
-        if self.calibration_file:
+        if p["calibration_file"]:
             try:
-                self._load(self.calibration_file)
-                self.get_logger().info(f"loaded {self.calibration_file}")
+                self._load(p["calibration_file"])
+                self.get_logger().info(f"loaded {p['calibration_file']}")
             except storage.StorageError as exc:
                 self.get_logger().error(f"calibration_file: {exc}")
         self.get_logger().info("calibration ready")
-
-    # ------------------------------------------------------------------ parameters
-
-    def _param(self, name, default, description, value_range=None):
-        descriptor = ParameterDescriptor(description=description)
-        if isinstance(value_range, FloatingPointRange):
-            descriptor.floating_point_range = [value_range]
-        elif isinstance(value_range, IntegerRange):
-            descriptor.integer_range = [value_range]
-        value = self.declare_parameter(name, default, descriptor).value
-        if not hasattr(self, "_params"):
-            self._params = {}
-        self._params[name] = value
-        return value
-
-    def noise_model(self) -> solvers.NoiseModel:
-        return solvers.NoiseModel(self.tracker_noise_mm, self.tracker_noise_deg,
-                                  self.robot_noise_mm, self.robot_noise_deg)
 
     # ------------------------------------------------------------------ subscriptions
 
@@ -190,65 +197,81 @@ class CalibrationNode(Node):
                 self.get_logger().warning(f"ignoring {what} pose: {exc}")
                 self._bad_input[what] = str(exc)
             return
-        with self._lock:
+        with self._data:
             buffer.append((stamp_to_seconds(msg.header.stamp), pose, time.monotonic()))
+            self._data.notify_all()
 
     def _on_status(self, msg: TrackerStatus) -> None:
-        with self._lock:
+        with self._data:
             self._status.append((time.monotonic(), msg))
+            self._data.notify_all()
 
     def _on_joints(self, msg: JointState) -> None:
         positions = np.asarray(msg.position, dtype=float)
         velocities = np.asarray(msg.velocity, dtype=float)
         if not (np.all(np.isfinite(positions)) and np.all(np.isfinite(velocities))):
             return
-        with self._lock:
+        with self._data:
             self._joints.append((time.monotonic(), positions, velocities))
+            self._data.notify_all()
+
+    def _wait_for(self, predicate: Callable[[], object], deadline: float,
+                  should_cancel: Callable[[], bool] = _never):
+        """Wait on the data condition until ``predicate()`` (called with it held) is truthy or
+        ``deadline`` (monotonic) passed; returns its last value, raises Canceled."""
+        with self._data:
+            while True:
+                value = predicate()
+                if value:
+                    return value
+                if should_cancel():
+                    raise Canceled()
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    return value
+                self._data.wait(min(remaining, CANCEL_CHECK_S))
 
     # ------------------------------------------------------------------ sampling
 
-    def _take_sample(self, frames: int, timeout: float, canceled=lambda: False) -> storage.Sample:
+    def _still(self, duration: float) -> bool:
+        return sampling.is_still(list(self._joints), time.monotonic(), duration, self.still_velocity)
+
+    def _take_sample(self, frames: int, timeout: float, should_cancel: Callable[[], bool] = _never) -> storage.Sample:
         """Wait for stillness, collect ``frames`` tracker frames, average; SamplingError says why not."""
         deadline = time.monotonic() + timeout
-        while True:
-            with self._lock:
-                joints = list(self._joints)
-            if sampling.is_still(joints, time.monotonic(), self.still_duration, self.still_velocity):
-                break
-            if canceled():
-                raise Canceled()
-            if time.monotonic() > deadline:
-                if not joints:
-                    raise sampling.SamplingError("no /joint_states received: cannot tell whether the robot is still")
-                raise sampling.SamplingError(f"the robot is moving (joint speed above {self.still_velocity:g} rad/s "
-                                             f"within the last {self.still_duration:g} s)")
-            time.sleep(0.005)
+        if not self._wait_for(lambda: self._still(self.still_duration), deadline, should_cancel):
+            if not self._joints:
+                raise sampling.SamplingError(f"no {contract.JOINT_STATES} received: "
+                                             "cannot tell whether the robot is still")
+            raise sampling.SamplingError(f"the robot is moving (joint speed above {self.still_velocity:g} rad/s "
+                                         f"within the last {self.still_duration:g} s)")
         t_start = time.monotonic()
-        while True:
-            with self._lock:
-                drf = [(s, pose) for s, pose, r in self._drf if r >= t_start]
-                tool = [(s, pose) for s, pose, r in self._tool if r >= t_start]
-                statuses = [m for r, m in self._status if r >= t_start]
-            for attr, label in (("base_drf", "base DRF"), ("tool", "tool DRF")):
-                recent = statuses[-self.invisible_frames:]
-                if len(recent) >= self.invisible_frames and not any(getattr(s, attr).visible for s in recent):
-                    last = getattr(recent[-1], attr)
-                    raise sampling.SamplingError(f"{label} not visible ({last.markers_seen}/{last.markers_total} "
-                                                 f"markers): {last.message or 'no pose'}")
-            if len(sampling.pair_by_stamp(drf, tool)[0]) >= frames:
-                break
-            if canceled():
-                raise Canceled()
-            if time.monotonic() > deadline:
-                hint = "" if statuses else "; no /tracker/status received either: is the tracker running?"
-                raise sampling.SamplingError(f"timed out after {timeout:g} s with "
-                                             f"{len(sampling.pair_by_stamp(drf, tool)[0])} of {frames} tracker "
-                                             f"frames seeing both DRFs{hint}")
-            time.sleep(0.005)
-        with self._lock:
-            joints = list(self._joints)
+
+        def window():
+            drf = [(s, pose) for s, pose, r in self._drf if r >= t_start]
+            tool = [(s, pose) for s, pose, r in self._tool if r >= t_start]
+            statuses = [m for r, m in self._status if r >= t_start]
+            return (drf, tool, statuses, len(sampling.pair_by_stamp(drf, tool)[0]),
+                    sampling.visibility_problem(statuses, self.invisible_frames))
+
+        def ready():
+            taken = window()
+            return taken if taken[3] >= frames or taken[4] else None
+
+        taken = self._wait_for(ready, deadline, should_cancel)
+        if taken is None:
+            with self._data:
+                _, _, statuses, paired, _ = window()
+            hint = "" if statuses else f"; no {contract.TRACKER_STATUS} received either: is the tracker running?"
+            raise sampling.SamplingError(f"timed out after {timeout:g} s with {paired} of {frames} tracker "
+                                         f"frames seeing both DRFs{hint}")
+        drf, tool, _, _, problem = taken
+        if problem:
+            raise sampling.SamplingError(problem)
+        with self._data:
+            still = self._still(time.monotonic() - t_start)
             tcp = [(s, pose) for s, pose, _ in self._tcp]
-        if not sampling.is_still(joints, time.monotonic(), time.monotonic() - t_start, self.still_velocity):
+        if not still:
             raise sampling.SamplingError("the robot moved while the sample was taken")
         return sampling.average_sample(drf, tool, tcp, frames)
 
@@ -270,7 +293,7 @@ class CalibrationNode(Node):
             return response
         finally:
             self._busy.release()
-        with self._lock:
+        with self._data:
             self.samples.append(sample)
             response.index = len(self.samples) - 1
             response.sample_count = len(self.samples)
@@ -287,19 +310,13 @@ class CalibrationNode(Node):
 
     # ------------------------------------------------------------------ solving
 
-    def _compute(self, samples: list[storage.Sample], method: str) -> solvers.CalibrationResult:
-        result = solvers.calibrate(
-            np.array([s.drf_T_tool for s in samples]).reshape(-1, 4, 4),
-            np.array([s.base_T_tcp for s in samples]).reshape(-1, 4, 4),
-            method=method or self.default_method, noise=self.noise_model(),
-            robust_loss=self.robust_loss or None, reject_outliers=self.reject_outliers,
-            outlier_threshold=self.outlier_threshold)
+    def _store(self, result: solvers.CalibrationResult) -> None:
+        """Make ``result`` the calibration in force and publish it."""
         stored = storage.StoredCalibration.from_result(result, time.time())
-        with self._lock:
+        with self._data:
             self.calibration = stored
         self._publish()
         self.get_logger().info(f"calibration computed: {result.summary()}")
-        return result
 
     def _publish(self) -> HandEyeCalibration | None:
         if self.calibration is None:
@@ -309,14 +326,15 @@ class CalibrationNode(Node):
         return msg
 
     def _on_compute(self, request: ComputeCalibration.Request, response: ComputeCalibration.Response):
-        with self._lock:
+        with self._data:
             samples = list(self.samples)
         try:
-            result = self._compute(samples, request.method.strip())
+            result = procedure.solve(samples, request.method.strip() or self.config.method, self.solver)
         except solvers.CalibrationError as exc:
             response.message = f"calibration failed with {len(samples)} samples: {exc}"
             self.get_logger().warning(response.message)
             return response
+        self._store(result)
         response.success = True
         response.message = result.summary()
         response.calibration = calibration_msg(self.calibration, self.get_clock().now().to_msg())
@@ -324,27 +342,28 @@ class CalibrationNode(Node):
         response.rotation_residuals_deg = [float(v) for v in result.rotation_residuals_deg]
         response.rejected_samples = [int(i) for i in result.rejected_samples]
         if request.clear_samples:
-            with self._lock:
+            with self._data:
                 self.samples = []
         return response
 
     # ------------------------------------------------------------------ files
 
     def _save(self, path: str) -> str:
-        with self._lock:
+        with self._data:
             calibration, samples = self.calibration, list(self.samples)
         if calibration is None and not samples:
             raise storage.StorageError("nothing to save: no calibration and no samples yet")
         return str(storage.save(path, calibration, samples))
 
-    def _load(self, path: str) -> None:
+    def _load(self, path: str) -> tuple[storage.StoredCalibration | None, list[storage.Sample],
+                                        HandEyeCalibration | None]:
+        """Replace the samples (and the calibration, if the file has one: then published)."""
         calibration, samples = storage.load(path)
-        with self._lock:
+        with self._data:
             self.samples = samples
             if calibration is not None:
                 self.calibration = calibration
-        if calibration is not None:
-            self._publish()
+        return calibration, samples, self._publish() if calibration is not None else None
 
     def _on_save(self, request: SaveCalibration.Request, response: SaveCalibration.Response):
         if not request.path.strip():
@@ -364,81 +383,69 @@ class CalibrationNode(Node):
             response.message = "path is empty"
             return response
         try:
-            calibration, samples = storage.load(request.path.strip())
+            calibration, samples, msg = self._load(request.path.strip())
         except storage.StorageError as exc:
             response.message = str(exc)
             return response
-        with self._lock:
-            self.samples = samples
-            if calibration is not None:
-                self.calibration = calibration
+        response.success = True
         if calibration is None:
             response.message = f"{len(samples)} samples loaded; the file holds no calibration (run compute)"
-            response.success = True
             return response
-        response.calibration = self._publish()
-        response.success = True
+        response.calibration = msg
         response.message = f"loaded {calibration.method} calibration and {len(samples)} samples, published"
         return response
 
     # ------------------------------------------------------------------ auto_calibrate
 
-    def _on_auto_goal(self, goal_request) -> GoalResponse:
-        return GoalResponse.ACCEPT       # malformed goals are answered with a message in the result
+    def _wait_future(self, future, timeout: float, should_cancel: Callable[[], bool]):
+        """The result of a robot-client future, None after ``timeout`` s; raises Canceled."""
+        deadline = time.monotonic() + timeout
+        while not self._move_client.wait(future, min(max(0.0, deadline - time.monotonic()), CANCEL_CHECK_S)):
+            if should_cancel():
+                raise Canceled()
+            if time.monotonic() > deadline:
+                return None
+        return future.result()
 
-    def _on_auto_cancel(self, goal_handle) -> CancelResponse:
-        return CancelResponse.ACCEPT
-
-    def _on_auto_accepted(self, goal_handle) -> None:
-        goal_handle.execute()
-
-    def _move(self, base_T_tcp: np.ndarray, goal_handle) -> tuple[bool, str]:
-        """Move the flange through /lwr/move_to_pose; (reached, message)."""
-        if not self._move_client.wait_for_server(timeout_sec=5.0):
-            return False, "/lwr/move_to_pose is not available"
-        goal = MoveToPose.Goal(target=matrix_to_pose_stamped(base_T_tcp, "lwr_base", self.get_clock().now().to_msg()),
-                               duration_scale=float(self.move_duration_scale))
-        send = self._move_client.send_goal_async(goal)
-        handle = self._wait(send, 10.0, goal_handle)
+    def _move(self, base_T_tcp: np.ndarray, should_cancel: Callable[[], bool]) -> None:
+        """Move the flange through MoveToPose; MotionFailed says why it did not get there."""
+        if not self._move_client.wait_for_server(timeout_sec=ROBOT_SERVER_TIMEOUT_S):
+            raise MotionFailed(f"{contract.MOVE_TO_POSE} is not available")
+        goal = MoveToPose.Goal(
+            target=matrix_to_pose_stamped(base_T_tcp, contract.LWR_BASE, self.get_clock().now().to_msg()),
+            duration_scale=float(self.move_duration_scale))
+        handle = self._wait_future(self._move_client.send_goal_async(goal), ROBOT_GOAL_TIMEOUT_S, should_cancel)
         if handle is None or not handle.accepted:
-            return False, "the robot did not accept the motion"
-        result_future = handle.get_result_async()
+            raise MotionFailed("the robot did not accept the motion")
         try:
-            wrapped = self._wait(result_future, self.motion_timeout, goal_handle)
+            wrapped = self._wait_future(handle.get_result_async(), self.motion_timeout, should_cancel)
         except Canceled:
             handle.cancel_goal_async()
             raise
         if wrapped is None:
             handle.cancel_goal_async()
-            return False, f"the motion did not finish within {self.motion_timeout:g} s"
+            raise MotionFailed(f"the motion did not finish within {self.motion_timeout:g} s")
         result = wrapped.result
         if result.status != MoveToPose.Result.REACHED:
-            return False, f"robot refused or failed (status {result.status}): {result.message}"
-        return True, result.message
+            raise MotionFailed(f"robot refused or failed (status {result.status}): {result.message}")
 
-    def _wait(self, future, timeout: float, goal_handle):
-        deadline = time.monotonic() + timeout
-        while not future.done():
-            if goal_handle is not None and goal_handle.is_cancel_requested:
-                raise Canceled()
-            if time.monotonic() > deadline:
-                return None
-            time.sleep(0.005)
-        return future.result()
+    def _start_pose(self) -> np.ndarray | None:
+        """The flange pose now; right after bringup the first one may still be on its way."""
+        def fresh():  # (stamp, pose, receipt) or None
+            latest = self._tcp[-1] if self._tcp else None
+            return latest if latest is not None and time.monotonic() - latest[2] <= FRESH_TCP_S else None
+
+        latest = self._wait_for(fresh, time.monotonic() + self.sample_timeout)
+        return latest[1] if latest else None
 
     def _execute_auto(self, goal_handle):
-        goal = goal_handle.request
         result = AutoCalibrate.Result()
         if not self._busy.acquire(blocking=False):
             result.message = "busy: another sample or an automatic calibration is running"
             goal_handle.abort()
             return result
         try:
-            return self._auto(goal_handle, goal, result)
-        except Canceled:
-            result.message = "canceled"
-            goal_handle.canceled()
-            return result
+            outcome = self._auto(goal_handle)
         except Exception as exc:  # a terminal state whatever happens; the node keeps serving
             result.message = f"automatic calibration failed: {type(exc).__name__}: {exc}"
             self.get_logger().error(result.message)
@@ -446,115 +453,60 @@ class CalibrationNode(Node):
             return result
         finally:
             self._busy.release()
-
-    def _auto(self, goal_handle, goal, result):
-        count = int(goal.pose_count) or self.pose_count
-        rotation_deg = float(goal.rotation_range_deg) or self.rotation_range_deg
-        translation_mm = float(goal.translation_range_mm) or self.translation_range_mm
-        seed = int(goal.seed) or self.plan_seed
-        method = goal.method.strip() or self.default_method
-        problems = []
-        if method.lower() not in solvers.METHODS:
-            problems.append(f"unknown method '{method}' (choose {', '.join(solvers.METHODS)})")
-        # Right after bringup the robot's first poses may still be on their way: wait briefly.
-        deadline = time.monotonic() + self.sample_timeout
-        while True:
-            with self._lock:
-                latest = self._tcp[-1] if self._tcp else None
-            fresh = latest is not None and time.monotonic() - latest[2] <= 2.0
-            if fresh or time.monotonic() > deadline:
-                break
-            time.sleep(0.05)
-        if not fresh:
-            problems.append("no recent /lwr/tcp_pose: is lwr_sim running?")
-        if not problems:
+        result.message = outcome.message
+        result.poses_planned = outcome.poses_planned
+        result.poses_sampled, result.poses_skipped = len(outcome.samples), len(outcome.skipped)
+        if outcome.succeeded:
+            result.calibration = calibration_msg(self.calibration, self.get_clock().now().to_msg())
+            save_path = goal_handle.request.save_path.strip()
             try:
-                plan = planning.plan_poses(latest[1], count, rotation_deg, translation_mm, seed, self.workspace)
-            except ValueError as exc:
-                problems.append(str(exc))
-        if problems:
-            result.message = "invalid goal: " + "; ".join(problems)
-            goal_handle.abort()
-            return result
-        start = latest[1]
-        result.poses_planned = len(plan)
-        samples, skipped, reasons = [], 0, []
-
-        def feedback(index, state, message=""):
-            goal_handle.publish_feedback(AutoCalibrate.Feedback(
-                pose_index=index, poses_planned=len(plan), poses_sampled=len(samples),
-                poses_skipped=skipped, state=state, message=message))
-
-        self.get_logger().info(f"auto_calibrate: {len(plan)} poses, +-{rotation_deg:g} deg, "
-                               f"+-{translation_mm:g} mm, seed {seed}, method {method}")
-        for index, base_T_tcp in enumerate(plan):
-            if goal_handle.is_cancel_requested:
-                raise Canceled()
-            if index > 0:
-                feedback(index, "moving")
-                reached, message = self._move(base_T_tcp, goal_handle)
-                if not reached:
-                    skipped += 1
-                    reasons.append(f"pose {index}: {message}")
-                    feedback(index, "skipped", message)
-                    continue
-            feedback(index, "sampling")
-            try:
-                sample = self._take_sample(self.frames_per_sample, self.sample_timeout,
-                                           lambda: goal_handle.is_cancel_requested)
-            except sampling.SamplingError as exc:
-                skipped += 1
-                reasons.append(f"pose {index}: {exc}")
-                feedback(index, "skipped", str(exc))
-                continue
-            samples.append(sample)
-            feedback(index, "sampled", f"tool spread {sample.tool_spread_mm:.3f} mm")
-        if self.return_to_start and len(plan) > 1:
-            self._move(start, goal_handle)
-        result.poses_sampled, result.poses_skipped = len(samples), skipped
-        feedback(len(plan) - 1, "computing")
-        try:
-            calibrated = self._compute(samples, method)
-        except solvers.CalibrationError as exc:
-            with self._lock:
-                self.samples = samples
-            result.message = (f"calibration failed with {len(samples)} samples ({skipped} poses skipped): {exc}"
-                              + (f"; skipped: {'; '.join(reasons[:5])}" if reasons else ""))
-            goal_handle.abort()
-            return result
-        with self._lock:
-            self.samples = samples
-        result.calibration = calibration_msg(self.calibration, self.get_clock().now().to_msg())
-        result.message = calibrated.summary() + (f"; {skipped} skipped: {'; '.join(reasons[:5])}" if reasons else "")
-        if goal.save_path.strip():
-            try:
-                result.saved_path = self._save(goal.save_path.strip())
+                result.saved_path = self._save(save_path) if save_path else ""
             except storage.StorageError as exc:
                 result.message += f"; NOT saved: {exc}"
                 goal_handle.abort()
                 return result
-        result.success = True
-        goal_handle.succeed()
+            result.success = True
+            goal_handle.succeed()
+        elif outcome.status == procedure.Status.CANCELED and goal_handle.is_cancel_requested:
+            goal_handle.canceled()
+        else:
+            goal_handle.abort()
         return result
+
+    def _auto(self, goal_handle) -> procedure.Outcome:
+        goal = goal_handle.request
+        config = self.config.for_goal(goal.pose_count, goal.rotation_range_deg, goal.translation_range_mm,
+                                      goal.seed, goal.method)
+
+        def should_cancel() -> bool:
+            return goal_handle.is_cancel_requested
+
+        def on_progress(progress: procedure.Progress) -> None:
+            goal_handle.publish_feedback(AutoCalibrate.Feedback(**dataclasses.asdict(progress)))
+
+        start = self._start_pose()
+        self.get_logger().info(f"auto_calibrate: {config.pose_count} poses, +-{config.rotation_range_deg:g} deg, "
+                               f"+-{config.translation_range_mm:g} mm, seed {config.seed}, method {config.method}")
+        outcome = procedure.auto_calibrate(
+            start, config, move=lambda base_T_tcp: self._move(base_T_tcp, should_cancel),
+            sample=lambda: self._take_sample(self.frames_per_sample, self.sample_timeout, should_cancel),
+            should_cancel=should_cancel, on_progress=on_progress)
+        if outcome.status in (procedure.Status.SUCCEEDED, procedure.Status.FAILED):
+            with self._data:
+                self.samples = list(outcome.samples)
+        if outcome.result is not None:
+            self._store(outcome.result)
+        if outcome.return_problem:
+            self.get_logger().warning(f"auto_calibrate: not back at the start pose: {outcome.return_problem}")
+        if outcome.status == procedure.Status.CANCELED:
+            self.get_logger().info("auto_calibrate: canceled")
+        elif not outcome.succeeded:
+            self.get_logger().warning(f"auto_calibrate: {outcome.message}")
+        return outcome
 
 
 def main(args=None):
-    tune_interpreter()
-    rclpy.init(args=args)
-    node = CalibrationNode()
-    executor = MultiThreadedExecutor(num_threads=6)
-    executor.add_node(node)
-    try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RCLError:  # the signal handler shut the context down mid-wait: a normal stop
-        if rclpy.ok():
-            raise
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(CalibrationNode, args, num_threads=6)
 
 
 if __name__ == "__main__":

@@ -9,10 +9,13 @@ from __future__ import annotations
 import argparse
 import pathlib
 import sys
-import threading
 import time
 
 from calibration import solvers, storage
+
+SERVER_MATCH_S = 0.5
+"""Pause between finding the server and the goal: a server that has not matched the client's
+response readers yet drops the response, and the goal would wait for its whole timeout."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -40,54 +43,27 @@ def build_parser() -> argparse.ArgumentParser:
 
 def run_auto_calibrate(poses=0, rotation_deg=0.0, translation_mm=0.0, method="", seed=0, save_path="",
                        timeout=1800.0, server_timeout=10.0, on_feedback=None):
-    """Send one AutoCalibrate goal with a private context and block until its result."""
-    import rclpy
-    from targeting_core.ros_actions import SafeActionClient
-    from rclpy.executors import MultiThreadedExecutor
+    """Send one AutoCalibrate goal and block until its result (GraphError: no server, rejected,
+    or no result within ``timeout`` s, the goal then canceled)."""
+    from targeting_core import contract
+    from targeting_core.ros_client import GraphClient, GraphError
     from targeting_interfaces.action import AutoCalibrate
 
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node("calibrate_client", context=context)
-    executor = MultiThreadedExecutor(num_threads=2, context=context)
-    executor.add_node(node)
-    spinner = threading.Thread(target=executor.spin, daemon=True)
-    spinner.start()
-    client = SafeActionClient(node, AutoCalibrate, "/calibration/auto_calibrate")
-    try:
-        if not client.wait_for_server(timeout_sec=server_timeout):
-            raise RuntimeError("no action server /calibration/auto_calibrate (is the calibration node running?)")
-        time.sleep(0.5)   # let the server match our response readers before the first request
-        goal = AutoCalibrate.Goal(pose_count=int(poses), rotation_range_deg=float(rotation_deg),
-                                  translation_range_mm=float(translation_mm), method=method,
-                                  seed=int(seed), save_path=save_path)
-        done, box = threading.Event(), {}
+    goal = AutoCalibrate.Goal(pose_count=int(poses), rotation_range_deg=float(rotation_deg),
+                              translation_range_mm=float(translation_mm), method=method,
+                              seed=int(seed), save_path=save_path)
+    with GraphClient("calibrate_client", num_threads=2) as client:
+        if not client.action(AutoCalibrate, contract.AUTO_CALIBRATE).wait_for_server(timeout_sec=server_timeout):
+            raise GraphError(f"no action server {contract.AUTO_CALIBRATE} (is the calibration node running?)")
+        time.sleep(SERVER_MATCH_S)
+        outcome = client.send_goal(AutoCalibrate, contract.AUTO_CALIBRATE, goal, timeout,
+                                   server_timeout=server_timeout, on_feedback=on_feedback)
+    return outcome.result
 
-        def on_goal(future):
-            box["handle"] = future.result()
-            if not box["handle"].accepted:
-                done.set()
-                return
-            box["handle"].get_result_async().add_done_callback(
-                lambda f: (box.__setitem__("result", f.result()), done.set()))
 
-        feedback_cb = (lambda msg: on_feedback(msg.feedback)) if on_feedback else None
-        client.send_goal_async(goal, feedback_callback=feedback_cb).add_done_callback(on_goal)
-        if not done.wait(timeout):
-            if "handle" in box and box["handle"].accepted:
-                canceled = threading.Event()
-                box["handle"].cancel_goal_async().add_done_callback(lambda _f: canceled.set())
-                canceled.wait(5.0)
-            raise RuntimeError(f"no result within {timeout:.0f} s (goal canceled)")
-        if "result" not in box:
-            raise RuntimeError("the goal was rejected")
-        return box["result"].result
-    finally:  # an action client is destroyed only once nothing spins it (rclpy crashes otherwise)
-        executor.shutdown()
-        spinner.join(timeout=5.0)
-        client.destroy()
-        node.destroy_node()
-        context.shutdown()
+def _mm(a_T_b) -> list[float]:
+    """The translation of a pose in mm, rounded, as plain floats (they print as numbers)."""
+    return [round(float(v) * 1e3, 3) for v in a_T_b[:3, 3]]
 
 
 def residual_table(path: str | pathlib.Path) -> str:
@@ -98,7 +74,7 @@ def residual_table(path: str | pathlib.Path) -> str:
     rejected = set(calibration.rejected_samples)
     lines = [f"{'sample':>6}  {'translation mm':>14}  {'rotation deg':>12}  {'tool spread mm':>14}  note",
              f"{'-' * 6}  {'-' * 14}  {'-' * 12}  {'-' * 14}  ----"]
-    for i, (t_mm, r_deg) in enumerate(zip(calibration.translation_residuals_mm, calibration.rotation_residuals_deg)):
+    for i, (t_mm, r_deg) in enumerate(zip(calibration.translation_residuals_mm, calibration.rotation_residuals_deg, strict=True)):
         spread = samples[i].tool_spread_mm if i < len(samples) else float("nan")
         lines.append(f"{i:6d}  {t_mm:14.3f}  {r_deg:12.4f}  {spread:14.3f}  {'rejected' if i in rejected else ''}")
     c = calibration
@@ -106,9 +82,9 @@ def residual_table(path: str | pathlib.Path) -> str:
               f"method {c.method}, {c.sample_count} samples used, {len(rejected)} rejected, "
               f"condition score {c.condition_score:.2f}",
               f"RMS residual {c.translation_rms_mm:.3f} mm / {c.rotation_rms_deg:.4f} deg",
-              f"X = tcp_T_tool: translation {[round(v * 1e3, 3) for v in c.tcp_T_tool[:3, 3]]} mm, "
+              f"X = tcp_T_tool: translation {_mm(c.tcp_T_tool)} mm, "
               f"1-sigma {c.tcp_T_tool_translation_std_mm:.3f} mm / {c.tcp_T_tool_rotation_std_deg:.4f} deg",
-              f"Y = drf_T_base: translation {[round(v * 1e3, 3) for v in c.drf_T_base[:3, 3]]} mm, "
+              f"Y = drf_T_base: translation {_mm(c.drf_T_base)} mm, "
               f"1-sigma {c.drf_T_base_translation_std_mm:.3f} mm / {c.drf_T_base_rotation_std_deg:.4f} deg"]
     return "\n".join(lines)
 

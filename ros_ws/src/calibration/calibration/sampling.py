@@ -58,7 +58,7 @@ def average_sample(drf: list[tuple[float, np.ndarray]], tool: list[tuple[float, 
     if not np.any(inside):
         raise SamplingError("no robot pose reported during the tracker window "
                             f"({t_first:.3f}..{t_last:.3f} s); are the clocks of the nodes in step?")
-    base_T_tcp_frames = np.array([pose for (t, pose), keep in zip(tcp, inside) if keep])
+    base_T_tcp_frames = np.array([pose for (t, pose), keep in zip(tcp, inside, strict=True) if keep])
     base_T_tcp = se3.average_poses(base_T_tcp_frames)
     robot_spread_mm, _ = spread(base_T_tcp_frames, base_T_tcp)
     if robot_spread_mm > max_robot_spread_mm:

@@ -24,7 +24,7 @@ READY_POSITION_M = np.array([0.55, 0.0, 0.45])
 """Flange position at the robot's ready pose in lwr_base [m]."""
 
 
-def look_at(position: np.ndarray, target: np.ndarray, up: np.ndarray = np.array([0.0, 0.0, 1.0]),
+def look_at(position: np.ndarray, target: np.ndarray, up: tuple[float, float, float] = (0.0, 0.0, 1.0),
             z_towards_target: bool = True) -> np.ndarray:
     """Pose at ``position`` whose z axis points at ``target`` (or away from it)."""
     z_axis = np.asarray(target, float) - np.asarray(position, float)
@@ -171,8 +171,8 @@ class SimulatedCell:
         loc_T_tool = loc_T_base @ self.base_T_tcp @ self.tcp_T_tool
         stamps = self._clock + 0.01 * np.arange(self.frames)
         self._clock += 1.0
-        drf = list(zip(stamps, self._frames_of(loc_T_drf)))
-        tool = list(zip(stamps, self._frames_of(loc_T_tool)))
+        drf = list(zip(stamps, self._frames_of(loc_T_drf), strict=True))
+        tool = list(zip(stamps, self._frames_of(loc_T_tool), strict=True))
         taken = sampling.average_sample(drf, tool, [(stamps[0] - 0.005, self.base_T_tcp)], self.frames)
         self.sampled.append(self.base_T_tcp)
         return taken

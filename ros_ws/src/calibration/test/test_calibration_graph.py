@@ -1,13 +1,18 @@
 """Graph test: /calibration with the real /lwr_sim and /tracker_sim recovers the scene's true X
-and Y by auto_calibrate, publishes them transient-local, saves / loads them, and answers bad
-requests with messages."""
+and Y by auto_calibrate (sent as scripts/calibrate sends it), publishes them transient-local,
+saves / loads them, answers bad requests with messages, and ends a canceled auto_calibrate
+promptly."""
+
+import time
 
 import numpy as np
 import pytest
-from targeting_core.ros_actions import SafeActionClient
+from action_msgs.msg import GoalStatus
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from targeting_core import se3
+from calibration import cli
+from targeting_core import contract, se3
+from targeting_core.ros_client import GraphClient, GraphError
 from targeting_core.ros_conversions import pose_msg_to_matrix
 from targeting_interfaces.action import AutoCalibrate
 from targeting_interfaces.msg import HandEyeCalibration
@@ -64,9 +69,6 @@ def test_auto_calibrate_recovers_scene(ros, launch, tmp_path):
 
 
 def _scenario(ros, node, scene, robot, tracker, calib, tmp_path):
-    client = SafeActionClient(node, AutoCalibrate, "/calibration/auto_calibrate")
-    assert client.wait_for_server(timeout_sec=20.0)
-
     def first_sample():
         try:
             return _call(ros, node, AddSample, "/calibration/add_sample", AddSample.Request(frames=5, timeout=2.0)).success
@@ -77,15 +79,12 @@ def _scenario(ros, node, scene, robot, tracker, calib, tmp_path):
 
     feedback = []
     save_path = tmp_path / "cal.yaml"
-    goal = AutoCalibrate.Goal(pose_count=14, save_path=str(save_path))
-    handle = ros.wait(client.send_goal_async(goal, feedback_callback=lambda m: feedback.append(m.feedback)))
-    assert handle.accepted
     try:
-        result = ros.wait(handle.get_result_async(), timeout=100.0).result
-    except TimeoutError:
-        handle.cancel_goal_async()
+        result = cli.run_auto_calibrate(poses=14, save_path=str(save_path), timeout=100.0, server_timeout=20.0,
+                                        on_feedback=feedback.append)
+    except GraphError as exc:   # the goal was canceled
         states = [(f.pose_index, f.state, f.message) for f in feedback]
-        pytest.fail(f"auto_calibrate did not finish: feedback {states}\n{calib.log()[-3000:]}\n{robot.log()[-2000:]}")
+        pytest.fail(f"auto_calibrate: {exc}: feedback {states}\n{calib.log()[-3000:]}\n{robot.log()[-2000:]}")
     logs = calib.log()[-3000:]
     assert result.success, f"{result.message}\n{logs}"
     assert result.poses_planned == 14 and result.poses_sampled + result.poses_skipped == 14
@@ -100,6 +99,9 @@ def _scenario(ros, node, scene, robot, tracker, calib, tmp_path):
     assert cal.method == "refined" and cal.sample_count >= 10
     assert 0.0 < cal.translation_rms_mm < 2.0 and 0.0 < cal.drf_t_base_translation_std_mm < 2.0
     assert result.saved_path == str(save_path) and save_path.exists()
+    table = cli.residual_table(save_path).splitlines()
+    assert len([line for line in table if line[:6].strip().isdigit()]) == result.poses_sampled
+    assert "np." not in "\n".join(table) and table[-2].startswith("X = tcp_T_tool: translation [")
 
     # Late joiners get the calibration (transient local).
     qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -124,5 +126,21 @@ def _scenario(ros, node, scene, robot, tracker, calib, tmp_path):
                    what="the loaded calibration published")
     saved = _call(ros, node, SaveCalibration, "/calibration/save", SaveCalibration.Request(path=str(tmp_path / "b.yaml")))
     assert saved.success and (tmp_path / "b.yaml").exists()
+
+    # Canceled once the robot moves: CANCELED within moments, the stored samples kept.
+    handles, canceled = [], []
+
+    def cancel_when_moving(fb):
+        if fb.state == "moving" and handles and not canceled:
+            canceled.append(handles[0].cancel_goal_async())
+
+    started = time.monotonic()
+    with GraphClient("calibration_cancel_test") as client:
+        outcome = client.send_goal(AutoCalibrate, contract.AUTO_CALIBRATE, AutoCalibrate.Goal(pose_count=14),
+                                   timeout=60.0, on_feedback=cancel_when_moving, on_accepted=handles.append)
+    assert outcome.status == GoalStatus.STATUS_CANCELED and outcome.result.message == "canceled", outcome
+    assert time.monotonic() - started < 20.0
+    kept = _call(ros, node, ComputeCalibration, "/calibration/compute", ComputeCalibration.Request(method="shah"))
+    assert kept.success and len(kept.translation_residuals_mm) == result.poses_sampled
     for proc in (robot, tracker, calib):
         assert proc.returncode is None, proc.log()[-2000:]

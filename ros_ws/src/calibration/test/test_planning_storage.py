@@ -23,7 +23,7 @@ def test_storage_round_trip(tmp_path):
     data = synthetic.make_dataset(4)
     result = solvers.calibrate(data.drf_T_tool, data.base_T_tcp)
     samples = [storage.Sample(a, b, stamp=float(i), frames=10, tool_spread_mm=0.1)
-               for i, (a, b) in enumerate(zip(data.drf_T_tool, data.base_T_tcp))]
+               for i, (a, b) in enumerate(zip(data.drf_T_tool, data.base_T_tcp, strict=True))]
     path = storage.save(tmp_path / "sub" / "cal.yaml", storage.StoredCalibration.from_result(result, 1.0e9), samples)
     calibration, loaded = storage.load(path)
     assert np.allclose(calibration.tcp_T_tool, result.tcp_T_tool, atol=1e-12)

@@ -16,9 +16,9 @@ def _errors(estimate, truth):
             float(se3.rotation_angle_deg(se3.inverse(truth) @ estimate)))
 
 
-def _run(cell, config=ProcedureConfig(), **kwargs):
+def _run(cell, config=None, **kwargs):
     progress = []
-    outcome = procedure.auto_calibrate(cell.base_T_tcp.copy(), config, cell.move, cell.sample,
+    outcome = procedure.auto_calibrate(cell.base_T_tcp.copy(), config or ProcedureConfig(), cell.move, cell.sample,
                                        on_progress=progress.append, **kwargs)
     return outcome, progress
 
