@@ -13,17 +13,18 @@ import argparse
 import csv
 import json
 import math
-import statistics
 import os
+import statistics
 import subprocess
 import sys
 
 import numpy as np
 import pytest
 
-from targeting_bringup import graph_sweep as gs
+from targeting_bringup import graph_protocol as gp
+from targeting_bringup import graph_report, sweep_main
+from targeting_core import contract, se3, sweep
 from targeting_core import perturbations as pert
-from targeting_core import se3, sweep, sweep_cli
 from tracker_sim.scene import load_scene
 
 ARGV = ["--graph", "--quick", "--n-theta", "0", "40", "--parameters", "B0_theta", "T_d",
@@ -31,33 +32,33 @@ ARGV = ["--graph", "--quick", "--n-theta", "0", "40", "--parameters", "B0_theta"
 
 
 def _args(*extra: str) -> argparse.Namespace:
-    return sweep_cli.build_parser().parse_args(["--graph", *extra])
+    return sweep_main.build_parser().parse_args(["--graph", *extra])
 
 
 # --------------------------------------------------------------------------- fast, no ROS
 
 def test_default_protocol_is_table2_experiments():
-    protocol = gs.protocol_from_args(_args())
+    protocol = gp.protocol_from_args(_args())
     assert protocol.n_theta_deg == (0.0, 10.0, 20.0, 30.0, 40.0, 50.0, 60.0)
     assert protocol.values["B0_theta"] == protocol.values["T_theta"] == tuple(np.arange(6.0, 60.1, 6.0))
     assert protocol.values["B0_d"] == protocol.values["T_d"] == tuple(np.arange(15.0, 150.1, 15.0))
-    assert protocol.repeats == gs.DEFAULT_REPEATS
-    quick = gs.protocol_from_args(_args("--quick"))
-    assert quick.n_theta_deg == gs.QUICK["n_theta"] and quick.repeats == gs.QUICK["repeats"]
+    assert protocol.repeats == gp.DEFAULT_REPEATS
+    quick = gp.protocol_from_args(_args("--quick"))
+    assert quick.n_theta_deg == gp.QUICK["n_theta"] and quick.repeats == gp.QUICK["repeats"]
     with pytest.raises(ValueError, match="repeats"):
-        gs.protocol_from_args(_args("--repeats", "0"))
+        gp.protocol_from_args(_args("--repeats", "0"))
 
 
 def test_cases_follow_the_paper_study_on_the_ready_orientation():
     scene = load_scene()
-    study = gs.graph_study(pert.SCENE_STUDY, scene.ready_base_T_tcp)
+    study = gp.graph_study(pert.SCENE_STUDY, scene.ready_base_T_tcp)
     # Same positions as the study; the flange orientation is the robot's ready one.
     assert np.allclose(study.base_T_tcp0[:3, 3], pert.SCENE_STUDY.base_T_tcp0[:3, 3])
     assert np.allclose(study.base_T_tcp0[:3, :3], scene.ready_base_T_tcp[:3, :3], atol=1e-9)
     assert se3.rotation_angle_deg(se3.inverse(study.loc_T_target) @ study.base_T_tcp0) == pytest.approx(20.0)
-    protocol = gs.protocol_from_args(_args())
-    cases = gs.build_cases(study, protocol, scene)
-    assert len(cases) == 1 + 4 * 10 and cases[0].key == gs.NOMINAL
+    protocol = gp.protocol_from_args(_args())
+    cases = gp.build_cases(study, protocol, scene)
+    assert len(cases) == 1 + 4 * 10 and cases[0].key == gp.NOMINAL
     nominal = cases[0]
     assert nominal.visible_start and nominal.visible_target and nominal.feasible
     # The target is given in the localizer frame from the scene's truth.
@@ -69,11 +70,11 @@ def test_cases_follow_the_paper_study_on_the_ready_orientation():
 
 def test_matched_simulation_is_the_graph_cases_without_noise():
     scene = load_scene()
-    study = gs.graph_study(pert.SCENE_STUDY, scene.ready_base_T_tcp)
-    protocol = gs.protocol_from_args(_args("--n-theta", "0", "30", "50", "60", "--theta-values", "30",
+    study = gp.graph_study(pert.SCENE_STUDY, scene.ready_base_T_tcp)
+    protocol = gp.protocol_from_args(_args("--n-theta", "0", "30", "50", "60", "--theta-values", "30",
                                            "--d-values", "150"))
-    cases = gs.build_cases(study, protocol, scene)
-    its = gs.matched_simulation(cases, protocol.n_theta_deg, study, scene, 0.8, 0.05, 100, 1.0)
+    cases = gp.build_cases(study, protocol, scene)
+    its = gp.matched_simulation(cases, protocol.n_theta_deg, study, scene, 0.8, 0.05, 100, 1.0)
     assert its.shape == (4, len(cases))
     assert np.all(its[0] == 1)                    # exact calibration: one move
     assert np.all(its[1] < its[2])                # more moves as N^theta grows
@@ -88,10 +89,10 @@ def test_matched_simulation_is_the_graph_cases_without_noise():
 
 
 def test_quartiles_rank_non_converged_runs_above_the_cap():
-    assert gs._quartiles([3.0, 5.0, 7.0]) == {"n": 3, "q1": 4.0, "median": 5.0, "q3": 6.0}
-    q = gs._quartiles([3.0, 5.0, math.inf])
+    assert graph_report.quartiles([3.0, 5.0, 7.0]) == {"n": 3, "q1": 4.0, "median": 5.0, "q3": 6.0}
+    q = graph_report.quartiles([3.0, 5.0, math.inf])
     assert q["median"] == 5.0 and q["q3"] is None
-    assert gs._quartiles([math.inf, math.inf])["median"] is None
+    assert graph_report.quartiles([math.inf, math.inf])["median"] is None
 
 
 # --------------------------------------------------------------------------- the graph
@@ -101,7 +102,7 @@ def test_quartiles_rank_non_converged_runs_above_the_cap():
 def test_quick_graph_sweep_outputs_and_physics(tmp_path):
     out = tmp_path / "graph-sweep"
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    proc = subprocess.run([sys.executable, "-m", "targeting_core.sweep_cli", *ARGV, "--out", str(out)],
+    proc = subprocess.run([sys.executable, "-m", "targeting_bringup.sweep_main", *ARGV, "--out", str(out)],
                           capture_output=True, text=True, timeout=170, env=env, cwd=tmp_path)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert "N^θ_MAX" in proc.stdout and "faster" in proc.stdout
@@ -111,7 +112,7 @@ def test_quick_graph_sweep_outputs_and_physics(tmp_path):
                  "fig4_max_iterations.png"):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["schema"] == gs.SCHEMA and summary["mode"] == "graph"
+    assert summary["schema"] == graph_report.SCHEMA and summary["mode"] == "graph"
     assert summary["protocol"]["n_theta_deg"] == [0.0, 40.0] and summary["protocol"]["repeats"] == 2
     for key in ("overall_n_theta_max_deg", "n_theta_max_deg", "parameters", "max_iterations_vs_n_theta",
                 "per_case", "batch_simulation", "timing", "bags", "figures", "status_counts"):
@@ -122,9 +123,9 @@ def test_quick_graph_sweep_outputs_and_physics(tmp_path):
 
     with (out / "cases.csv").open() as handle:
         rows = list(csv.DictReader(handle))
-    assert tuple(rows[0].keys()) == gs.CSV_COLUMNS
+    assert tuple(rows[0].keys()) == graph_report.CSV_COLUMNS
     assert len(rows) == 3 * 2 * 2                 # cases x N^theta x repeats
-    assert all(r["status"] in gs.STATUS_NAMES for r in rows)
+    assert all(r["status"] in contract.Status.__members__ for r in rows)
     sent = [r for r in rows if r["goal_id"]]
     assert sent and all(r["from_bag"] == "1" for r in sent), "every goal is read back from its bag"
     assert summary["runs_agreeing_with_action"] == len(sent)

@@ -23,7 +23,7 @@ import pathlib
 import sys
 import time
 import warnings
-from typing import Optional, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -110,7 +110,7 @@ def gain_arg(text: str) -> float:
 
 # --------------------------------------------------------------------------- statistics
 
-def contiguous_max(n_theta_deg: np.ndarray, converged: np.ndarray) -> Optional[float]:
+def contiguous_max(n_theta_deg: np.ndarray, converged: np.ndarray) -> float | None:
     """Largest N^θ such that ``converged`` holds there and at every smaller N^θ.
 
     ``converged``: bool array ``(n_theta, ...)``; all trailing cases must converge.
@@ -176,7 +176,7 @@ def pearson(values: np.ndarray, iterations: np.ndarray) -> dict:
     return {"r": float(r), "p": float(p), "significant": bool(p < 0.05)}
 
 
-def quantiles(x: np.ndarray, qs=(5, 25, 50, 75, 95)) -> Optional[dict]:
+def quantiles(x: np.ndarray, qs=(5, 25, 50, 75, 95)) -> dict | None:
     """``{"p5": ..., ...}`` of ``x``; None when empty."""
     x = np.asarray(x, float)
     if x.size == 0:
@@ -233,8 +233,8 @@ class Progress:
             self.bar.close()
 
 
-def one_at_a_time(study: pert.Study, n_theta_deg: np.ndarray, theta_step: Optional[float],
-                  d_step: Optional[float], tol_mm: float, tol_deg: float, max_iter: int, gain: float,
+def one_at_a_time(study: pert.Study, n_theta_deg: np.ndarray, theta_step: float | None,
+                  d_step: float | None, tol_mm: float, tol_deg: float, max_iter: int, gain: float,
                   chunk_size: int = sweep.DEFAULT_CHUNK_SIZE, progress: bool = False,
                   desc: str = "sweep") -> OneAtATime:
     """Simulate every perturbation value (one at a time) at every N^θ."""
@@ -343,8 +343,8 @@ def write_cases_csv(path: pathlib.Path, res: OneAtATime) -> None:
 
 # --------------------------------------------------------------------------- extensions
 
-def gain_study(study: pert.Study, gains: Sequence[float], n_step: float, theta_step: Optional[float],
-               d_step: Optional[float], tol_mm: float, tol_deg: float, max_iter: int,
+def gain_study(study: pert.Study, gains: Sequence[float], n_step: float, theta_step: float | None,
+               d_step: float | None, tol_mm: float, tol_deg: float, max_iter: int,
                chunk_size: int = sweep.DEFAULT_CHUNK_SIZE, progress: bool = False) -> dict:
     """N^θ_MAX and max iterations vs N^θ (0–90°) for several gains."""
     n_theta = np.arange(0.0, GAIN_STUDY_N_MAX_DEG + 1e-9, n_step)

@@ -6,7 +6,7 @@ Each ``figure_*`` writes one PNG into every folder of ``dirs`` and returns the p
 from __future__ import annotations
 
 import pathlib
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 

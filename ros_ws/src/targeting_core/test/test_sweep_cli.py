@@ -1,4 +1,5 @@
-"""Tests of scripts/sweep (targeting_core.sweep_cli): output schema and analysis helpers."""
+"""Tests of scripts/sweep's batch study (targeting_core.sweep_cli over targeting_core.study):
+output schema and analysis helpers."""
 
 import csv
 import json
@@ -9,7 +10,7 @@ import numpy as np
 import pytest
 
 from targeting_core import perturbations as pert
-from targeting_core import sweep_cli
+from targeting_core import study, sweep_cli
 
 REPO = pathlib.Path(__file__).resolve().parents[4]
 
@@ -32,7 +33,7 @@ def test_paper_quick_summary_schema(quick_paper):
     for key in pert.PERTURBATIONS:
         entry = summary["parameters"][key]
         assert 50.0 <= summary["n_theta_max_deg"][key] == entry["n_theta_max_deg"] < 60.0
-        assert entry["paper"]["n_theta_max_deg"] == sweep_cli.PAPER[key]["n_theta_max_deg"]
+        assert entry["paper"]["n_theta_max_deg"] == study.PAPER[key]["n_theta_max_deg"]
         its = entry["iterations_at_max"]
         assert 0 < its["min"] <= its["median"] <= its["max"] <= 100
         assert set(entry["pearson_at_max"]) >= {"r", "p", "significant"}
@@ -111,18 +112,19 @@ def test_custom_geometry_and_bad_arguments(tmp_path, capsys):
 def test_analysis_helpers():
     n_theta = np.array([0.0, 10.0, 20.0, 30.0])
     converged = np.array([[1, 1], [1, 1], [1, 0], [1, 1]], bool)
-    assert sweep_cli.contiguous_max(n_theta, converged) == 10.0
-    assert np.array_equal(sweep_cli.contiguous_max_per_case(n_theta, converged), [30.0, 10.0])
-    assert sweep_cli.contiguous_max(n_theta, ~converged) is None
+    assert study.contiguous_max(n_theta, converged) == 10.0
+    assert np.array_equal(study.contiguous_max_per_case(n_theta, converged), [30.0, 10.0])
+    assert study.contiguous_max(n_theta, ~converged) is None
     x = np.linspace(0, 55, 40)
-    fit = sweep_cli.fit_exponential(x, 0.08 * np.exp(0.12 * x) + 4.0)
+    fit = study.fit_exponential(x, 0.08 * np.exp(0.12 * x) + 4.0)
     assert fit["b"] == pytest.approx(0.12, rel=1e-4) and fit["r_squared"] == pytest.approx(1.0)
-    assert sweep_cli.pearson(np.arange(10.0), np.full(10, 7.0))["r"] is None
-    assert sweep_cli.pearson(np.arange(10.0), np.arange(10.0) * 2)["r"] == pytest.approx(1.0)
+    assert study.pearson(np.arange(10.0), np.full(10, 7.0))["r"] is None
+    assert study.pearson(np.arange(10.0), np.arange(10.0) * 2)["r"] == pytest.approx(1.0)
 
 
 def test_script_help():
     out = subprocess.run([str(REPO / "scripts" / "sweep"), "--help"], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
-    for flag in ("--paper", "--grid", "--gain", "--gain-study", "--noise", "--quick", "--out", "--study"):
+    for flag in ("--paper", "--grid", "--graph", "--repeats", "--gain", "--gain-study", "--noise", "--quick",
+                 "--out", "--study"):
         assert flag in out.stdout
