@@ -5,7 +5,8 @@ A thin adapter: :func:`calibration.procedure.auto_calibrate` runs the automatic 
 and this node supplies its world — motions through MoveToPose, samples averaged from the
 tracker streams once the robot is still — and serves single samples, solving, save and load
 around :mod:`calibration.sampling`, :mod:`calibration.procedure` and :mod:`calibration.storage`.
-Every wait is on one condition that the subscriptions notify.
+Waits for data are on one condition that every subscription notifies (no sleep polling);
+motions wait on the action client's responses.
 """
 
 from __future__ import annotations
@@ -109,6 +110,20 @@ def calibration_msg(calibration: storage.StoredCalibration, stamp) -> HandEyeCal
 
 def _never() -> bool:
     return False
+
+
+def _since(buffer, t_start: float, receipt: int, older: int = 0) -> list:
+    """The entries of ``buffer`` (in receipt order) received at or after ``t_start``, plus the
+    ``older`` ones before them: walks back from the newest, so a wait costs the window only."""
+    taken = []
+    for entry in reversed(buffer):
+        if entry[receipt] < t_start:
+            if older <= 0:
+                break
+            older -= 1
+        taken.append(entry)
+    taken.reverse()
+    return taken
 
 
 class CalibrationNode(Node):
@@ -234,7 +249,9 @@ class CalibrationNode(Node):
     # ------------------------------------------------------------------ sampling
 
     def _still(self, duration: float) -> bool:
-        return sampling.is_still(list(self._joints), time.monotonic(), duration, self.still_velocity)
+        now = time.monotonic()
+        joints = _since(self._joints, now - duration, receipt=0, older=1)
+        return sampling.is_still(joints, now, duration, self.still_velocity)
 
     def _take_sample(self, frames: int, timeout: float, should_cancel: Callable[[], bool] = _never) -> storage.Sample:
         """Wait for stillness, collect ``frames`` tracker frames, average; SamplingError says why not."""
@@ -248,9 +265,9 @@ class CalibrationNode(Node):
         t_start = time.monotonic()
 
         def window():
-            drf = [(s, pose) for s, pose, r in self._drf if r >= t_start]
-            tool = [(s, pose) for s, pose, r in self._tool if r >= t_start]
-            statuses = [m for r, m in self._status if r >= t_start]
+            drf = [(s, pose) for s, pose, _ in _since(self._drf, t_start, receipt=2)]
+            tool = [(s, pose) for s, pose, _ in _since(self._tool, t_start, receipt=2)]
+            statuses = [m for _, m in _since(self._status, t_start, receipt=0)]
             return (drf, tool, statuses, len(sampling.pair_by_stamp(drf, tool)[0]),
                     sampling.visibility_problem(statuses, self.invisible_frames))
 
