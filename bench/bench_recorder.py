@@ -25,6 +25,7 @@ def _writer_rate(folder: pathlib.Path, n: int, compression: str) -> tuple[float,
     """Messages/s and bytes/message writing PoseStamped through CrashSafeWriter, flushing
     every 200 messages (0.5 s of one 400 Hz stream)."""
     from targeting_bag import bagfile, synthetic, topics
+    from targeting_core import contract
 
     ts = bagfile.make_typestore()
     import numpy as np
@@ -34,7 +35,7 @@ def _writer_rate(folder: pathlib.Path, n: int, compression: str) -> tuple[float,
     path = folder / f"writer_{compression}"
     writer = bagfile.CrashSafeWriter(path, compression=compression)
     writer.open()
-    spec = topics.KNOWN_TOPICS["/tracker/tool/pose"]
+    spec = contract.TOPICS_BY_NAME[contract.TRACKER_TOOL_POSE]
     conn = writer.add_connection(spec.name, spec.msgtype, typestore=ts,
                                  offered_qos_profiles=[topics.rosbags_qos(spec.qos)])
     start = time.perf_counter()

@@ -16,26 +16,23 @@ from __future__ import annotations
 import datetime
 import importlib
 import pathlib
-import sys
 import threading
 
-import rclpy
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from targeting_core.ros_main import RCLError, tune_interpreter
 
 from targeting_bag import bagfile, topics
 from targeting_bag.provenance import git_describe
+from targeting_core import contract
+from targeting_core.ros_node import Param, declare_parameters, run_node
 
 MAX_DRAIN = 500
 """Most messages taken from one subscription in one take (more than its queue holds)."""
 
 
 def rclpy_qos(kind: str) -> QoSProfile:
-    """The rclpy subscription QoS of a :mod:`targeting_bag.topics` QoS kind: the publishers'
+    """The rclpy subscription QoS of a contract QoS kind: the publishers'
     reliability and durability, with a deeper queue so bursts are not dropped while the
     recorder writes."""
     offered = topics.rosbags_qos(kind)
@@ -55,49 +52,33 @@ def message_class(msgtype: str):
         raise ValueError(f"message type {msgtype} is not installed ({exc})") from None
 
 
+PARAMETERS = (
+    Param("output", "", "Path of the bag directory to create (must not exist); empty: "
+          "output_dir/targeting_<date>_<time>", read_only=True),
+    Param("output_dir", "bags", "Folder for bags when 'output' is empty", read_only=True),
+    Param("topics", [spec.name for spec in contract.TOPICS],
+          "Topics to record: '/name' for a topic of the graph contract, or '/name:pkg/msg/Type[:qos]' "
+          f"(qos: {', '.join(contract.QOS_KINDS)}) for any other", read_only=True),
+    Param("run_config", "", "The run's configuration (text, e.g. YAML), stored as bag metadata", read_only=True),
+    Param("seed", "", "The run's random seed(s), stored as bag metadata", read_only=True),
+    Param("git_describe", "", "Code version stored as bag metadata; empty: git describe of the "
+          "checkout this package runs from", read_only=True),
+    Param("flush_period", 0.5, "Seconds between flushes to disk: at most this much is lost on a SIGKILL",
+          0.05, 60.0, read_only=True),
+    Param("take_period", 0.01, "Seconds between takes of the queued messages of every topic "
+          "(each queue holds 200; 0.01 s is 4 frames of a 400 Hz stream)", 0.001, 0.2, read_only=True),
+    Param("chunk_size_kib", 256, "MCAP chunk size [KiB]: a chunk is closed when it grows past this",
+          4, 65536, read_only=True),
+    Param("compression", "zstd", "MCAP chunk compression: 'zstd' or 'none'", read_only=True),
+)
+
+
 class RecorderNode(Node):
     """Records the configured topics into one MCAP bag until shut down."""
 
     def __init__(self) -> None:
         super().__init__("recorder")
-        params = {
-            "output": ("", ParameterDescriptor(
-                description="Path of the bag directory to create (must not exist); empty: "
-                            "output_dir/targeting_<date>_<time>", read_only=True)),
-            "output_dir": ("bags", ParameterDescriptor(
-                description="Folder for bags when 'output' is empty", read_only=True)),
-            "topics": ([s.name for s in topics.DEFAULT_TOPICS], ParameterDescriptor(
-                description="Topics to record: '/name' for a topic of the graph contract, or "
-                            "'/name:pkg/msg/Type[:qos]' (qos: sensor_data, reliable, "
-                            "transient_local, action_status) for any other", read_only=True)),
-            "run_config": ("", ParameterDescriptor(
-                description="The run's configuration (text, e.g. YAML), stored as bag metadata",
-                read_only=True)),
-            "seed": ("", ParameterDescriptor(
-                description="The run's random seed(s), stored as bag metadata", read_only=True)),
-            "git_describe": ("", ParameterDescriptor(
-                description="Code version stored as bag metadata; empty: git describe of the "
-                            "checkout this package runs from", read_only=True)),
-            "flush_period": (0.5, ParameterDescriptor(
-                description="Seconds between flushes to disk: at most this much is lost on a "
-                            "SIGKILL", read_only=True,
-                floating_point_range=[FloatingPointRange(from_value=0.05, to_value=60.0)])),
-            "take_period": (0.01, ParameterDescriptor(
-                description="Seconds between takes of the queued messages of every topic "
-                            "(each queue holds 200; 0.01 s is 4 frames of a 400 Hz stream)",
-                read_only=True, floating_point_range=[FloatingPointRange(from_value=0.001, to_value=0.2)])),
-            "chunk_size_kib": (256, ParameterDescriptor(
-                description="MCAP chunk size [KiB]: a chunk is closed when it grows past this",
-                read_only=True, integer_range=[IntegerRange(from_value=4, to_value=65536)])),
-            "compression": ("zstd", ParameterDescriptor(
-                description="MCAP chunk compression: 'zstd' or 'none'", read_only=True)),
-        }
-        for name, (default, descriptor) in params.items():
-            self.declare_parameter(name, default, descriptor)
-        value = {name: self.get_parameter(name).value for name in params}
-        for name in params:
-            self.get_logger().info(f"parameter {name} = {value[name]!r}")
-
+        value = declare_parameters(self, PARAMETERS)
         specs = [topics.parse_topic_entry(entry) for entry in value["topics"]]
         names = [s.name for s in specs]
         if len(set(names)) != len(names):
@@ -221,28 +202,8 @@ class RecorderNode(Node):
 
 
 def main(args=None) -> None:
-    tune_interpreter()
-    rclpy.init(args=args)
-    try:
-        node = RecorderNode()
-    except (ValueError, bagfile.BagError, OSError) as exc:
-        print(f"[recorder] error: {exc}", file=sys.stderr, flush=True)
-        rclpy.try_shutdown()
-        sys.exit(1)
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RCLError:  # the signal handler shut the context down mid-wait: a normal stop
-        if rclpy.ok():
-            raise
-    finally:
-        executor.shutdown()
-        node.close_bag()
-        node.destroy_node()
-        rclpy.try_shutdown()
+    # One executor thread: the takes run on a timer, the subscriptions on an unspun node.
+    run_node(RecorderNode, args, num_threads=1, startup_errors=(ValueError, bagfile.BagError, OSError))
 
 
 if __name__ == "__main__":

@@ -16,7 +16,7 @@ import pathlib
 import numpy as np
 
 from targeting_bag import bagfile, topics
-from targeting_core import se3
+from targeting_core import contract, se3
 
 STATUS = {"CONVERGED": 0, "MAX_ITERATIONS": 1}
 
@@ -147,7 +147,7 @@ def simulate_run(goals: list[GoalSpec], truth: Truth | None = None, seed: int = 
     for k, spec in enumerate(goals):
         goal_id = f"{k:02d}" + rng.bytes(15).hex()
         loc_T_target = truth.loc_T_tool(base_T_tcp_ready @ reported_T_true)
-        N = se3.rotation_about([1.0, 1.0, 1.0], np.radians(spec.injected_deg))
+        N = se3.make_pose(se3.axis_angle_rotation([1.0, 1.0, 1.0], np.radians(spec.injected_deg)))
         tcp_T_tool_hat = truth.tcp_T_tool @ N
         base_T_tcp = base_T_tcp_ready @ se3.make_pose(
             se3.axis_angle_rotation(rng.normal(size=3), np.radians(spec.start_tilt_deg)),
@@ -166,14 +166,13 @@ def simulate_run(goals: list[GoalSpec], truth: Truth | None = None, seed: int = 
                     ti = t + 0.05 + i / tracker_rate_hz
                     out.append(("/tracker/tool/pose", ti, pose_stamped(ts, loc_T_tool, "localizer", ti)))
                     out.append(("/tracker/base_drf/pose", ti, pose_stamped(ts, truth.loc_T_drf, "localizer", ti)))
-            tool_T_target = se3.residual(loc_T_tool, loc_T_target)
-            mm, rad = se3.pose_error(tool_T_target)
-            true_T_target = se3.residual(loc_T_tool_true, loc_T_target)
-            true_mm, true_rad = se3.pose_error(true_T_target)
-            record.tracker_mm.append(float(mm) * 1000.0)
-            record.tracker_deg.append(float(np.degrees(rad)))
-            record.true_mm.append(float(true_mm) * 1000.0)
-            record.true_deg.append(float(np.degrees(true_rad)))
+            tool_T_target = se3.inverse(loc_T_tool) @ loc_T_target
+            mm, deg = se3.distance_mm_deg(tool_T_target)
+            true_mm, true_deg = se3.distance_mm_deg(loc_T_tool_true, loc_T_target)
+            record.tracker_mm.append(float(mm))
+            record.tracker_deg.append(float(deg))
+            record.true_mm.append(float(true_mm))
+            record.true_deg.append(float(true_deg))
             done = record.tracker_mm[-1] < tol_mm and record.tracker_deg[-1] < tol_deg
             base_T_tcp_next = base_T_tcp if done else se3.normalize_pose(
                 base_T_tcp @ tcp_T_tool_hat @ tool_T_target @ se3.inverse(tcp_T_tool_hat))
@@ -226,7 +225,7 @@ def write_bag(path: pathlib.Path, messages: list[tuple[str, float, object]], typ
     writer.open()
     conns = {spec.name: writer.add_connection(spec.name, spec.msgtype, typestore=ts,
                                               offered_qos_profiles=[topics.rosbags_qos(spec.qos)])
-             for spec in topics.DEFAULT_TOPICS}
+             for spec in contract.TOPICS}
     for topic, t_s, msg in messages:
         writer.write(conns[topic], t0_ns + int(round(t_s * 1e9)), ts.serialize_cdr(msg, conns[topic].msgtype))
     if close:

@@ -182,9 +182,9 @@ def test_refuses_an_existing_bag_and_unknown_topics(launch, tmp_path):
     existing.mkdir()
     recorder = _start(launch, existing)
     recorder.process.wait(30.0)
-    assert recorder.returncode == 1
+    assert recorder.returncode == 2
     assert "exists already" in recorder.log()
     recorder = _start(launch, tmp_path / "other", topics=["/no/such/topic"])
     recorder.process.wait(30.0)
-    assert recorder.returncode == 1
+    assert recorder.returncode == 2
     assert "no known type" in recorder.log()
