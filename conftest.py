@@ -25,17 +25,18 @@ def ros_domain(monkeypatch):
     leaked = [pid for pid in testing.child_pids(os.getpid(), running_only=True) if pid not in children_before]
     if leaked:
         testing.kill_processes(leaked)
-        warnings.warn(f"killed {len(leaked)} process(es) left running on ROS domain {lease.domain_id}")
+        warnings.warn(f"killed {len(leaked)} process(es) left running on ROS domain {lease.domain_id}",
+                      stacklevel=2)
     testing.remove_new_shm(shm_before)
     lease.release()
 
 
 @pytest.fixture
 def ros(ros_domain):
-    """A RosHarness (private rclpy context + spinning executor) on the test's domain."""
-    harness = testing.RosHarness(ros_domain)
-    yield harness
-    harness.shutdown()
+    """A RosHarness (a GraphClient: private rclpy context + spinning executor) on the
+    test's domain."""
+    with testing.RosHarness(ros_domain) as harness:
+        yield harness
 
 
 @pytest.fixture

@@ -29,7 +29,6 @@ from targeting_core import contract
 from targeting_core.ros_actions import SafeActionClient
 from targeting_core.ros_node import RCLError, qos_profile, tune_interpreter
 
-
 SERVICE_MATCH_S = 0.2
 """Pause before a new service client's first call, for the server to match its response reader."""
 
@@ -102,6 +101,7 @@ class GraphClient:
         self._matched: set[tuple[Any, str]] = set()
         self._latest: dict[str, tuple[threading.Condition, list]] = {}
         self._lock = threading.Lock()
+        self._closing = False
         self._thread = threading.Thread(target=self._spin, name=f"{name}-executor", daemon=True)
         self._thread.start()
 
@@ -110,6 +110,11 @@ class GraphClient:
             self.executor.spin()
         except (ExternalShutdownException, RCLError):
             pass  # the context went down: close() or a signal
+        except AttributeError:
+            # Executor.shutdown() drops its guard condition while spin() may be building its
+            # wait set ("'NoneType' object has no attribute 'handle'"): a stop, once closing.
+            if not self._closing:
+                raise
 
     # ------------------------------------------------------------------ lifetime
 
@@ -123,6 +128,7 @@ class GraphClient:
         """Stop the executor, then destroy clients, nodes and the context (idempotent)."""
         if self._thread is None:
             return
+        self._closing = True
         self.executor.shutdown(timeout_sec=5.0)
         self._thread.join(timeout=5.0)
         self._thread = None

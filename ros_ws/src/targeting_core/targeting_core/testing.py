@@ -4,9 +4,9 @@ Used through the pytest fixtures of the repository's ``conftest.py``:
 
 * ``ros_domain`` — an exclusive ``ROS_DOMAIN_ID`` for the test (a file lock, so parallel
   pytest runs on one machine never share one), exported with localhost-only discovery.
-* ``ros`` — a :class:`RosHarness`: a private rclpy context on that domain, a
-  MultiThreadedExecutor spinning in a thread, helpers to wait on futures and conditions
-  without ``spin_until_future_complete`` (which leaks a task per call in rclpy 7.1.6).
+* ``ros`` — a :class:`RosHarness`: a :class:`~targeting_core.ros_client.GraphClient` on
+  that domain (private context, executor thread) with helpers to add nodes and to wait on
+  futures and conditions.
 * ``launch`` — starts ``scripts/run PACKAGE EXECUTABLE`` processes on the domain; every
   process is stopped (SIGINT, then SIGKILL) at teardown and its log kept in ``tmp_path``.
 
@@ -21,9 +21,8 @@ import pathlib
 import signal
 import subprocess
 import tempfile
-import threading
-import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 REPO_ROOT = pathlib.Path(os.environ.get("KEYHOLE_TARGETING_ROOT", pathlib.Path(__file__).resolve().parents[4]))
 DOMAIN_RANGE = range(30, 230)
@@ -99,26 +98,29 @@ def remove_new_shm(before: set[str]) -> list[str]:
 
 
 class RosHarness:
-    """A private rclpy context with a spinning MultiThreadedExecutor, for one test."""
+    """A :class:`~targeting_core.ros_client.GraphClient` on the test's domain, with the
+    helpers graph tests use: nodes of their own in its context, waits that raise
+    TimeoutError, and subscriptions on a given node. ``client`` offers the rest (goals,
+    service calls, parameters, latest messages)."""
 
     def __init__(self, domain_id: int) -> None:
-        import rclpy
-        from rclpy.executors import MultiThreadedExecutor
+        from targeting_core.ros_client import GraphClient
 
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=domain_id)
-        self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
-        self._nodes: list[Any] = []
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
+        self.client = GraphClient("ros_harness", domain_id=domain_id, num_threads=4)
 
-    def _spin(self) -> None:
-        from rclpy.executors import ExternalShutdownException
+    @property
+    def context(self):
+        return self.client.context
 
-        try:
-            self.executor.spin()
-        except ExternalShutdownException:
-            pass
+    @property
+    def executor(self):
+        return self.client.executor
+
+    def __enter__(self) -> RosHarness:
+        return self
+
+    def __exit__(self, *_exc) -> None:
+        self.shutdown()
 
     def node(self, name: str, **kwargs: Any):
         """A new rclpy Node in this context, already added to the executor."""
@@ -129,30 +131,27 @@ class RosHarness:
         return node
 
     def add(self, node) -> None:
-        """Spin an existing node (created with ``context=harness.context``)."""
-        self._nodes.append(node)
-        self.executor.add_node(node)
+        """Spin an existing node (created with ``context=harness.context``) until shutdown."""
+        self.client.add_node(node)
 
     def wait(self, future, timeout: float = 10.0):
         """Result of an rclpy future, raising TimeoutError after ``timeout`` seconds."""
-        done = threading.Event()
-        future.add_done_callback(lambda _f: done.set())
-        if not done.wait(timeout):
-            raise TimeoutError(f"future not done after {timeout} s")
-        return future.result()
+        return self._timing_out(self.client.wait, future, timeout)
+
+    def wait_until(self, predicate: Callable[[], Any], timeout: float = 10.0, period: float = 0.02,
+                   what: str = "condition"):
+        """Poll ``predicate`` until it returns a truthy value, which is returned; TimeoutError
+        after ``timeout`` seconds."""
+        return self._timing_out(self.client.wait_until, predicate, timeout, what, period)
 
     @staticmethod
-    def wait_until(predicate: Callable[[], Any], timeout: float = 10.0, period: float = 0.02,
-                   what: str = "condition"):
-        """Poll ``predicate`` until it returns a truthy value, which is returned."""
-        deadline = time.monotonic() + timeout
-        while True:
-            value = predicate()
-            if value:
-                return value
-            if time.monotonic() > deadline:
-                raise TimeoutError(f"{what} not met after {timeout} s")
-            time.sleep(period)
+    def _timing_out(wait, *args):
+        from targeting_core.ros_client import GraphError
+
+        try:
+            return wait(*args)
+        except GraphError as exc:
+            raise TimeoutError(str(exc)) from None
 
     def collect(self, node, msg_type, topic: str, qos=10) -> list:
         """Subscribe ``node`` to ``topic`` and return the list that received messages fill."""
@@ -161,12 +160,8 @@ class RosHarness:
         return received
 
     def shutdown(self) -> None:
-        self.executor.shutdown(timeout_sec=5.0)
-        self._thread.join(timeout=5.0)
-        for node in self._nodes:
-            node.destroy_node()
-        if self.context.ok():
-            self.context.shutdown()
+        """Stop the executor, then destroy the nodes, their clients and the context."""
+        self.client.close()
 
 
 class NodeProcess:
@@ -245,7 +240,7 @@ class TwoHosts:
                 self._created.append(name)
             self._ip("link", "add", self.devices[0], "netns", self.names[0], "type", "veth",
                      "peer", "name", self.devices[1], "netns", self.names[1])
-            for name, device, address in zip(self.names, self.devices, self.addresses):
+            for name, device, address in zip(self.names, self.devices, self.addresses, strict=True):
                 self._ip("-n", name, "addr", "add", address, "dev", device)
                 self._ip("-n", name, "link", "set", device, "up")
                 self._ip("-n", name, "link", "set", "lo", "up")
