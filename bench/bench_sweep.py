@@ -34,7 +34,7 @@ def _paper_inputs(n_step: float = 0.25):
 def _loop_case(base_T_tcp, loc_T_target, n_pose, tol_mm=0.8, tol_deg=0.05, max_iter=100) -> int:
     """One case the straightforward way: eq. (8) with the production law, pose by pose."""
     for j in range(max_iter + 1):
-        tool_T_target = se3.residual(base_T_tcp, loc_T_target)
+        tool_T_target = se3.inverse(base_T_tcp) @ loc_T_target
         if law.within_tolerance(tool_T_target, tol_mm, tol_deg, length_unit_m=False):
             return j
         if j < max_iter:

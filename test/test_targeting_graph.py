@@ -106,8 +106,8 @@ class Cell:
     def true_error(self, loc_T_target):
         time.sleep(0.1)
         loc_T_tool = self.loc_T_base() @ self.truth["pose"] @ self.scene.tcp_T_tool
-        mm, rad = se3.pose_error(se3.residual(loc_T_tool, loc_T_target))
-        return float(mm) * 1e3, math.degrees(float(rad))
+        mm, deg = se3.distance_mm_deg(loc_T_tool, loc_T_target)
+        return float(mm), float(deg)
 
     def close(self):
         if self.ros is not None:

@@ -201,16 +201,6 @@ def check_samples(drf_T_tool, base_T_tcp) -> tuple[np.ndarray, np.ndarray]:
 
 # --------------------------------------------------------------------------- helpers
 
-def _adjoint(a_T_b: np.ndarray) -> np.ndarray:
-    """Adjoint ``(..., 6, 6)`` for twists ordered (v, omega): ``exp(Ad xi) = T exp(xi) T^-1``."""
-    rot, trans = a_T_b[..., :3, :3], a_T_b[..., :3, 3]
-    ad = np.zeros(a_T_b.shape[:-2] + (6, 6))
-    ad[..., :3, :3] = rot
-    ad[..., 3:, 3:] = rot
-    ad[..., :3, 3:] = se3.skew(trans) @ rot
-    return ad
-
-
 def _vec(m: np.ndarray) -> np.ndarray:
     """Column-major vec of ``(..., 3, 3)``."""
     return np.swapaxes(m, -1, -2).reshape(m.shape[:-2] + (9,))
@@ -425,11 +415,11 @@ def _residual_twists(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base) -> np.ndarr
 
 def _information(drf_T_tool, tcp_T_tool, noise: NoiseModel) -> np.ndarray:
     """Per-sample inverse covariance (n, 6, 6) of the tool-frame residual twist."""
-    ad_a_inv = _adjoint(se3.inverse(drf_T_tool))
+    ad_a_inv = se3.adjoint(se3.inverse(drf_T_tool))
     cov_tracker = noise.tracker_covariance()
     cov = cov_tracker + ad_a_inv @ cov_tracker @ np.swapaxes(ad_a_inv, -1, -2)
     if noise.robot_translation_mm > 0 or noise.robot_rotation_deg > 0:
-        ad_x_inv = _adjoint(se3.inverse(tcp_T_tool))
+        ad_x_inv = se3.adjoint(se3.inverse(tcp_T_tool))
         cov = cov + ad_x_inv @ noise.robot_covariance() @ ad_x_inv.T
     return np.linalg.inv(cov)
 
@@ -442,7 +432,7 @@ def _normal_equations(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base, info, weig
     n = len(res)
     jac = np.zeros((n, 6, 12))
     jac[:, :, :6] = -np.eye(6)
-    jac[:, :, 6:] = -_adjoint(se3.inverse(base_T_tcp @ tcp_T_tool))
+    jac[:, :, 6:] = -se3.adjoint(se3.inverse(base_T_tcp @ tcp_T_tool))
     winfo = info * weights[:, None, None]
     hessian = np.einsum("nki,nkl,nlj->ij", jac, winfo, jac)
     gradient = np.einsum("nki,nkl,nl->i", jac, winfo, res)
@@ -554,9 +544,7 @@ def sample_residuals(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base) -> tuple[np
     """Per sample ``(translation mm, rotation deg)`` of ``inv(Y B_i X) @ A_i``."""
     drf_T_tool = np.asarray(drf_T_tool, dtype=float).reshape(-1, 4, 4)
     base_T_tcp = np.asarray(base_T_tcp, dtype=float).reshape(-1, 4, 4)
-    error = se3.inverse(drf_T_base @ base_T_tcp @ tcp_T_tool) @ drf_T_tool
-    trans, angle = se3.pose_error(error)
-    return trans * 1e3, np.degrees(angle)
+    return se3.distance_mm_deg(drf_T_base @ base_T_tcp @ tcp_T_tool, drf_T_tool)
 
 
 def _covariance(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base, noise) -> tuple[np.ndarray, float]:

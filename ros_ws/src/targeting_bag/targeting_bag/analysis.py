@@ -182,11 +182,6 @@ def _pose(msg_pose) -> np.ndarray | None:
     return se3.pose_from_xyz_quat(xyz, quat / norm)
 
 
-def _error(tool_T_target: np.ndarray) -> tuple[float, float]:
-    return (float(np.linalg.norm(tool_T_target[:3, 3]) * 1000.0),
-            float(se3.rotation_angle_deg(tool_T_target)))
-
-
 def _finite(value: float) -> float | None:
     return float(value) if value is not None and math.isfinite(value) else None
 
@@ -303,7 +298,7 @@ def _goal(index, goal_id, its, result, calibrations, ground_truth, scene, start_
             base_T_tcp_true = ground_truth.before(t, _stamp_s(msg.header))
             if base_T_tcp_true is not None:
                 loc_T_tool_true = scene.loc_T_tool(base_T_tcp_true)
-                true_mm, true_deg = _error(se3.residual(loc_T_tool_true, loc_T_target))
+                true_mm, true_deg = map(float, se3.distance_mm_deg(loc_T_tool_true, loc_T_target))
                 true_in_target = [float(v) for v in
                                   (se3.inverse(loc_T_target) @ loc_T_tool_true)[:3, 3] * 1000.0]
         history.append(IterationRecord(
@@ -372,8 +367,8 @@ def _calibration_before(calibrations, start_s: float, scene: SceneTruth | None) 
     drf_T_base_hat = _pose(msg.drf_t_base)
     x_mm = x_deg = y_mm = y_deg = None
     if scene is not None and tcp_T_tool_hat is not None and drf_T_base_hat is not None:
-        x_mm, x_deg = _error(se3.inverse(scene.tcp_T_tool) @ tcp_T_tool_hat)
-        y_mm, y_deg = _error(se3.inverse(scene.drf_T_base) @ drf_T_base_hat)
+        x_mm, x_deg = map(float, se3.distance_mm_deg(scene.tcp_T_tool, tcp_T_tool_hat))
+        y_mm, y_deg = map(float, se3.distance_mm_deg(scene.drf_T_base, drf_T_base_hat))
     return CalibrationRecord(
         method=msg.method, sample_count=int(msg.sample_count),
         translation_rms_mm=float(msg.translation_rms_mm), rotation_rms_deg=float(msg.rotation_rms_deg),

@@ -23,7 +23,7 @@ import numpy as np
 from targeting_core import se3
 
 __all__ = [
-    "TRISECTRIX", "correction", "next_base_T_tcp", "residual_errors", "within_tolerance",
+    "TRISECTRIX", "correction", "next_base_T_tcp", "within_tolerance",
     "clamp_correction", "inject_calibration_error", "spectral_radius",
     "convergence_limit_deg", "linear_iterations",
 ]
@@ -63,21 +63,14 @@ def next_base_T_tcp(base_T_tcp: np.ndarray, tcp_T_tool_hat: np.ndarray,
     return se3.normalize_pose(np.asarray(base_T_tcp, dtype=float) @ tcp_T_tcp_next)
 
 
-def residual_errors(tool_T_target: np.ndarray, length_unit_m: bool = True) -> tuple[np.ndarray, np.ndarray]:
-    """``(translation_error_mm, rotation_error_deg)`` of residuals R_j: the norm of the
-    translation (the paper's A^d) and the axis-angle magnitude (its quaternion A^θ)."""
-    error_len, error_rad = se3.pose_error(tool_T_target)
-    scale = 1e3 if length_unit_m else 1.0
-    return error_len * scale, np.degrees(error_rad)
-
-
 def within_tolerance(tool_T_target: np.ndarray, tol_mm: float, tol_deg: float,
                      length_unit_m: bool = True) -> np.ndarray:
-    """The paper's stop test: ‖translation(R_j)‖ < tol_mm and angle(R_j) < tol_deg (strict).
+    """The paper's stop test: ‖translation(R_j)‖ < tol_mm and angle(R_j) < tol_deg (strict),
+    the errors A^d and A^θ of ``se3.distance_mm_deg``.
 
     Returns a bool array of the batch shape (a 0-d array for one pose, usable in ``if``).
     """
-    error_mm, error_deg = residual_errors(tool_T_target, length_unit_m)
+    error_mm, error_deg = se3.distance_mm_deg(tool_T_target, length_unit_m=length_unit_m)
     return np.asarray((error_mm < tol_mm) & (error_deg < tol_deg))
 
 
@@ -126,7 +119,7 @@ def inject_calibration_error(tcp_T_tool_hat: np.ndarray, angle_deg: float,
                              axis=(1.0, 1.0, 1.0)) -> np.ndarray:
     """``tcp_T_tool_hat @ N``: perturb a calibration by the rotation error N of the paper's
     robustness study (§3: N^θ about the trisectrix (1, 1, 1)/√3 by default), eq. 2."""
-    n_pose = se3.rotation_about(np.asarray(axis, dtype=float), np.radians(angle_deg))
+    n_pose = se3.make_pose(se3.axis_angle_rotation(np.asarray(axis, dtype=float), np.radians(angle_deg)))
     return np.asarray(tcp_T_tool_hat, dtype=float) @ n_pose
 
 
@@ -147,16 +140,6 @@ def convergence_limit_deg(gain=1.0) -> np.ndarray:
     """Largest N^θ at which the linearised law still contracts: ``|1 − k e^{iθ}| < 1`` ⇔
     ``cos θ > k / 2``, i.e. 60° for the paper's k = 1."""
     return np.degrees(np.arccos(_gain_array(gain) / 2.0))
-
-
-def _adjoint(a_T_b: np.ndarray) -> np.ndarray:
-    """6x6 adjoint acting on twists (v, omega)."""
-    rot = se3.rotation(a_T_b)
-    out = np.zeros(rot.shape[:-2] + (6, 6))
-    out[..., :3, :3] = rot
-    out[..., 3:, 3:] = rot
-    out[..., :3, 3:] = se3.skew(se3.translation(a_T_b)) @ rot
-    return out
 
 
 def linear_iterations(tool_T_target0: np.ndarray, N: np.ndarray, tol_mm: float = 0.8,
@@ -203,7 +186,7 @@ def linear_iterations(tool_T_target0: np.ndarray, N: np.ndarray, tol_mm: float =
             par_scale *= mu2
             perp_scale *= rho2
         return result
-    step = np.eye(6) - gain[..., None, None] * _adjoint(N)
+    step = np.eye(6) - gain[..., None, None] * se3.adjoint(N)
     batch = np.broadcast_shapes(xi.shape[:-1], step.shape[:-2])
     xi = np.broadcast_to(xi, batch + (6,)).copy()
     result = np.full(batch, -1, dtype=int)

@@ -140,10 +140,10 @@ def run_targeting(loc_T_target: np.ndarray, tcp_T_tool_hat: np.ndarray, config: 
             if should_cancel is not None and should_cancel():
                 raise TargetingAborted(Status.CANCELED, f"canceled before measurement {j}")
             loc_T_tool, base_T_tcp = measure()
-            tool_T_target = se3.residual(loc_T_tool, loc_T_target)
-            error_m, error_rad = se3.pose_error(tool_T_target)
+            tool_T_target = se3.inverse(loc_T_tool) @ loc_T_target
+            error_mm, error_deg = se3.distance_mm_deg(tool_T_target)
             it = Iteration(j, loc_T_tool, tool_T_target, base_T_tcp,
-                           float(error_m) * 1e3, math.degrees(float(error_rad)), started=clock())
+                           float(error_mm), float(error_deg), started=clock())
             history_mm.append(it.translation_error_mm)
             history_deg.append(it.rotation_error_deg)
 

@@ -93,7 +93,8 @@ PERTURBATIONS = ("B0_theta", "B0_d", "T_theta", "T_d")
 
 def calibration_error(n_theta_deg, axis: Sequence[float] = TRISECTRIX) -> np.ndarray:
     """N: rotation by ``n_theta_deg`` (scalar or array) about ``axis`` in the tool frame."""
-    return se3.rotation_about(np.asarray(axis, dtype=float), np.radians(np.asarray(n_theta_deg, dtype=float)))
+    return se3.make_pose(se3.axis_angle_rotation(np.asarray(axis, dtype=float),
+                                                 np.radians(np.asarray(n_theta_deg, dtype=float))))
 
 
 def _pose_mm(xyz_mm, axis, angle_deg) -> np.ndarray:

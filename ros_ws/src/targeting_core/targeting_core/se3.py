@@ -6,9 +6,12 @@ Conventions
   so ``a_T_b @ b_T_c == a_T_c``. Functions accept a leading batch shape ``(..., 4, 4)``.
 * Quaternions are ``(x, y, z, w)``, the order of ``geometry_msgs/Quaternion``.
 * Twists (the SE(3) logarithm) are ``(v, omega)``: linear part first, as in Pinocchio's
-  ``Motion`` and Sophus' ``SE3::log``.
+  ``Motion`` and Sophus' ``SE3::log``. :func:`hat` makes the 4x4 se(3) matrix of a twist and
+  :func:`skew` the 3x3 so(3) matrix of a rotation vector; :func:`vee` inverts both (it
+  reads the shape), and :func:`adjoint` is the 6x6 matrix of ``xi -> vee(T hat(xi) T^-1)``.
+* Poses compose with ``@``; the motion between two poses is ``b_T_c = inverse(a_T_b) @ a_T_c``.
 * Angles are radians and lengths are whatever unit the translations carry (metres inside
-  ROS messages); helpers that report in degrees say so in their name.
+  ROS messages); helpers that report in degrees or millimetres say so in their name.
 """
 
 from __future__ import annotations
@@ -18,13 +21,13 @@ import math
 import numpy as np
 
 __all__ = [
-    "identity", "make_pose", "rotation", "translation", "inverse", "compose",
-    "transform_points", "skew", "vee", "so3_exp", "so3_log", "rotation_angle",
+    "identity", "make_pose", "rotation", "translation", "inverse",
+    "transform_points", "skew", "hat", "vee", "adjoint", "so3_exp", "so3_log", "rotation_angle",
     "rotation_angle_deg", "se3_exp", "se3_log", "power", "axis_angle_rotation",
-    "rotation_about", "translation_pose", "orthonormalize", "normalize_pose",
+    "translation_pose", "orthonormalize", "normalize_pose",
     "quat_from_matrix", "matrix_from_quat", "pose_from_xyz_quat", "xyz_quat_from_pose",
     "pose_to_dict", "pose_from_dict", "average_quaternions", "average_poses",
-    "pose_error", "residual", "is_rigid", "validate_pose", "validate_quaternion",
+    "distance_mm_deg", "is_rigid", "validate_pose", "validate_quaternion",
     "PoseError",
 ]
 
@@ -75,16 +78,6 @@ def inverse(a_T_b: np.ndarray) -> np.ndarray:
     return make_pose(rot_t, -np.einsum("...ij,...j->...i", rot_t, a_T_b[..., :3, 3]))
 
 
-def compose(*poses: np.ndarray) -> np.ndarray:
-    """``poses[0] @ poses[1] @ ...`` with broadcasting over batch shapes."""
-    if not poses:
-        return identity()
-    result = np.asarray(poses[0], dtype=float)
-    for pose in poses[1:]:
-        result = result @ np.asarray(pose, dtype=float)
-    return result
-
-
 def transform_points(a_T_b: np.ndarray, points_b: np.ndarray) -> np.ndarray:
     """Points ``(..., n, 3)`` given in frame b, expressed in frame a."""
     a_T_b = np.asarray(a_T_b, dtype=float)
@@ -93,10 +86,10 @@ def transform_points(a_T_b: np.ndarray, points_b: np.ndarray) -> np.ndarray:
             + a_T_b[..., None, :3, 3])
 
 
-# --------------------------------------------------------------------------- SO(3)
+# --------------------------------------------------------------------------- Lie algebra
 
 def skew(v: np.ndarray) -> np.ndarray:
-    """The cross-product matrix ``[v]x`` of ``(..., 3)`` vectors."""
+    """The cross-product matrix ``[v]x`` of ``(..., 3)`` vectors: the so(3) hat."""
     v = np.asarray(v, dtype=float)
     out = np.zeros(v.shape[:-1] + (3, 3))
     out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
@@ -105,12 +98,46 @@ def skew(v: np.ndarray) -> np.ndarray:
     return out
 
 
+def hat(xi: np.ndarray) -> np.ndarray:
+    """The se(3) matrix ``[[skew(omega), v], [0, 0]]`` ``(..., 4, 4)`` of twists ``(v, omega)``."""
+    xi = np.asarray(xi, dtype=float)
+    out = np.zeros(xi.shape[:-1] + (4, 4))
+    out[..., :3, :3] = skew(xi[..., 3:])
+    out[..., :3, 3] = xi[..., :3]
+    return out
+
+
 def vee(m: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`skew` (of the skew-symmetric part of ``m``)."""
+    """Inverse of :func:`skew` for ``(..., 3, 3)`` (3-vectors) and of :func:`hat` for
+    ``(..., 4, 4)`` (twists ``(v, omega)``); the rotation part is read from the
+    skew-symmetric part, so ``m`` may carry a symmetric error."""
     m = np.asarray(m, dtype=float)
-    return 0.5 * np.stack([m[..., 2, 1] - m[..., 1, 2],
-                           m[..., 0, 2] - m[..., 2, 0],
-                           m[..., 1, 0] - m[..., 0, 1]], axis=-1)
+    omega = 0.5 * np.stack([m[..., 2, 1] - m[..., 1, 2],
+                            m[..., 0, 2] - m[..., 2, 0],
+                            m[..., 1, 0] - m[..., 0, 1]], axis=-1)
+    if m.shape[-2:] == (4, 4):
+        return np.concatenate([m[..., :3, 3], omega], axis=-1)
+    if m.shape[-2:] != (3, 3):
+        raise ValueError(f"vee takes (..., 3, 3) or (..., 4, 4) matrices, got shape {m.shape}")
+    return omega
+
+
+def adjoint(a_T_b: np.ndarray) -> np.ndarray:
+    """Adjoint ``(..., 6, 6)`` of a pose, ``[[R, [t]x R], [0, R]]`` for twists ``(v, omega)``.
+
+    It carries a twist given in frame b into frame a: ``adjoint(T) @ xi == vee(T hat(xi) T^-1)``,
+    so ``T @ se3_exp(xi) @ inverse(T) == se3_exp(adjoint(T) @ xi)``.
+    """
+    a_T_b = np.asarray(a_T_b, dtype=float)
+    rot = a_T_b[..., :3, :3]
+    out = np.zeros(a_T_b.shape[:-2] + (6, 6))
+    out[..., :3, :3] = rot
+    out[..., 3:, 3:] = rot
+    out[..., :3, 3:] = skew(a_T_b[..., :3, 3]) @ rot
+    return out
+
+
+# --------------------------------------------------------------------------- SO(3)
 
 
 def so3_exp(omega: np.ndarray) -> np.ndarray:
@@ -168,11 +195,6 @@ def axis_angle_rotation(axis: np.ndarray, angle: np.ndarray | float) -> np.ndarr
         raise PoseError("rotation axis must not be the zero vector")
     angle = np.asarray(angle, dtype=float)
     return so3_exp(axis / norm * angle[..., None])
-
-
-def rotation_about(axis: np.ndarray, angle: np.ndarray | float) -> np.ndarray:
-    """Pure-rotation pose of ``angle`` (rad) about ``axis`` through the origin."""
-    return make_pose(axis_angle_rotation(axis, angle))
 
 
 def translation_pose(translation_vector: np.ndarray) -> np.ndarray:
@@ -383,15 +405,24 @@ def average_poses(poses: np.ndarray, weights: np.ndarray | None = None) -> np.nd
 
 # --------------------------------------------------------------------------- errors
 
-def pose_error(a_T_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(|translation|, rotation angle in rad)`` of a (residual) pose."""
+def distance_mm_deg(a_T_b: np.ndarray, a_T_c: np.ndarray | None = None, *,
+                    length_unit_m: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """``(translation_mm, angle_deg)`` of the pose ``a_T_b``, or with two poses of the motion
+    between them, ``b_T_c = inv(a_T_b) @ a_T_c``; batched, symmetric in b and c.
+
+    The translation is the norm of the translation (the paper's A^d) and the angle the
+    axis-angle magnitude (its quaternion A^theta, see :func:`rotation_angle`). Poses are in
+    metres unless ``length_unit_m=False`` says they carry millimetres.
+    """
     a_T_b = np.asarray(a_T_b, dtype=float)
-    return np.linalg.norm(a_T_b[..., :3, 3], axis=-1), rotation_angle(a_T_b)
-
-
-def residual(loc_T_tool: np.ndarray, loc_T_target: np.ndarray) -> np.ndarray:
-    """The targeting residual ``tool_T_target = inv(loc_T_tool) @ loc_T_target``."""
-    return inverse(loc_T_tool) @ np.asarray(loc_T_target, dtype=float)
+    if a_T_c is None:
+        length, rot = np.linalg.norm(a_T_b[..., :3, 3], axis=-1), a_T_b[..., :3, :3]
+    else:
+        a_T_c = np.asarray(a_T_c, dtype=float)
+        # |t(inv(B) C)| = |R_b^T (t_c - t_b)| = |t_c - t_b|: no need to form the product.
+        length = np.linalg.norm(a_T_c[..., :3, 3] - a_T_b[..., :3, 3], axis=-1)
+        rot = np.swapaxes(a_T_b[..., :3, :3], -1, -2) @ a_T_c[..., :3, :3]
+    return length * (1e3 if length_unit_m else 1.0), rotation_angle_deg(rot)
 
 
 # --------------------------------------------------------------------------- validation

@@ -26,10 +26,10 @@ def test_exact_calibration_reaches_the_target_in_one_move():
     tcp_T_tool = random_pose(rng, 120)
     base_T_tcp = random_pose(rng, 180, 0.5)
     loc_T_target = base_T_tcp @ tcp_T_tool @ random_pose(rng, 30, 0.05)  # localizer = base
-    tool_T_target = se3.residual(base_T_tcp @ tcp_T_tool, loc_T_target)
+    tool_T_target = se3.inverse(base_T_tcp @ tcp_T_tool) @ loc_T_target
     assert not law.within_tolerance(tool_T_target, 0.8, 0.05)
     base_T_tcp_next = law.next_base_T_tcp(base_T_tcp, tcp_T_tool, tool_T_target)
-    assert law.within_tolerance(se3.residual(base_T_tcp_next @ tcp_T_tool, loc_T_target), 1e-6, 1e-6)
+    assert law.within_tolerance(se3.inverse(base_T_tcp_next @ tcp_T_tool) @ loc_T_target, 1e-6, 1e-6)
     assert se3.is_rigid(base_T_tcp_next, atol=1e-12)
 
 
@@ -38,7 +38,7 @@ def test_within_tolerance_is_strict_and_unit_aware():
     at_limit = se3.translation_pose([0.0, 0.0, 0.0008])
     assert law.within_tolerance(just_inside, 0.8, 0.05)
     assert not law.within_tolerance(at_limit, 0.8, 0.05)  # 0.8 mm is not below 0.8 mm
-    rotated = se3.rotation_about([0, 0, 1], np.radians(0.06))
+    rotated = se3.make_pose(se3.axis_angle_rotation([0, 0, 1], np.radians(0.06)))
     assert not law.within_tolerance(rotated, 0.8, 0.05)
     assert law.within_tolerance(rotated, 0.8, 0.07)
     # millimetre poses (the paper's simulation units)
@@ -52,8 +52,8 @@ def test_clamp_correction_keeps_both_limits_and_the_screw():
     rng = np.random.default_rng(2)
     moves = np.stack([random_pose(rng, 60, 0.2) for _ in range(20)])
     clamped, was = law.clamp_correction(moves, 30.0, 5.0)
-    length_mm, angle_deg = law.residual_errors(clamped)
-    orig_mm, orig_deg = law.residual_errors(moves)
+    length_mm, angle_deg = se3.distance_mm_deg(clamped)
+    orig_mm, orig_deg = se3.distance_mm_deg(moves)
     assert np.all(length_mm <= 30.0 + 1e-6) and np.all(angle_deg <= 5.0 + 1e-9)
     assert np.array_equal(was, (orig_mm > 30.0) | (orig_deg > 5.0))
     assert np.any(was)
@@ -100,7 +100,7 @@ def test_linear_theory_is_exact_for_pure_translations():
     rng = np.random.default_rng(4)
     residual = se3.translation_pose(rng.normal(size=(50, 3)) * 60.0)  # mm
     n_theta = rng.uniform(0, 59, 50)
-    n_pose = se3.rotation_about(rng.normal(size=(50, 3)), np.radians(n_theta))
+    n_pose = se3.make_pose(se3.axis_angle_rotation(rng.normal(size=(50, 3)), np.radians(n_theta)))
     expected = law.linear_iterations(residual, n_pose)
     simulated = sweep.simulate(np.eye(4), residual, n_pose)
     assert np.array_equal(expected, simulated)

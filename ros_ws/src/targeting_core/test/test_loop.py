@@ -52,8 +52,8 @@ def test_converges_with_exact_calibration_and_robot_error():
     assert 1 <= outcome.iterations <= 3
     assert outcome.translation_error_mm < 0.8 and outcome.rotation_error_deg < 0.05
     assert len(outcome.translation_error_history_mm) == outcome.iterations + 1
-    t_err, r_err = se3.pose_error(se3.residual(cell.loc_T_tool_true(), target))
-    assert t_err * 1e3 < 0.8 and math.degrees(r_err) < 0.05
+    t_err_mm, r_err_deg = se3.distance_mm_deg(cell.loc_T_tool_true(), target)
+    assert t_err_mm < 0.8 and r_err_deg < 0.05
 
 
 def test_zero_iterations_when_already_on_target():

@@ -2,8 +2,10 @@
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
+from scipy.linalg import expm
 from scipy.spatial.transform import Rotation
 
 from targeting_core import se3
@@ -12,6 +14,7 @@ finite = st.floats(-1.0, 1.0, allow_nan=False, allow_infinity=False)
 unit_vectors = hnp.arrays(float, 3, elements=finite).filter(lambda v: np.linalg.norm(v) > 1e-3)
 angles = st.floats(0.0, np.pi, allow_nan=False)
 translations = hnp.arrays(float, 3, elements=st.floats(-2.0, 2.0, allow_nan=False))
+twists = hnp.arrays(float, 6, elements=st.floats(-2.0, 2.0, allow_nan=False))
 
 
 @st.composite
@@ -19,6 +22,14 @@ def poses(draw, max_angle=np.pi):
     axis = draw(unit_vectors)
     angle = draw(st.floats(0.0, max_angle, allow_nan=False))
     return se3.make_pose(se3.axis_angle_rotation(axis, angle), draw(translations))
+
+
+@st.composite
+def twists_inside_injectivity_radius(draw):
+    """Twists (v, omega) with |omega| < pi, where se3_log is the inverse of se3_exp."""
+    axis = draw(unit_vectors)
+    angle = draw(st.floats(0.0, np.pi - 1e-6, allow_nan=False))
+    return np.concatenate([draw(translations), axis / np.linalg.norm(axis) * angle])
 
 
 def assert_pose_close(a, b, atol=1e-9):
@@ -29,7 +40,7 @@ def assert_pose_close(a, b, atol=1e-9):
 
 @given(poses(), poses(), poses())
 def test_composition_is_associative(a, b, c):
-    assert_pose_close(se3.compose(se3.compose(a, b), c), se3.compose(a, se3.compose(b, c)))
+    assert_pose_close((a @ b) @ c, a @ (b @ c))
 
 
 @given(poses())
@@ -41,9 +52,8 @@ def test_inverse_is_two_sided(a_T_b):
 
 @given(poses())
 def test_identity_is_neutral(a_T_b):
-    assert_pose_close(se3.compose(se3.identity(), a_T_b), a_T_b)
-    assert_pose_close(se3.compose(a_T_b, se3.identity()), a_T_b)
-    assert se3.compose().shape == (4, 4)
+    assert_pose_close(se3.identity() @ a_T_b, a_T_b)
+    assert_pose_close(a_T_b @ se3.identity(), a_T_b)
 
 
 @given(poses(), poses())
@@ -63,9 +73,21 @@ def test_se3_log_exp_round_trip(a_T_b):
     assert_pose_close(se3.se3_exp(se3.se3_log(a_T_b)), a_T_b, atol=1e-8)
 
 
-@given(hnp.arrays(float, 6, elements=st.floats(-1.0, 1.0, allow_nan=False)))
+@given(twists_inside_injectivity_radius())
 def test_se3_exp_log_round_trip(xi):
     np.testing.assert_allclose(se3.se3_log(se3.se3_exp(xi)), xi, atol=1e-8)
+
+
+@given(twists)
+def test_se3_exp_matches_the_matrix_exponential(xi):
+    """The closed form against the oracle: exp of the 4x4 se(3) matrix by scipy's expm."""
+    assert_pose_close(se3.se3_exp(xi), expm(se3.hat(xi)), atol=1e-9)
+
+
+def test_se3_exp_matches_the_matrix_exponential_on_the_series_branch():
+    for angle in [0.0, 1e-9, 1e-6, 9e-5]:
+        xi = np.concatenate([[0.3, -1.2, 0.7], np.array([0.6, 0.0, -0.8]) * angle])
+        assert_pose_close(se3.se3_exp(xi), expm(se3.hat(xi)), atol=1e-14)
 
 
 @given(unit_vectors, angles)
@@ -102,6 +124,82 @@ def test_se3_exp_is_a_screw_motion():
     xi = np.array([0.0, 0.0, 0.5, 0.0, 0.0, np.pi / 2])
     pose = se3.se3_exp(xi)
     assert_pose_close(pose, se3.make_pose(se3.axis_angle_rotation([0, 0, 1], np.pi / 2), [0, 0, 0.5]))
+
+
+# --------------------------------------------------------------------------- hat, vee, adjoint
+
+@given(twists)
+def test_hat_and_vee_are_inverse(xi):
+    np.testing.assert_array_equal(se3.vee(se3.hat(xi)), xi)
+    np.testing.assert_array_equal(se3.vee(se3.skew(xi[3:])), xi[3:])
+    np.testing.assert_array_equal(se3.hat(xi)[3], np.zeros(4))
+
+
+@given(twists, translations)
+def test_hat_acts_as_the_velocity_field(xi, point):
+    """hat(v, omega) applied to a homogeneous point gives its velocity omega x p + v: the
+    linear part comes first and the rotation part last."""
+    velocity = se3.hat(xi) @ np.append(point, 1.0)
+    np.testing.assert_allclose(velocity[:3], np.cross(xi[3:], point) + xi[:3], atol=1e-12)
+    assert velocity[3] == 0.0
+
+
+def test_vee_rejects_other_shapes():
+    with pytest.raises(ValueError, match=r"\(\.\.\., 3, 3\) or \(\.\.\., 4, 4\)"):
+        se3.vee(np.zeros((6, 6)))
+
+
+@given(poses(), twists)
+def test_adjoint_is_conjugation_of_the_twist(a_T_b, xi):
+    b_T_a = se3.inverse(a_T_b)
+    np.testing.assert_allclose(se3.adjoint(a_T_b) @ xi, se3.vee(a_T_b @ se3.hat(xi) @ b_T_a), atol=1e-12)
+    # and so it moves exp across a change of frame: T exp(xi) T^-1 == exp(Ad_T xi)
+    assert_pose_close(a_T_b @ se3.se3_exp(xi) @ b_T_a, se3.se3_exp(se3.adjoint(a_T_b) @ xi), atol=1e-9)
+
+
+@given(poses(), poses())
+def test_adjoint_is_a_group_homomorphism(a_T_b, b_T_c):
+    np.testing.assert_allclose(se3.adjoint(a_T_b @ b_T_c), se3.adjoint(a_T_b) @ se3.adjoint(b_T_c), atol=1e-12)
+    np.testing.assert_allclose(se3.adjoint(se3.inverse(a_T_b)), np.linalg.inv(se3.adjoint(a_T_b)), atol=1e-9)
+    np.testing.assert_array_equal(se3.adjoint(se3.identity()), np.eye(6))
+
+
+def test_adjoint_of_a_pure_translation_couples_rotation_into_translation():
+    """A unit rotation about the z axis of a frame at t = (1, 0, 0) is, in the parent frame, the
+    same rotation with the velocity t x omega = (0, -1, 0) of the parent's origin."""
+    xi = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
+    np.testing.assert_allclose(se3.adjoint(se3.translation_pose([1.0, 0.0, 0.0])) @ xi,
+                               [0.0, -1.0, 0.0, 0.0, 0.0, 1.0], atol=1e-15)
+
+
+# --------------------------------------------------------------------------- distance
+
+@given(unit_vectors, angles, translations)
+def test_distance_of_one_pose_is_its_translation_norm_and_angle(axis, angle, translation):
+    pose = se3.make_pose(se3.axis_angle_rotation(axis, angle), translation)
+    distance_mm, angle_deg = se3.distance_mm_deg(pose)
+    assert distance_mm == pytest.approx(np.linalg.norm(translation) * 1e3, rel=1e-12, abs=1e-12)
+    assert angle_deg == pytest.approx(np.degrees(angle), abs=1e-7)
+    assert se3.distance_mm_deg(pose, length_unit_m=False)[0] == pytest.approx(np.linalg.norm(translation),
+                                                                               rel=1e-12, abs=1e-15)
+
+
+@given(poses(), poses())
+def test_distance_between_two_poses_is_that_of_the_motion_and_symmetric(a_T_b, a_T_c):
+    b_T_c = se3.inverse(a_T_b) @ a_T_c
+    forward = se3.distance_mm_deg(a_T_b, a_T_c)
+    np.testing.assert_allclose(forward, se3.distance_mm_deg(b_T_c), atol=1e-9)
+    np.testing.assert_allclose(forward, se3.distance_mm_deg(a_T_c, a_T_b), atol=1e-9)
+    np.testing.assert_allclose(se3.distance_mm_deg(a_T_b, a_T_b), (0.0, 0.0), atol=1e-9)
+
+
+def test_distance_broadcasts_one_pose_against_many():
+    reference = se3.make_pose(se3.axis_angle_rotation([1, 0, 0], 0.2), [0.1, 0.0, 0.0])
+    shifts = np.array([[0.001, 0, 0], [0, 0.002, 0], [0, 0, -0.003]])
+    moved = reference @ np.stack([se3.translation_pose(s) for s in shifts])
+    distance_mm, angle_deg = se3.distance_mm_deg(reference, moved)
+    np.testing.assert_allclose(distance_mm, [1.0, 2.0, 3.0], rtol=1e-9)
+    np.testing.assert_allclose(angle_deg, 0.0, atol=1e-9)
 
 
 # --------------------------------------------------------------------------- power
@@ -144,8 +242,8 @@ def test_rotation_angle_near_zero_and_pi():
     assert se3.rotation_angle(se3.axis_angle_rotation(axis, 1e-8)) == pytest.approx(1e-8, rel=1e-6)
 
 
-def test_rotation_about_and_translation_pose():
-    pose = se3.rotation_about([0, 0, 2], np.pi / 2)
+def test_axis_angle_rotation_and_translation_pose():
+    pose = se3.make_pose(se3.axis_angle_rotation([0, 0, 2], np.pi / 2))
     np.testing.assert_allclose(se3.transform_points(pose, np.array([[1.0, 0, 0]])), [[0, 1, 0]], atol=1e-12)
     shift = se3.translation_pose([1.0, 2.0, 3.0])
     np.testing.assert_allclose(se3.translation(shift), [1, 2, 3])
@@ -274,12 +372,14 @@ def test_batched_functions_agree_with_single_calls():
         together = fn(batch)
         for i in range(16):
             np.testing.assert_allclose(together[i], fn(batch[i]), atol=1e-12)
-    res = se3.residual(batch, targets)
+    for fn in (se3.adjoint, se3.vee, lambda t: se3.hat(se3.se3_log(t))):
+        together = fn(batch)
+        for i in range(16):
+            np.testing.assert_allclose(together[i], fn(batch[i]), atol=1e-12)
+    dist_mm, ang_deg = se3.distance_mm_deg(batch, targets)
+    assert dist_mm.shape == ang_deg.shape == (16,)
     for i in range(16):
-        assert_pose_close(res[i], np.linalg.inv(batch[i]) @ targets[i])
-    dist, ang = se3.pose_error(res)
-    assert dist.shape == ang.shape == (16,)
-    np.testing.assert_allclose(dist, np.linalg.norm(res[:, :3, 3], axis=-1))
+        np.testing.assert_allclose((dist_mm[i], ang_deg[i]), se3.distance_mm_deg(batch[i], targets[i]))
     pts = rng.normal(size=(16, 5, 3))
     moved = se3.transform_points(batch, pts)
     np.testing.assert_allclose(moved[3], (batch[3][:3, :3] @ pts[3].T).T + batch[3][:3, 3])
@@ -292,7 +392,7 @@ def test_vee_inverts_skew():
 
 
 def test_validate_pose_says_what_is_wrong():
-    good = se3.rotation_about([0, 1, 0], 0.3)
+    good = se3.make_pose(se3.axis_angle_rotation([0, 1, 0], 0.3))
     assert se3.validate_pose(good) is not None
     with pytest.raises(se3.PoseError, match=r"shape \(\.\.\., 4, 4\)"):
         se3.validate_pose(np.eye(3))

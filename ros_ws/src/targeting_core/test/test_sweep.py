@@ -66,7 +66,7 @@ def test_matches_the_production_law_with_a_true_calibration():
     for i in range(12):
         base_T_tcp, x_hat = base_T_tcp0[i], tcp_T_tool @ n_pose[i]
         for j in range(101):
-            residual = se3.residual(base_T_tcp @ tcp_T_tool, loc_T_target[i])
+            residual = se3.inverse(base_T_tcp @ tcp_T_tool) @ loc_T_target[i]
             if law.within_tolerance(residual, 0.8, 0.05, length_unit_m=False):
                 break
             if j < 100:
@@ -82,7 +82,7 @@ def test_pure_translations_converge_in_one_move():
     residual = se3.translation_pose(rng.normal(size=(30, 3)) * 100.0)
     assert np.all(sweep.simulate(np.eye(4), residual, n_pose) == 1)
     # a rotating residual: the first move removes the rotation exactly, the second the rest
-    general = residual @ se3.rotation_about(rng.normal(size=(30, 3)), 0.7)
+    general = residual @ se3.make_pose(se3.axis_angle_rotation(rng.normal(size=(30, 3)), 0.7))
     assert np.all(sweep.simulate(np.eye(4), general, n_pose) <= 2)
 
 
@@ -95,7 +95,7 @@ def test_iterations_follow_the_linearised_theory():
     rng = np.random.default_rng(9)
     n = 200
     n_theta = rng.uniform(5, 57, n)
-    n_pose = se3.rotation_about(rng.normal(size=(n, 3)), np.radians(n_theta))
+    n_pose = se3.make_pose(se3.axis_angle_rotation(rng.normal(size=(n, 3)), np.radians(n_theta)))
     small = se3.make_pose(se3.axis_angle_rotation(rng.normal(size=(n, 3)), np.radians(rng.uniform(0.5, 2.0, n))),
                           rng.normal(size=(n, 3)) * 3.0)
     simulated = sweep.simulate(np.eye(4), small, n_pose)
@@ -103,7 +103,7 @@ def test_iterations_follow_the_linearised_theory():
     assert np.all(simulated > 0)
     assert np.max(np.abs(simulated - theory)) <= 1
     # beyond the limit the perpendicular error grows: never converges
-    beyond = se3.rotation_about(rng.normal(size=(n, 3)), np.radians(rng.uniform(62, 120, n)))
+    beyond = se3.make_pose(se3.axis_angle_rotation(rng.normal(size=(n, 3)), np.radians(rng.uniform(62, 120, n))))
     assert np.all(sweep.simulate(np.eye(4), small, beyond) == -1)
     # the rotation error shrinks by 2 sin(N/2) per move, so counts grow as N^theta -> 60
     counts = sweep.simulate(np.eye(4), small[0], pert.calibration_error(np.arange(10, 60, 5.0), rng.normal(size=3)))

@@ -9,7 +9,7 @@ import pytest
 from targeting_core import se3
 from tracker_sim.optotrak import (
     FaultConfig, Optotrak, RigidBody, DrfVisibility, TrackerConfig, TrackerStream, fit_rigid,
-    pose_error_mm_deg, predicted_pose_covariance,
+    predicted_pose_covariance,
 )
 from tracker_sim.scene import load_scene
 
@@ -92,7 +92,7 @@ def test_pose_noise_matches_marker_noise_propagated_through_the_fit(scene, ready
         np.testing.assert_allclose(twist.std(axis=0), predicted, rtol=0.06, err_msg=body.name)
         assert np.all(np.abs(twist.mean(axis=0)) < 4.5 * predicted / np.sqrt(n)), body.name
         # And the figures quoted in the report are of this order (mm / deg, per frame).
-        t_mm, r_deg = pose_error_mm_deg(ready_poses[index], measured)
+        t_mm, r_deg = se3.distance_mm_deg(ready_poses[index], measured)
         assert 0.05 < np.sqrt(np.mean(t_mm ** 2)) < 0.2 and 0.05 < np.sqrt(np.mean(r_deg ** 2)) < 0.4
 
 
@@ -195,7 +195,7 @@ def test_outliers_are_rejected_or_flagged(scene, ready_poses):
             if body.visible:
                 # No fitted pose is dragged off by a reflection: a 5 mm outlier kept in a
                 # four-marker fit would shift it by about 1 mm.
-                error_mm, _ = pose_error_mm_deg(truth, body.loc_T_body)
+                error_mm, _ = se3.distance_mm_deg(truth, body.loc_T_body)
                 assert error_mm < 0.6
                 assert body.fit_rms_mm < scene.tracker.max_marker_residual_mm
     # About 1 - 0.95^4 = 19 % of body frames carry an outlier.

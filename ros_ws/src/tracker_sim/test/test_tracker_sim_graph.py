@@ -14,9 +14,9 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 
+from targeting_core import se3
 from targeting_core.ros_conversions import matrix_to_pose_stamped, pose_stamped_to_matrix
 from targeting_interfaces.msg import DrfStatus, TrackerStatus
-from tracker_sim.optotrak import pose_error_mm_deg
 from tracker_sim.scene import load_scene
 
 pytestmark = pytest.mark.graph
@@ -147,7 +147,7 @@ def test_tracker_node_at_400_hz_rate_frame_and_stamps(ros, receiver, launch):
         assert inside and all(on_frame_grid(_ns(p)) for p in inside)
         assert sum(_ns(p) in status_set for p in inside) > 0.05 * len(inside)
         measured = np.array([pose_stamped_to_matrix(p, expected_frame="localizer") for p in poses])
-        error_mm, error_deg = pose_error_mm_deg(truth_pose, measured)
+        error_mm, error_deg = se3.distance_mm_deg(truth_pose, measured)
         assert error_mm.max() < 0.6 and error_deg.max() < 1.0
         assert 0.05 < np.sqrt(np.mean(error_mm ** 2)) < 0.2  # noisy, as the Certus is
     assert proc.returncode is None, proc.log()

@@ -35,7 +35,7 @@ from targeting_core.contract import DrfVisibility
 __all__ = [
     "RigidBody", "MeasurementVolume", "TrackerConfig", "FaultConfig",
     "BodyMeasurement", "Frame", "Optotrak", "TrackerStream", "fit_rigid",
-    "predicted_pose_covariance", "pose_error_mm_deg",
+    "predicted_pose_covariance",
 ]
 
 MM = 1e-3
@@ -309,22 +309,6 @@ def predicted_pose_covariance(body: RigidBody, loc_T_body: np.ndarray, config: T
     sigma = np.kron(np.eye(len(markers)), np.diag(variance))
     normal_inv = np.linalg.inv(jac.T @ jac)
     return normal_inv @ jac.T @ sigma @ jac @ normal_inv
-
-
-def pose_error_mm_deg(a_T_expected: np.ndarray, a_T_measured: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Translation [mm] and rotation angle [deg] of ``inv(expected) @ measured``, batched."""
-    expected = np.asarray(a_T_expected, dtype=float)
-    measured = np.asarray(a_T_measured, dtype=float)
-    rot_e = np.swapaxes(expected[..., :3, :3], -1, -2)
-    delta_rot = rot_e @ measured[..., :3, :3]
-    delta_t = np.linalg.norm(measured[..., :3, 3] - expected[..., :3, 3], axis=-1)
-    cos = np.clip((np.trace(delta_rot, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
-    # arccos loses precision near 0; use the skew part for small angles.
-    sin = np.linalg.norm(np.stack([delta_rot[..., 2, 1] - delta_rot[..., 1, 2],
-                                   delta_rot[..., 0, 2] - delta_rot[..., 2, 0],
-                                   delta_rot[..., 1, 0] - delta_rot[..., 0, 1]], axis=-1), axis=-1) / 2.0
-    angle = np.arctan2(sin, cos)
-    return delta_t / MM, np.degrees(angle)
 
 
 # --------------------------------------------------------------------------- the tracker
