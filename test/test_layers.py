@@ -49,11 +49,12 @@ RCLPY_ALLOWED = {
 """Modules that may import rclpy although their name does not say so, each with its reason."""
 
 ROS_FREE = {
-    "targeting_core": ("contract", "se3", "law", "loop", "sweep", "perturbations"),
+    "targeting_core": ("contract", "se3", "law", "loop", "sweep", "perturbations", "study", "study_figures"),
     "tracker_sim": ("optotrak", "scene"),
     "lwr_sim": ("kinematics", "trajectory"),
-    "calibration": ("solvers", "planning", "sampling", "storage", "synthetic"),
-    "targeting_bag": ("analysis", "bagfile", "playback", "report"),
+    "calibration": ("solvers", "planning", "sampling", "storage", "synthetic", "procedure"),
+    "targeting_bag": ("analysis", "bagfile", "playback", "report", "synthetic", "topics"),
+    "targeting_bringup": ("graph_protocol", "graph_report", "graph_figures"),
 }
 """Modules that must reach neither rclpy nor a message package, directly or transitively."""
 
