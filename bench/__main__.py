@@ -47,10 +47,10 @@ def main() -> int:
     table = [[r["benchmark"], r["metric"], f"{r['value']:.4g}", r["unit"], r["target"],
               {True: "yes", False: "NO", None: ""}[r["met"]], r["note"]] for r in rows]
     widths = [max(len(h), *(len(row[i]) for row in table)) if table else len(h) for i, h in enumerate(headers)]
-    print(" | ".join(h.ljust(w) for h, w in zip(headers, widths)))
+    print(" | ".join(h.ljust(w) for h, w in zip(headers, widths, strict=True)))
     print("-+-".join("-" * w for w in widths))
     for row in table:
-        print(" | ".join(c.ljust(w) for c, w in zip(row, widths)))
+        print(" | ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)))
     for name, err in failures:
         print(f"FAILED {name}: {err}")
     if args.json:

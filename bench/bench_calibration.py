@@ -103,7 +103,7 @@ def run(quick: bool = False) -> list[Row]:
         medians = {name: np.median(np.array(v), axis=0) for name, v in errors.items()}
         label = f"{noise_mm} mm/{noise_deg} deg"
         opencv = [n for n in table if n.startswith("cv ")]
-        for k, (err_name, unit) in enumerate(zip(ERRORS, UNITS)):
+        for k, (err_name, unit) in enumerate(zip(ERRORS, UNITS, strict=True)):
             best_cv = min(opencv, key=lambda n: medians[n][k])
             for name in table:
                 value = float(medians[name][k])

@@ -29,7 +29,7 @@ NAME = "lwr_sim"
 
 def _time_solves(model, targets, seeds):
     times, results = [], []
-    for target, seed in zip(targets, seeds):
+    for target, seed in zip(targets, seeds, strict=True):
         start = time.perf_counter()
         result = model.inverse(target, seed)
         times.append(time.perf_counter() - start)
@@ -98,7 +98,8 @@ def error_rows() -> list[Row]:
 def joint_state_rows(quick: bool) -> list[Row]:
     from sensor_msgs.msg import JointState
 
-    from targeting_core import testing
+    from targeting_core import contract, testing
+    from targeting_core.ros_client import GraphClient
     from targeting_core.ros_conversions import stamp_to_seconds
 
     lease = testing.DomainLease()
@@ -106,19 +107,17 @@ def joint_state_rows(quick: bool) -> list[Row]:
     shm_before = testing.shm_snapshot()
     log = pathlib.Path(tempfile.mkdtemp(prefix="bench_lwr_")) / "lwr_sim.log"
     process = testing.NodeProcess("lwr_sim", "lwr_sim", [], env, log)
-    harness = testing.RosHarness(lease.domain_id)
     try:
-        node = harness.node("bench_lwr")
-        arrivals: list[tuple[float, float]] = []
-        node.create_subscription(JointState, "/joint_states",
-                                 lambda msg: arrivals.append((time.monotonic(), stamp_to_seconds(msg.header.stamp))), 100)
-        harness.wait_until(lambda: len(arrivals) > 50, timeout=60.0, what="/joint_states flowing")
-        window = 3.0 if quick else 10.0
-        start = len(arrivals)
-        time.sleep(window)
-        sample = arrivals[start:]
+        with GraphClient("bench_lwr", domain_id=lease.domain_id) as client:
+            arrivals: list[tuple[float, float]] = []
+            client.subscribe(JointState, contract.JOINT_STATES,
+                             lambda msg: arrivals.append((time.monotonic(), stamp_to_seconds(msg.header.stamp))), 100)
+            client.wait_until(lambda: len(arrivals) > 50, timeout=60.0, what=f"{contract.JOINT_STATES} flowing")
+            window = 3.0 if quick else 10.0
+            start = len(arrivals)
+            time.sleep(window)
+            sample = arrivals[start:]
     finally:
-        harness.shutdown()
         process.stop()
         testing.remove_new_shm(shm_before)
         lease.release()

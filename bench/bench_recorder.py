@@ -62,7 +62,8 @@ def _recorder_under_load(folder: pathlib.Path, seconds: float) -> dict[str, floa
     from sensor_msgs.msg import JointState
 
     from targeting_bag import bagfile
-    from targeting_core import testing
+    from targeting_core import contract, testing
+    from targeting_core.ros_client import GraphClient
     from targeting_interfaces.msg import TrackerStatus
 
     lease = testing.DomainLease()
@@ -74,18 +75,19 @@ def _recorder_under_load(folder: pathlib.Path, seconds: float) -> dict[str, floa
     proc = subprocess.Popen([str(root / "scripts" / "run"), "targeting_bag", "recorder", "--ros-args",
                              "-p", f"output:={bag}"], env=env, stdout=log, stderr=subprocess.STDOUT,
                             start_new_session=True)
-    ros = testing.RosHarness(lease.domain_id)
+    client = GraphClient("bench_recorder_load", domain_id=lease.domain_id)
     try:
-        node = ros.node("bench_recorder_load")
+        node = client.node
         pubs = {
-            "/tracker/tool/pose": node.create_publisher(PoseStamped, "/tracker/tool/pose", qos_profile_sensor_data),
-            "/tracker/base_drf/pose": node.create_publisher(PoseStamped, "/tracker/base_drf/pose", qos_profile_sensor_data),
-            "/tracker/status": node.create_publisher(TrackerStatus, "/tracker/status", qos_profile_sensor_data),
-            "/joint_states": node.create_publisher(JointState, "/joint_states", 100),
-            "/lwr/tcp_pose": node.create_publisher(PoseStamped, "/lwr/tcp_pose", 100),
-            "/lwr/ground_truth/tcp_pose": node.create_publisher(PoseStamped, "/lwr/ground_truth/tcp_pose", 100),
+            topic: node.create_publisher(msg_type, topic, qos) for topic, msg_type, qos in (
+                (contract.TRACKER_TOOL_POSE, PoseStamped, qos_profile_sensor_data),
+                (contract.TRACKER_BASE_DRF_POSE, PoseStamped, qos_profile_sensor_data),
+                (contract.TRACKER_STATUS, TrackerStatus, qos_profile_sensor_data),
+                (contract.JOINT_STATES, JointState, 100),
+                (contract.LWR_TCP_POSE, PoseStamped, 100),
+                (contract.LWR_GROUND_TRUTH_TCP_POSE, PoseStamped, 100))
         }
-        ros.wait_until(lambda: all(p.get_subscription_count() > 0 for p in pubs.values()), timeout=60.0,
+        client.wait_until(lambda: all(p.get_subscription_count() > 0 for p in pubs.values()), timeout=60.0,
                        what="the recorder subscribing")
         time.sleep(1.0)
         # Pre-built messages: the publisher's own cost should not limit the load.
@@ -97,17 +99,17 @@ def _recorder_under_load(folder: pathlib.Path, seconds: float) -> dict[str, floa
                             velocity=[0.0] * 7, effort=[0.0] * 7)
         def publish_tick(k: int, counts: dict | None) -> None:
             pose.pose.position.x = float(k)
-            for name in ("/tracker/tool/pose", "/tracker/base_drf/pose"):
+            for name in (contract.TRACKER_TOOL_POSE, contract.TRACKER_BASE_DRF_POSE):
                 pubs[name].publish(pose)
             status.frame_number = k
-            pubs["/tracker/status"].publish(status)
-            sent = ["/tracker/tool/pose", "/tracker/base_drf/pose", "/tracker/status"]
+            pubs[contract.TRACKER_STATUS].publish(status)
+            sent = [contract.TRACKER_TOOL_POSE, contract.TRACKER_BASE_DRF_POSE, contract.TRACKER_STATUS]
             if k % int(TRACKER_HZ / ROBOT_HZ) == 0:
-                for name in ("/lwr/tcp_pose", "/lwr/ground_truth/tcp_pose"):
+                for name in (contract.LWR_TCP_POSE, contract.LWR_GROUND_TRUTH_TCP_POSE):
                     pubs[name].publish(pose)
                 joints.position[0] = float(k)
-                pubs["/joint_states"].publish(joints)
-                sent += ["/lwr/tcp_pose", "/lwr/ground_truth/tcp_pose", "/joint_states"]
+                pubs[contract.JOINT_STATES].publish(joints)
+                sent += [contract.LWR_TCP_POSE, contract.LWR_GROUND_TRUTH_TCP_POSE, contract.JOINT_STATES]
             if counts is not None:
                 for name in sent:
                     counts[name] += 1
@@ -141,7 +143,7 @@ def _recorder_under_load(folder: pathlib.Path, seconds: float) -> dict[str, floa
         os.killpg(proc.pid, signal.SIGINT)
         proc.wait(30.0)
     finally:
-        ros.shutdown()
+        client.close()
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait(5.0)
@@ -151,8 +153,8 @@ def _recorder_under_load(folder: pathlib.Path, seconds: float) -> dict[str, floa
     with bagfile.open_bag(bag) as opened:
         for record in opened.messages(list(published)):
             msg = record.msg
-            index = (msg.frame_number if record.topic == "/tracker/status" else
-                     msg.position[0] if record.topic == "/joint_states" else msg.pose.position.x)
+            index = (msg.frame_number if record.topic == contract.TRACKER_STATUS else
+                     msg.position[0] if record.topic == contract.JOINT_STATES else msg.pose.position.x)
             if index >= FIRST_MEASURED:
                 recorded[record.topic] += 1
     size = sum(p.stat().st_size for p in bag.iterdir())

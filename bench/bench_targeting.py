@@ -24,12 +24,13 @@ SETTLE_SAMPLES = 5
 
 
 def run(quick: bool = False) -> list[Row]:
-    from targeting_core.ros_actions import SafeActionClient
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from geometry_msgs.msg import PoseStamped
 
     from targeting_bringup.graph import Graph
-    from targeting_core import se3, testing
-    from targeting_core.ros_conversions import matrix_to_pose_msg, matrix_to_pose_stamped
+    from targeting_core import contract, se3, testing
+    from targeting_core.ros_client import GraphClient
+    from targeting_core.ros_conversions import matrix_to_pose_msg, matrix_to_pose_stamped, pose_stamped_to_matrix
+    from targeting_core.ros_node import topic_qos
     from targeting_interfaces.action import IterativeTargeting
     from targeting_interfaces.msg import HandEyeCalibration, TargetingIteration
     from tracker_sim.scene import load_scene
@@ -44,39 +45,26 @@ def run(quick: bool = False) -> list[Row]:
             extra_params={"lwr_sim": {"time_scale": TIME_SCALE},
                           "targeting": {"settle_samples": SETTLE_SAMPLES,
                                         "injected_calibration_error_deg": injected,
-                                        "max_correction_mm": 1000.0, "max_correction_deg": 180.0}}):
-        ros = testing.RosHarness(lease.domain_id)
-        try:
-            node = ros.node("bench_targeting")
-            iterations: list = []
-            node.create_subscription(TargetingIteration, "/targeting/iteration", iterations.append, 200)
-            qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
-            pub = node.create_publisher(HandEyeCalibration, "/calibration/hand_eye", qos)
-            msg = HandEyeCalibration(method="scene-truth")
-            msg.tcp_t_tool = matrix_to_pose_msg(scene.tcp_T_tool)
-            msg.drf_t_base = matrix_to_pose_msg(scene.drf_T_base)
-            pub.publish(msg)
-            truth = {}
-            from geometry_msgs.msg import PoseStamped
-            from targeting_core.ros_conversions import pose_stamped_to_matrix
-            node.create_subscription(PoseStamped, "/lwr/ground_truth/tcp_pose",
-                                     lambda m: truth.__setitem__("pose", pose_stamped_to_matrix(m)), 10)
-            ros.wait_until(lambda: "pose" in truth, timeout=20, what="ground truth")
-            base_T_tcp = truth["pose"] @ se3.make_pose(se3.axis_angle_rotation([1, -0.3, 0.2], math.radians(10)),
-                                                       [0.02, 0.02, -0.01])
-            target = scene.loc_T_drf @ scene.drf_T_base @ base_T_tcp @ scene.tcp_T_tool
-            client = SafeActionClient(node, IterativeTargeting, "/targeting/iterative_targeting")
-            assert client.wait_for_server(timeout_sec=20)
-            time.sleep(1.0)  # let the calibration reach the node
-            started = time.perf_counter()
-            handle = ros.wait(client.send_goal_async(IterativeTargeting.Goal(
-                target=matrix_to_pose_stamped(target, "localizer"), max_iterations=100)), 10)
-            result = ros.wait(handle.get_result_async(), 600).result
-            wall = time.perf_counter() - started
-            ros.wait_until(lambda: len(iterations) >= result.iterations + 1, timeout=5, what="iterations")
-        finally:
-            ros.shutdown()
+                                        "max_correction_mm": 1000.0, "max_correction_deg": 180.0}}), \
+            GraphClient("bench_targeting", domain_id=lease.domain_id) as client:
+        iterations = client.collect(TargetingIteration, contract.TARGETING_ITERATION, qos=200)
+        pub = client.node.create_publisher(HandEyeCalibration, contract.CALIBRATION_HAND_EYE,
+                                           topic_qos(contract.CALIBRATION_HAND_EYE))
+        msg = HandEyeCalibration(method="scene-truth")
+        msg.tcp_t_tool = matrix_to_pose_msg(scene.tcp_T_tool)
+        msg.drf_t_base = matrix_to_pose_msg(scene.drf_T_base)
+        pub.publish(msg)
+        base_T_tcp_now = pose_stamped_to_matrix(client.latest(PoseStamped, contract.LWR_GROUND_TRUTH_TCP_POSE, 20.0))
+        base_T_tcp = base_T_tcp_now @ se3.make_pose(se3.axis_angle_rotation([1, -0.3, 0.2], math.radians(10)),
+                                                    [0.02, 0.02, -0.01])
+        target = scene.loc_T_drf @ scene.drf_T_base @ base_T_tcp @ scene.tcp_T_tool
+        assert client.action(IterativeTargeting, contract.ITERATIVE_TARGETING).wait_for_server(timeout_sec=20)
+        time.sleep(1.0)  # let the calibration reach the node
+        started = time.perf_counter()
+        goal = IterativeTargeting.Goal(target=matrix_to_pose_stamped(target, contract.LOCALIZER), max_iterations=100)
+        result = client.send_goal(IterativeTargeting, contract.ITERATIVE_TARGETING, goal, 600.0).result
+        wall = time.perf_counter() - started
+        client.wait_until(lambda: len(iterations) >= result.iterations + 1, timeout=5, what="iterations")
     lease.release()
 
     stamps = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in iterations])

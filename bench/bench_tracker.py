@@ -64,23 +64,21 @@ class _Receiver:
     """Ground truth out at 100 Hz, status and tool poses in, on one executor thread."""
 
     def __init__(self, domain_id: int, base_T_tcp: np.ndarray) -> None:
-        import rclpy
         from geometry_msgs.msg import PoseStamped
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.qos import qos_profile_sensor_data
 
+        from targeting_core import contract
+        from targeting_core.ros_client import GraphClient
         from targeting_core.ros_conversions import matrix_to_pose_stamped
         from targeting_interfaces.msg import TrackerStatus
 
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=domain_id)
-        self.node = rclpy.create_node("bench_tracker", context=self.context)
+        self.client = GraphClient("bench_tracker", domain_id=domain_id, num_threads=1)
+        node = self.client.node
         self.lock = threading.Lock()
         self.status: list[tuple[int, int]] = []  # (frame_number, stamp ns)
         self.tool: list[tuple[int, int]] = []  # (arrival ns, stamp ns)
-        publisher = self.node.create_publisher(PoseStamped, "/lwr/ground_truth/tcp_pose", 10)
-        self.node.create_timer(0.01, lambda: publisher.publish(
-            matrix_to_pose_stamped(base_T_tcp, "lwr_base", self.node.get_clock().now().to_msg())))
+        publisher = node.create_publisher(PoseStamped, contract.LWR_GROUND_TRUTH_TCP_POSE, 10)
+        node.create_timer(0.01, lambda: publisher.publish(
+            matrix_to_pose_stamped(base_T_tcp, contract.LWR_BASE, self.client.now())))
 
         def on_status(msg):
             with self.lock:
@@ -91,12 +89,8 @@ class _Receiver:
             with self.lock:
                 self.tool.append((arrival, msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec))
 
-        self.node.create_subscription(TrackerStatus, "/tracker/status", on_status, 100)
-        self.node.create_subscription(PoseStamped, "/tracker/tool/pose", on_tool, qos_profile_sensor_data)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
-        self.thread.start()
+        self.client.subscribe(TrackerStatus, contract.TRACKER_STATUS, on_status, 100)
+        self.client.subscribe(PoseStamped, contract.TRACKER_TOOL_POSE, on_tool, contract.SENSOR_DATA)
 
     def clear(self) -> None:
         with self.lock:
@@ -108,10 +102,7 @@ class _Receiver:
             return list(self.status), list(self.tool)
 
     def close(self) -> None:
-        self.executor.shutdown(timeout_sec=5.0)
-        self.thread.join(timeout=5.0)
-        self.node.destroy_node()
-        self.context.try_shutdown()
+        self.client.close()
 
 
 def _cpu_seconds(pid: int) -> float:

@@ -23,36 +23,32 @@ CONFIG_DIR = REPO / "ros_ws" / "src" / "targeting_bringup" / "config"
 RECEIVER = r'''
 import json, sys, time
 import numpy as np
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from geometry_msgs.msg import PoseStamped
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from targeting_core import contract
+from targeting_core.ros_client import GraphClient, GraphError
 from targeting_interfaces.msg import TrackerStatus
 
 duration = float(sys.argv[1])
-rclpy.init()
-node = rclpy.create_node("wire_probe")
 latencies, frames = [], []
 def on_pose(msg):
     latencies.append(time.time() - (msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9))
-node.create_subscription(PoseStamped, "/tracker/tool/pose", on_pose, qos_profile_sensor_data)
-node.create_subscription(TrackerStatus, "/tracker/status", lambda m: frames.append(m.frame_number),
-                         QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
-executor = SingleThreadedExecutor()
-executor.add_node(node)
-deadline = time.monotonic() + 60.0
-while not (latencies and frames) and time.monotonic() < deadline:
-    executor.spin_once(timeout_sec=0.1)
-time.sleep(0.0)
-latencies.clear(); frames.clear()
-end = time.monotonic() + duration
-while time.monotonic() < end:
-    executor.spin_once(timeout_sec=0.05)
-lat = np.array(latencies) * 1e3
-span = (max(frames) - min(frames) + 1) if frames else 0
+with GraphClient("wire_probe", num_threads=1) as client:
+    client.subscribe(PoseStamped, contract.TRACKER_TOOL_POSE, on_pose, contract.SENSOR_DATA)
+    client.subscribe(TrackerStatus, contract.TRACKER_STATUS, lambda m: frames.append(m.frame_number),
+                     QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
+    try:
+        client.wait_until(lambda: latencies and frames, timeout=60.0, what="tracker streams")
+    except GraphError:
+        pass  # reported as nothing received
+    latencies.clear(); frames.clear()
+    time.sleep(duration)
+    lat = np.array(latencies) * 1e3
+    received = set(frames)
+span = (max(received) - min(received) + 1) if received else 0
 print(json.dumps({"poses": len(lat), "p50_ms": float(np.median(lat)) if len(lat) else float("nan"),
                   "p99_ms": float(np.percentile(lat, 99)) if len(lat) else float("nan"),
-                  "frames_expected": int(span), "frames_received": len(set(frames))}))
+                  "frames_expected": int(span), "frames_received": len(received)}))
 '''
 
 

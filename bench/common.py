@@ -6,7 +6,7 @@ import dataclasses
 import resource
 import statistics
 import time
-from typing import Callable
+from collections.abc import Callable
 
 
 @dataclasses.dataclass
