@@ -467,7 +467,8 @@ def _refine(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base, noise: NoiseModel,
     cost = cost_of(tcp_T_tool, drf_T_base)
     damping = 1e-4
     iterations = 0
-    for iterations in range(1, max_iterations + 1):
+    for iteration in range(1, max_iterations + 1):
+        iterations = iteration
         res = _residual_twists(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base)
         weights = _robust(_mahalanobis(res, info), robust_loss, robust_scale)[1]
         _, hessian, gradient = _normal_equations(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base,
