@@ -20,6 +20,8 @@ from typing import Iterable
 
 from ament_index_python.packages import PackageNotFoundError, get_package_prefix, get_package_share_directory
 
+from targeting_core import contract
+
 
 @dataclasses.dataclass(frozen=True)
 class NodeSpec:
@@ -34,20 +36,21 @@ class NodeSpec:
 
 
 NODES: dict[str, NodeSpec] = {spec.name: spec for spec in [
-    NodeSpec("lwr_sim", "lwr_sim", "lwr_sim",
-             topics=("/joint_states", "/lwr/tcp_pose", "/lwr/ground_truth/tcp_pose"),
-             actions=("/lwr/move_to_pose",)),
-    NodeSpec("tracker_sim", "tracker_sim", "tracker_sim",
-             topics=("/tracker/status",)),
-    NodeSpec("calibration", "calibration", "calibration",
-             topics=("/calibration/hand_eye",),
-             services=("/calibration/add_sample", "/calibration/compute"),
-             actions=("/calibration/auto_calibrate",)),
-    NodeSpec("targeting", "targeting_core", "targeting",
-             topics=("/targeting/iteration", "/targeting/result"),
-             actions=("/targeting/iterative_targeting",)),
-    NodeSpec("recorder", "targeting_bag", "recorder"),
+    NodeSpec("lwr_sim", contract.NODE_PACKAGES["lwr_sim"], "lwr_sim",
+             topics=(contract.JOINT_STATES, contract.LWR_TCP_POSE, contract.LWR_GROUND_TRUTH_TCP_POSE),
+             actions=(contract.MOVE_TO_POSE,)),
+    NodeSpec("tracker_sim", contract.NODE_PACKAGES["tracker_sim"], "tracker_sim",
+             topics=(contract.TRACKER_STATUS,)),
+    NodeSpec("calibration", contract.NODE_PACKAGES["calibration"], "calibration",
+             topics=(contract.CALIBRATION_HAND_EYE,),
+             services=(contract.CALIBRATION_ADD_SAMPLE, contract.CALIBRATION_COMPUTE),
+             actions=(contract.AUTO_CALIBRATE,)),
+    NodeSpec("targeting", contract.NODE_PACKAGES["targeting"], "targeting",
+             topics=(contract.TARGETING_ITERATION, contract.TARGETING_RESULT),
+             actions=(contract.ITERATIVE_TARGETING,)),
+    NodeSpec("recorder", contract.NODE_PACKAGES["recorder"], "recorder"),
 ]}
+PROBE_NAME = "_bringup_probe"
 START_ORDER = ("recorder", "lwr_sim", "tracker_sim", "calibration", "targeting")
 STOP_ORDER = ("targeting", "calibration", "tracker_sim", "lwr_sim", "recorder")
 
@@ -129,24 +132,16 @@ class Graph:
 
     def wait_until_up(self, timeout: float) -> None:
         """Block until every node's topics, services and actions are visible on the graph."""
-        import rclpy
-        from rclpy.node import Node
+        from targeting_core.ros_client import GraphClient
 
-        def new_probe():
-            context = rclpy.Context()
-            rclpy.init(context=context)
-            return context, Node("_bringup_probe", context=context, start_parameter_services=False)
-
-        context, probe = new_probe()
+        probe = GraphClient(PROBE_NAME, num_threads=1)
         deadline = time.monotonic() + timeout
         refresh = time.monotonic() + 15.0
         pending = {name: NODES[name] for name in self.names}
         try:
             while pending:
                 self.check_alive()
-                topics = {t for t, _ in probe.get_topic_names_and_types()}
-                services = {s for s, _ in probe.get_service_names_and_types()}
-                nodes = {n for n in probe.get_node_names()}
+                nodes, topics, services = probe.graph()
                 for name, spec in list(pending.items()):
                     ok = (name in nodes and all(t in topics for t in spec.topics)
                           and all(s in services for s in spec.services)
@@ -157,17 +152,15 @@ class Graph:
                 if pending and time.monotonic() > deadline:
                     raise TimeoutError(f"not up after {timeout:.0f} s: {', '.join(pending)} "
                                        f"(see logs in {self.run_dir / 'logs'})")
-                if pending and nodes <= {"_bringup_probe"} and time.monotonic() > refresh:
+                if pending and nodes <= {PROBE_NAME} and time.monotonic() > refresh:
                     # A probe that has discovered nothing at all for 15 s missed the
                     # announcements (seen on overloaded machines): start a fresh participant.
-                    probe.destroy_node()
-                    context.shutdown()
-                    context, probe = new_probe()
+                    probe.close()
+                    probe = GraphClient(PROBE_NAME, num_threads=1)
                     refresh = time.monotonic() + 15.0
                 time.sleep(0.1)
         finally:
-            probe.destroy_node()
-            context.shutdown()
+            probe.close()
         self._log(f"graph is up: {', '.join(self.names)} (logs in {self.run_dir / 'logs'})")
 
     def check_alive(self) -> None:

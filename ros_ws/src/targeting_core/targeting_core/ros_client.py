@@ -22,6 +22,7 @@ import rclpy
 from action_msgs.msg import GoalStatus
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
 
@@ -100,6 +101,7 @@ class GraphClient:
         self._services: dict[tuple[Any, str], Any] = {}
         self._matched: set[tuple[Any, str]] = set()
         self._latest: dict[str, tuple[threading.Condition, list]] = {}
+        self._publishers: dict[tuple[Any, str], Any] = {}
         self._lock = threading.Lock()
         self._closing = False
         self._thread = threading.Thread(target=self._spin, name=f"{name}-executor", daemon=True)
@@ -147,6 +149,12 @@ class GraphClient:
     def now(self):
         """The node's clock as a ``builtin_interfaces/Time``."""
         return self.node.get_clock().now().to_msg()
+
+    def graph(self) -> tuple[set[str], set[str], set[str]]:
+        """The names of the nodes, topics and services this client has discovered."""
+        return ({name for name in self.node.get_node_names()},
+                {name for name, _ in self.node.get_topic_names_and_types()},
+                {name for name, _ in self.node.get_service_names_and_types()})
 
     # ------------------------------------------------------------------ waiting
 
@@ -257,6 +265,21 @@ class GraphClient:
         """Subscribe to ``topic`` until close; ``qos`` a profile or a contract QoS kind
         (default: the contract's for the topic, else reliable)."""
         return self.node.create_subscription(msg_type, topic, callback, self._qos(topic, qos))
+
+    def publish(self, msg_type, topic: str, msg, subscribers: int = 0, timeout: float = 10.0, qos=None) -> None:
+        """Publish ``msg`` on ``topic`` (the publisher kept until close; QoS as :meth:`subscribe`)
+        once ``subscribers`` readers are matched, and wait until every reliable reader has
+        acknowledged it: latched state such as a calibration is in place when this returns."""
+        with self._lock:
+            key = (msg_type, topic)
+            if key not in self._publishers:
+                self._publishers[key] = self.node.create_publisher(msg_type, topic, self._qos(topic, qos))
+            publisher = self._publishers[key]
+        self.wait_until(lambda: publisher.get_subscription_count() >= subscribers, timeout,
+                        f"{subscribers} subscriber(s) of {topic}")
+        publisher.publish(msg)
+        if not publisher.wait_for_all_acked(Duration(seconds=timeout)):
+            raise GraphError(f"{topic}: not acknowledged by every subscriber within {timeout:g} s")
 
     def collect(self, msg_type, topic: str, qos=None) -> list:
         """A list that every message of ``topic`` is appended to, from now until close."""
