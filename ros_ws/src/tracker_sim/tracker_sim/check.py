@@ -120,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
         client.subscribe(PoseStamped, contract.LWR_GROUND_TRUTH_TCP_POSE, on_truth, contract.SENSOR_DATA)
         client.subscribe(PoseStamped, contract.TRACKER_TOOL_POSE, on_pose("tool"))
         client.subscribe(PoseStamped, contract.TRACKER_BASE_DRF_POSE, on_pose("base_drf"))
-        client.subscribe(TrackerStatus, contract.TRACKER_STATUS, statuses.append)
+        client.subscribe(TrackerStatus, contract.TRACKER_STATUS, statuses.append, 50)  # reliable, as published
         deadline = time.monotonic() + args.timeout
         while time.monotonic() < deadline:
             with lock:
