@@ -40,7 +40,7 @@ def figure3_graph(agg: dict, protocol: gp.Protocol, batch_summary: dict | None, 
     n_show = agg["overall_n_theta_max_deg"]
     if n_show is None:
         n_show = protocol.n_theta_deg[0]
-    for ax, key in zip(axes.ravel(), keys):
+    for ax, key in zip(axes.ravel(), keys, strict=False):  # the grid may have a spare axis
         entries = sorted([e for e in agg["per_case"] if e["n_theta_deg"] == n_show
                           and e["parameter"] in (key, gp.NOMINAL)], key=lambda e: e["value"])
         x = np.array([e["value"] for e in entries])
@@ -76,10 +76,10 @@ def figure3_graph(agg: dict, protocol: gp.Protocol, batch_summary: dict | None, 
     for ax in axes.ravel()[len(keys):]:
         ax.axis("off")
     handles, labels = axes.ravel()[0].get_legend_handles_labels()
-    seen = dict(zip(labels, handles))
+    seen = dict(zip(labels, handles, strict=True))
     for ax in axes.ravel()[1:len(keys)]:
         more_handles, more_labels = ax.get_legend_handles_labels()
-        for handle, label in zip(more_handles, more_labels):
+        for handle, label in zip(more_handles, more_labels, strict=True):
             seen.setdefault(label, handle)
     fig.legend(list(seen.values()), list(seen.keys()), loc="lower center", ncol=2, fontsize=7.5)
     fig.suptitle("Graph experiment: iterations at the graph's N^θ_MAX (cf. paper Fig. 3)", fontsize=11)

@@ -261,7 +261,7 @@ def build_cases(study: pert.Study, protocol: Protocol, scene) -> list[Case]:
     for key, values in protocol.values.items():
         if values:
             b0, tg = study.poses(key, np.asarray(values))
-            entries += [(key, float(v), b, t) for v, b, t in zip(values, b0, tg)]
+            entries += [(key, float(v), b, t) for v, b, t in zip(values, b0, tg, strict=True)]
     cases = []
     for key, value, b0_mm, tg_mm in entries:
         b0, tg = mm_to_m(b0_mm), mm_to_m(tg_mm)

@@ -29,7 +29,6 @@ import time
 from collections.abc import Iterator, Sequence
 
 import numpy as np
-from rclpy.duration import Duration
 
 from targeting_bringup import graph_report
 from targeting_bringup.graph import Graph
@@ -46,7 +45,6 @@ from targeting_core import contract
 from targeting_core import perturbations as pert
 from targeting_core.ros_client import GraphClient, GraphError
 from targeting_core.ros_conversions import matrix_to_pose_msg, matrix_to_pose_stamped
-from targeting_core.ros_node import topic_qos
 from targeting_core.testing import DomainLease
 from targeting_interfaces.action import AutoCalibrate, IterativeTargeting, MoveToPose
 from targeting_interfaces.msg import HandEyeCalibration
@@ -126,16 +124,11 @@ def private_domain() -> Iterator[int]:
 def publish_true_calibration(client: GraphClient, scene, subscribers: int, timeout: float = 20.0) -> None:
     """The scene's true X, Y on /calibration/hand_eye (transient-local), once ``subscribers``
     (targeting, recorder) are matched and have acknowledged it."""
-    publisher = client.node.create_publisher(HandEyeCalibration, contract.CALIBRATION_HAND_EYE,
-                                             topic_qos(contract.CALIBRATION_HAND_EYE))
-    client.wait_until(lambda: publisher.get_subscription_count() >= subscribers, timeout,
-                      f"{subscribers} subscribers of {contract.CALIBRATION_HAND_EYE}")
     msg = HandEyeCalibration(method="scene-truth", sample_count=0)
     msg.header.stamp = client.now()
     msg.tcp_t_tool = matrix_to_pose_msg(scene.tcp_T_tool)
     msg.drf_t_base = matrix_to_pose_msg(scene.drf_T_base)
-    publisher.publish(msg)
-    publisher.wait_for_all_acked(Duration(seconds=timeout))
+    client.publish(HandEyeCalibration, contract.CALIBRATION_HAND_EYE, msg, subscribers, timeout)
 
 
 def auto_calibrate(client: GraphClient, timeout: float = AUTO_CALIBRATE_TIMEOUT_S) -> str:

@@ -40,10 +40,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return sweep_cli.run(args, study)
     if args.paper or args.grid:
         parser.error("argument --graph: not allowed with argument " + ("--paper" if args.paper else "--grid"))
-    try:
-        from targeting_bringup import graph_runner
-    except ImportError as exc:
-        parser.error(f"--graph needs the built ROS workspace (scripts/ros): {exc}")
+    from targeting_bringup import graph_runner  # ROS: only for a graph run
+
     return graph_runner.run(args, study)
 
 

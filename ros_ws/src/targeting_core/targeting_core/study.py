@@ -181,7 +181,7 @@ def quantiles(x: np.ndarray, qs=(5, 25, 50, 75, 95)) -> dict | None:
     x = np.asarray(x, float)
     if x.size == 0:
         return None
-    return {f"p{q}": float(v) for q, v in zip(qs, np.percentile(x, qs))}
+    return {f"p{q}": float(v) for q, v in zip(qs, np.percentile(x, qs), strict=True)}
 
 
 def json_default(value):
@@ -361,7 +361,7 @@ def gain_study(study: pert.Study, gains: Sequence[float], n_step: float, theta_s
             "linear_theory_n_theta_max_deg": contiguous_max(n_theta, res.theory >= 0),
             "iterations_at_10_deg": int(res.iterations[np.argmin(np.abs(n_theta - 10.0))].max()),
             "n_theta_deg": [float(v) for v in n_theta],
-            "max_iterations": [int(v) if ok else None for v, ok in zip(res.iterations.max(axis=1), all_ok)],
+            "max_iterations": [int(v) if ok else None for v, ok in zip(res.iterations.max(axis=1), all_ok, strict=True)],
             "elapsed_s": res.elapsed_s,
         })
     return {"gains": rows, "n_theta_range_deg": [0.0, GAIN_STUDY_N_MAX_DEG],

@@ -37,7 +37,7 @@ def figure3(res: OneAtATime, summary: dict, dirs) -> list[str]:
     """Iterations vs each B_0/T perturbation at that parameter's N^θ_MAX (paper Fig. 3)."""
     plt = pyplot()
     fig, axes = plt.subplots(2, 2, figsize=(9, 6.4), sharey=True)
-    for ax, key in zip(axes.ravel(), pert.PERTURBATIONS):
+    for ax, key in zip(axes.ravel(), pert.PERTURBATIONS, strict=True):
         entry = summary["parameters"][key]
         cols = res.parameter == key
         n_max = entry["n_theta_max_deg"]

@@ -5,6 +5,7 @@ import csv
 import json
 import pathlib
 import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -128,3 +129,12 @@ def test_script_help():
     for flag in ("--paper", "--grid", "--graph", "--repeats", "--gain", "--gain-study", "--noise", "--quick",
                  "--out", "--study"):
         assert flag in out.stdout
+
+
+def test_the_batch_cli_imports_nothing_above_core():
+    code = ("import sys, targeting_core.sweep_cli as cli; cli.build_parser(); "
+            "print(sorted({k.split('.')[0] for k in sys.modules if k.split('.')[0] in "
+            "('targeting_bringup', 'targeting_bag', 'tracker_sim', 'lwr_sim', 'calibration', 'rclpy')}))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"
