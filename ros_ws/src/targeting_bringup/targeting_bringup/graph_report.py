@@ -442,12 +442,13 @@ def differences(summary: dict) -> list[str]:
         f"{summary['settings']['settle_samples']} tracker frames, which leaves about "
         f"{st.SINGLE_FRAME_NOISE_MM / math.sqrt(summary['settings']['settle_samples']):.3f} mm and "
         f"{st.SINGLE_FRAME_NOISE_DEG / math.sqrt(summary['settings']['settle_samples']):.3f}° of "
-        "noise per axis. Against a 0.05° tolerance, the loop then stops only once a measurement falls inside it, "
+        f"noise per axis. Against a {summary['settings']['tol_deg']:g}° tolerance, the loop then stops only once a "
+        "measurement falls inside it, "
         "so it takes a move or two more than the noiseless law"
         + (f" (median extra moves over the matched simulation, converged runs: {_f(extra.get('median'))}; "
            f"quartiles {_f(extra.get('q1'))} to {_f(extra.get('q3'))})" if extra else "")
         + ". Near the limit the noise also decides whether the last measurements dip under the tolerance "
-          "before the 100-move cap.",
+          f"before the {summary['settings']['max_iter']}-move cap.",
         "<b>Robot error.</b> lwr_sim's true kinematics differ from the nominal model it reports (about 1.2 mm and "
         "1° over the workspace) and every motion scatters by its repeatability. The law corrects the robot's "
         "error the way it corrects N: even at N^θ = 0 one move is not enough"
