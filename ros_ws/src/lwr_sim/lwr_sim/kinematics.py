@@ -22,6 +22,7 @@ import threading
 
 import numpy as np
 import pinocchio as pin
+from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 from scipy.linalg.lapack import dposv as _dposv
 
 from targeting_core import se3
@@ -69,14 +70,10 @@ def default_urdf_path() -> pathlib.Path:
     """The installed URDF (``share/lwr_sim/urdf/lwr4plus.urdf``), or the source tree's copy
     when the package is used without being installed."""
     try:
-        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
-        try:
-            path = pathlib.Path(get_package_share_directory("lwr_sim")) / "urdf" / URDF_NAME
-            if path.is_file():
-                return path
-        except PackageNotFoundError:
-            pass
-    except ImportError:
+        path = pathlib.Path(get_package_share_directory("lwr_sim")) / "urdf" / URDF_NAME
+        if path.is_file():
+            return path
+    except PackageNotFoundError:
         pass
     path = pathlib.Path(__file__).resolve().parents[1] / "urdf" / URDF_NAME
     if not path.is_file():

@@ -28,6 +28,7 @@ import numpy as np
 
 from targeting_bag.bagfile import BagError, open_bag
 from targeting_core import se3
+from tracker_sim.scene import SceneError, default_scene_path, load_scene
 
 ITERATION_TOPIC = "/targeting/iteration"
 RESULT_TOPIC = "/targeting/result"
@@ -57,23 +58,16 @@ class SceneTruth:
 def load_scene_truth(path: str | os.PathLike | None = None) -> SceneTruth:
     """The true frames of a scene YAML (default: tracker_sim's default scene).
 
-    Uses ``tracker_sim.scene.load_scene`` when it is installed (full validation); a file it
-    rejects, or any file when it is not installed, is read for its ``frames`` keys only.
-    Raises BagError (one line) when neither works."""
+    Uses ``tracker_sim.scene.load_scene`` (full validation); a file it rejects is read for its
+    ``frames`` keys only. Raises BagError (one line) when neither works."""
     try:
-        from tracker_sim.scene import SceneError, default_scene_path, load_scene
-    except ImportError:
-        load_scene = None
-    problem = ""
-    if load_scene is not None:
-        try:
-            where = path if path else default_scene_path()
-            scene = load_scene(where)
-            return SceneTruth(scene.loc_T_drf, scene.drf_T_base, scene.tcp_T_tool, str(where))
-        except SceneError as exc:
-            problem = str(exc)
+        where = path if path else default_scene_path()
+        scene = load_scene(where)
+        return SceneTruth(scene.loc_T_drf, scene.drf_T_base, scene.tcp_T_tool, str(where))
+    except SceneError as exc:
+        problem = str(exc)
     if path is None:
-        raise BagError(f"scene: {problem or 'tracker_sim is not installed; give the scene file with --scene'}")
+        raise BagError(f"scene: {problem}")
     import yaml
 
     try:

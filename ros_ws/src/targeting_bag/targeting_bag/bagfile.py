@@ -25,6 +25,7 @@ import struct
 import tempfile
 from typing import Iterator
 
+from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.interfaces import ConnectionExtRosbag2
 from rosbags.rosbag2 import ReaderError, StoragePlugin, Writer, WriterError
@@ -58,19 +59,10 @@ def interface_msg_dirs(packages: tuple[str, ...] = INTERFACE_PACKAGES) -> dict[s
     """``{package: share/<package>/msg}`` for the installed interface packages."""
     dirs = {}
     for package in packages:
-        share = None
         try:
-            from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
-            try:
-                share = pathlib.Path(get_package_share_directory(package))
-            except PackageNotFoundError:
-                share = None
-        except ImportError:  # no ament index (plain Python): look along AMENT_PREFIX_PATH
-            for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
-                candidate = pathlib.Path(prefix) / "share" / package
-                if (candidate / "msg").is_dir():
-                    share = candidate
-                    break
+            share = pathlib.Path(get_package_share_directory(package))
+        except PackageNotFoundError:
+            share = None
         if share is not None and (share / "msg").is_dir():
             dirs[package] = share / "msg"
     return dirs

@@ -26,10 +26,10 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityP
 
 from targeting_core import contract
 
-try:  # rclpy's pybind11 module is an implementation detail; keep the import guarded
-    from rclpy._rclpy_pybind11 import RCLError
-except ImportError:  # pragma: no cover - other rclpy builds
-    RCLError = RuntimeError
+from rclpy.impl.implementation_singleton import rclpy_implementation
+
+RCLError = rclpy_implementation.RCLError
+"""What rclpy's C layer raises; ``spin()`` raises it when a signal shut the context down."""
 
 GIL_SWITCH_INTERVAL_S = 0.0002
 """How long a busy Python thread keeps the GIL before another may take it (CPython: 5 ms)."""
