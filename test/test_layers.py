@@ -45,6 +45,7 @@ LAYERS = {
 RCLPY_GLUE = ("*_node.py", "ros_*.py")
 RCLPY_ALLOWED = {
     "targeting_bag/replay.py": "the replayer is itself a node: it publishes the bag's messages and /clock",
+    "targeting_core/testing.py": "the graph-test harness makes the tests' own nodes in its GraphClient's context",
 }
 """Modules that may import rclpy although their name does not say so, each with its reason."""
 
