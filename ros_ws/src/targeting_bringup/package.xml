@@ -3,12 +3,11 @@
 <package format="3">
   <name>targeting_bringup</name>
   <version>0.1.0</version>
-  <description>Scene and node configurations, the process launcher, the goal client and the demo.</description>
+  <description>Scene and node configurations, the process launcher, the goal client, the demo and the robustness experiment through the graph.</description>
   <maintainer email="maintainers@keyhole-targeting.invalid">keyhole-targeting maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>ament_index_python</exec_depend>
-  <exec_depend>rclpy</exec_depend>
   <exec_depend>targeting_interfaces</exec_depend>
   <exec_depend>targeting_core</exec_depend>
   <exec_depend>tracker_sim</exec_depend>
@@ -16,9 +15,9 @@
   <exec_depend>calibration</exec_depend>
   <exec_depend>targeting_bag</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
-  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
+  <test_depend>python3-pytest</test_depend>
 
   <export>
     <build_type>ament_python</build_type>
