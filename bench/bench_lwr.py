@@ -129,11 +129,11 @@ def joint_state_rows(quick: bool) -> list[Row]:
     arrival_jitter = float(np.std(np.diff(received)) * 1e3)
     worst = float(np.max(np.diff(stamps)) * 1e3)
     return [
-        Row(NAME, "/joint_states rate (configured 100 Hz)", float(rate), "Hz", ">= 98 Hz", bool(rate >= 98.0),
+        Row(NAME, f"{contract.JOINT_STATES} rate (configured 100 Hz)", float(rate), "Hz", ">= 98 Hz", bool(rate >= 98.0),
             f"{len(stamps)} received in {window:.0f} s (stamps span {stamps[-1] - stamps[0]:.2f} s)"),
-        Row(NAME, "/joint_states jitter (header stamps)", stamp_jitter, "ms", "<= 1 ms", bool(stamp_jitter <= 1.0),
+        Row(NAME, f"{contract.JOINT_STATES} jitter (header stamps)", stamp_jitter, "ms", "<= 1 ms", bool(stamp_jitter <= 1.0),
             f"std of intervals; worst interval {worst:.1f} ms"),
-        Row(NAME, "/joint_states jitter (arrivals)", arrival_jitter, "ms", "", None,
+        Row(NAME, f"{contract.JOINT_STATES} jitter (arrivals)", arrival_jitter, "ms", "", None,
             f"std of arrival intervals, median {statistics.median(np.diff(received)) * 1e3:.2f} ms"),
     ]
 

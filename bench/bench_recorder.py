@@ -30,7 +30,7 @@ def _writer_rate(folder: pathlib.Path, n: int, compression: str) -> tuple[float,
     ts = bagfile.make_typestore()
     import numpy as np
 
-    raw = bytes(ts.serialize_cdr(synthetic.pose_stamped(ts, np.eye(4), "localizer", 1.0),
+    raw = bytes(ts.serialize_cdr(synthetic.pose_stamped(ts, np.eye(4), contract.LOCALIZER, 1.0),
                                  "geometry_msgs/msg/PoseStamped"))
     path = folder / f"writer_{compression}"
     writer = bagfile.CrashSafeWriter(path, compression=compression)
@@ -92,7 +92,7 @@ def _recorder_under_load(folder: pathlib.Path, seconds: float) -> dict[str, floa
         time.sleep(1.0)
         # Pre-built messages: the publisher's own cost should not limit the load.
         pose = PoseStamped()
-        pose.header.frame_id = "localizer"
+        pose.header.frame_id = contract.LOCALIZER
         pose.pose.orientation.w = 1.0
         status = TrackerStatus()
         joints = JointState(name=[f"lwr_joint_{i}" for i in range(1, 8)], position=[0.1] * 7,
