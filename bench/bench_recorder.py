@@ -58,12 +58,12 @@ def _cpu_seconds(pid: int) -> float:
 
 def _recorder_under_load(folder: pathlib.Path, seconds: float) -> dict[str, float]:
     from geometry_msgs.msg import PoseStamped
-    from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import JointState
 
     from targeting_bag import bagfile
     from targeting_core import contract, testing
     from targeting_core.ros_client import GraphClient
+    from targeting_core.ros_node import qos_profile
     from targeting_interfaces.msg import TrackerStatus
 
     lease = testing.DomainLease()
@@ -80,9 +80,9 @@ def _recorder_under_load(folder: pathlib.Path, seconds: float) -> dict[str, floa
         node = client.node
         pubs = {
             topic: node.create_publisher(msg_type, topic, qos) for topic, msg_type, qos in (
-                (contract.TRACKER_TOOL_POSE, PoseStamped, qos_profile_sensor_data),
-                (contract.TRACKER_BASE_DRF_POSE, PoseStamped, qos_profile_sensor_data),
-                (contract.TRACKER_STATUS, TrackerStatus, qos_profile_sensor_data),
+                (contract.TRACKER_TOOL_POSE, PoseStamped, qos_profile(contract.SENSOR_DATA)),
+                (contract.TRACKER_BASE_DRF_POSE, PoseStamped, qos_profile(contract.SENSOR_DATA)),
+                (contract.TRACKER_STATUS, TrackerStatus, qos_profile(contract.SENSOR_DATA)),
                 (contract.JOINT_STATES, JointState, 100),
                 (contract.LWR_TCP_POSE, PoseStamped, 100),
                 (contract.LWR_GROUND_TRUTH_TCP_POSE, PoseStamped, 100))
