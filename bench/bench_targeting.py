@@ -30,7 +30,6 @@ def run(quick: bool = False) -> list[Row]:
     from targeting_core import contract, se3, testing
     from targeting_core.ros_client import GraphClient
     from targeting_core.ros_conversions import matrix_to_pose_msg, matrix_to_pose_stamped, pose_stamped_to_matrix
-    from targeting_core.ros_node import topic_qos
     from targeting_interfaces.action import IterativeTargeting
     from targeting_interfaces.msg import HandEyeCalibration, TargetingIteration
     from tracker_sim.scene import load_scene
@@ -48,12 +47,10 @@ def run(quick: bool = False) -> list[Row]:
                                         "max_correction_mm": 1000.0, "max_correction_deg": 180.0}}), \
             GraphClient("bench_targeting", domain_id=lease.domain_id) as client:
         iterations = client.collect(TargetingIteration, contract.TARGETING_ITERATION, qos=200)
-        pub = client.node.create_publisher(HandEyeCalibration, contract.CALIBRATION_HAND_EYE,
-                                           topic_qos(contract.CALIBRATION_HAND_EYE))
         msg = HandEyeCalibration(method="scene-truth")
         msg.tcp_t_tool = matrix_to_pose_msg(scene.tcp_T_tool)
         msg.drf_t_base = matrix_to_pose_msg(scene.drf_T_base)
-        pub.publish(msg)
+        client.publish(HandEyeCalibration, contract.CALIBRATION_HAND_EYE, msg, subscribers=1)
         base_T_tcp_now = pose_stamped_to_matrix(client.latest(PoseStamped, contract.LWR_GROUND_TRUTH_TCP_POSE, 20.0))
         base_T_tcp = base_T_tcp_now @ se3.make_pose(se3.axis_angle_rotation([1, -0.3, 0.2], math.radians(10)),
                                                     [0.02, 0.02, -0.01])
