@@ -126,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     for index, injected, status, iterations, mm, deg, true_mm, true_deg in rows:
         print(f"{index:6d} | {injected:11.1f} | {status:9s} | {iterations:10d} | {mm:10.3f} | "
               f"{deg:11.4f} | {true_mm:7.3f} | {true_deg:8.4f}")
-    converged = sum(r[2] == "CONVERGED" for r in rows)
+    converged = sum(r[2] == contract.Status.CONVERGED.name for r in rows)
     print(f"\n{converged}/{len(rows)} goals converged in {time.monotonic() - started:.0f} s")
     if graph.bag_path is not None:
         print(f"bag: {graph.bag_path}\nanalyse it with: scripts/analyse {graph.bag_path}")
