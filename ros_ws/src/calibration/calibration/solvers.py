@@ -20,11 +20,15 @@ Methods (``METHODS``):
   Y is then the average of ``A_i X^-1 B_i^-1``.
 * ``"refined"`` -- Levenberg-Marquardt over X and Y on SE(3) (right perturbations), started
   from the better of shah / li. The residual of sample i is ``log(inv(Y B_i X) @ A_i)``,
-  expressed in the tool frame, and it is whitened with the covariance that the tracker
-  noise actually gives it: body-frame noise of the tool DRF plus the base DRF's body-frame
-  noise carried over its lever arm (``Ad(inv(A_i))``), plus optional robot noise. Residuals
-  in the localizer frame would instead multiply the rotation noise by the ~2 m camera
-  distance. An optional robust loss (Huber, Cauchy) down-weights bad samples.
+  expressed in the tool frame, and it is whitened with the covariance that the noise
+  actually gives it (:mod:`calibration.noise`): body-frame noise of the tool DRF plus the
+  base DRF's body-frame noise carried over its lever arm (``Ad(inv(A_i))``), plus the
+  robot's. Residuals in the localizer frame would instead multiply the rotation noise by the
+  ~2 m camera distance. The noise model is estimated from the residuals (REML variance
+  components, alternated with the solution, starting from the configured model and kept
+  where the data cannot tell), so a wrong configured model costs little accuracy; with
+  ``calibrate(..., estimate_noise=False)`` it stays fixed. An optional robust loss (Huber,
+  Cauchy) down-weights bad samples.
 
 :func:`solve_axyb` is the plain API of the design; :func:`calibrate` adds per-sample
 residuals, uncertainty, outlier rejection and a conditioning score.
@@ -37,10 +41,13 @@ import math
 
 import numpy as np
 
+from calibration import noise as noise_blocks
+from calibration.errors import CalibrationError
+from calibration.noise import NOISE_BLOCKS, NoiseModel
 from targeting_core import se3
 
 __all__ = [
-    "METHODS", "CLOSED_FORM_METHODS", "CalibrationError", "NoiseModel", "CalibrationResult",
+    "METHODS", "CLOSED_FORM_METHODS", "CalibrationError", "NoiseModel", "NOISE_BLOCKS", "CalibrationResult",
     "solve_axyb", "calibrate", "sample_residuals", "condition_score", "check_samples",
 ]
 
@@ -60,34 +67,11 @@ MIN_PAIR_ROTATION_DEG = 0.5
 """AX = XB methods ignore relative motions rotating less than this (axis undefined)."""
 _CHI6_MEDIAN = 2.3126
 """Median of a chi distribution with 6 degrees of freedom (whitened 6-D residual norm)."""
-
-
-class CalibrationError(ValueError):
-    """The samples cannot determine X and Y (degenerate, too few, invalid); says why."""
-
-
-@dataclasses.dataclass(frozen=True)
-class NoiseModel:
-    """Per-axis 1-sigma noise of one averaged sample, in body frames.
-
-    Defaults: the Certus-like tracker of the design (0.15 mm, 0.05 deg per DRF pose) and a
-    robot whose reported pose is taken as exact.
-    """
-
-    tracker_translation_mm: float = 0.15
-    tracker_rotation_deg: float = 0.05
-    robot_translation_mm: float = 0.0
-    robot_rotation_deg: float = 0.0
-
-    def tracker_covariance(self) -> np.ndarray:
-        """6x6 covariance of a DRF pose's body-frame twist (v [m], omega [rad])."""
-        return np.diag([(self.tracker_translation_mm * 1e-3) ** 2] * 3
-                       + [math.radians(self.tracker_rotation_deg) ** 2] * 3)
-
-    def robot_covariance(self) -> np.ndarray:
-        """6x6 covariance of the reported flange pose's body-frame twist."""
-        return np.diag([(self.robot_translation_mm * 1e-3) ** 2] * 3
-                       + [math.radians(self.robot_rotation_deg) ** 2] * 3)
+MAX_NOISE_ROUNDS = 10
+"""Rounds of (estimate the noise model, re-solve X and Y) at most in "refined"."""
+NOISE_TOLERANCE = 0.01
+"""The rounds end once no block's 1-sigma moves by more than this fraction of its kind's total
+(weights 1 % off change X and Y by far less than their uncertainty)."""
 
 
 @dataclasses.dataclass
@@ -111,8 +95,13 @@ class CalibrationResult:
     drf_T_base_translation_std_mm: float
     drf_T_base_rotation_std_deg: float
     condition_score: float               # 1 = ideal spread of rotation axes, 0 = degenerate
-    noise_scale: float                   # sqrt(chi2 / dof): ~1 when the noise model is right
+    noise_scale: float                   # sqrt(chi2 / dof) under the configured model: ~1 when it is right
     iterations: int = 0                  # LM iterations ("refined" only)
+    noise: NoiseModel = NoiseModel()     # the model the weights, normalized residuals and covariance use
+    noise_estimated: bool = False        # noise was estimated from the residuals ("refined")
+    noise_scales: dict[str, float] = dataclasses.field(default_factory=dict)
+    """Per block of NOISE_BLOCKS: the 1-sigma of ``noise`` over the configured one (inf where
+    only the estimate has that noise, NaN where neither has)."""
 
     def summary(self) -> str:
         """One line for logs and users."""
@@ -120,7 +109,12 @@ class CalibrationResult:
                 f"RMS {self.translation_rms_mm:.3f} mm / {self.rotation_rms_deg:.4f} deg, "
                 f"X +-{self.tcp_T_tool_translation_std_mm:.3f} mm / {self.tcp_T_tool_rotation_std_deg:.4f} deg, "
                 f"Y +-{self.drf_T_base_translation_std_mm:.3f} mm / {self.drf_T_base_rotation_std_deg:.4f} deg, "
-                f"condition {self.condition_score:.2f}, rejected {self.rejected_samples}")
+                f"condition {self.condition_score:.2f}, rejected {self.rejected_samples}"
+                + (f", noise estimated x{_scales_text(self.noise_scales)}" if self.noise_estimated else ""))
+
+
+def _scales_text(scales: dict[str, float]) -> str:
+    return "/".join(f"{scales.get(name, math.nan):.2f}" for name in NOISE_BLOCKS)
 
 
 # --------------------------------------------------------------------------- validation
@@ -415,27 +409,26 @@ def _residual_twists(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base) -> np.ndarr
 
 def _information(drf_T_tool, tcp_T_tool, noise: NoiseModel) -> np.ndarray:
     """Per-sample inverse covariance (n, 6, 6) of the tool-frame residual twist."""
-    ad_a_inv = se3.adjoint(se3.inverse(drf_T_tool))
-    cov_tracker = noise.tracker_covariance()
-    cov = cov_tracker + ad_a_inv @ cov_tracker @ np.swapaxes(ad_a_inv, -1, -2)
-    if noise.robot_translation_mm > 0 or noise.robot_rotation_deg > 0:
-        ad_x_inv = se3.adjoint(se3.inverse(tcp_T_tool))
-        cov = cov + ad_x_inv @ noise.robot_covariance() @ ad_x_inv.T
-    return np.linalg.inv(cov)
+    return np.linalg.inv(noise.residual_covariance(drf_T_tool, tcp_T_tool))
+
+
+def _jacobian(base_T_tcp, tcp_T_tool) -> np.ndarray:
+    """(n, 6, 12) derivative of the residuals by right perturbations X exp(dx), Y exp(dy):
+    to first order the residual moves by ``-dx - Ad(inv(B_i X)) dy``."""
+    jac = np.zeros((len(base_T_tcp), 6, 12))
+    jac[:, :, :6] = -np.eye(6)
+    jac[:, :, 6:] = -se3.adjoint(se3.inverse(base_T_tcp @ tcp_T_tool))
+    return jac
 
 
 def _normal_equations(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base, info, weights):
-    """Gauss-Newton normal equations for right perturbations X exp(dx), Y exp(dy).
-
-    To first order the residual moves by ``-dx - Ad(inv(B_i X)) dy``."""
+    """Gauss-Newton normal equations for right perturbations of X and Y."""
     res = _residual_twists(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base)
-    n = len(res)
-    jac = np.zeros((n, 6, 12))
-    jac[:, :, :6] = -np.eye(6)
-    jac[:, :, 6:] = -se3.adjoint(se3.inverse(base_T_tcp @ tcp_T_tool))
-    winfo = info * weights[:, None, None]
-    hessian = np.einsum("nki,nkl,nlj->ij", jac, winfo, jac)
-    gradient = np.einsum("nki,nkl,nl->i", jac, winfo, res)
+    jac = _jacobian(base_T_tcp, tcp_T_tool)
+    weighted_jac = (info * weights[:, None, None]) @ jac
+    stacked_jac = jac.reshape(-1, 12)
+    hessian = stacked_jac.T @ weighted_jac.reshape(-1, 12)
+    gradient = weighted_jac.reshape(-1, 12).T @ res.reshape(-1)
     return res, hessian, gradient
 
 
@@ -494,18 +487,48 @@ def _refine(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base, noise: NoiseModel,
     return tcp_T_tool, drf_T_base, iterations
 
 
+def _refine_noise(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base, noise: NoiseModel,
+                  robust_loss: str | None, robust_scale: float):
+    """"refined" with the noise model estimated: REML block variances at the current X and Y
+    (from the closed-form start on; robust weights scale each sample's covariance), X and Y
+    re-solved with them, until the estimate no longer moves. Returns (X, Y, LM iterations,
+    estimated model)."""
+    model, iterations = None, 0
+    for _ in range(MAX_NOISE_ROUNDS):
+        res = _residual_twists(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base)
+        weights = None if robust_loss is None else _robust(
+            _mahalanobis(res, _information(drf_T_tool, tcp_T_tool, model or noise)), robust_loss, robust_scale)[1]
+        estimate = noise_blocks.estimate(noise, model or noise, res, _jacobian(base_T_tcp, tcp_T_tool),
+                                         drf_T_tool, tcp_T_tool, weights)
+        if model is not None and _settled(model, estimate):
+            break           # X and Y are already solved with (nearly) this model
+        model = estimate
+        tcp_T_tool, drf_T_base, more = _refine(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base, model,
+                                               robust_loss, robust_scale)
+        iterations += more
+    return tcp_T_tool, drf_T_base, iterations, model
+
+
+def _settled(before: NoiseModel, after: NoiseModel) -> bool:
+    """No block's 1-sigma moved by more than NOISE_TOLERANCE of its kind's (translation,
+    rotation) total."""
+    old, new = np.sqrt(before.block_variances()), after.block_variances()
+    total = np.array([math.sqrt(new[0])] + [math.sqrt(new[1:].sum())] * 3)
+    return bool(np.max(np.abs(np.sqrt(new) - old) / total) < NOISE_TOLERANCE)
+
+
 # --------------------------------------------------------------------------- public API
 
-def _solve(drf_T_tool, base_T_tcp, method, noise, robust_loss, robust_scale):
-    """(X, Y, iterations) by ``method`` on validated samples."""
+def _solve(drf_T_tool, base_T_tcp, method, noise, robust_loss, robust_scale, estimate_noise=True):
+    """(X, Y, iterations, noise model used) by ``method`` on validated samples."""
     if method == "shah":
-        return (*_shah(drf_T_tool, base_T_tcp), 0)
+        return (*_shah(drf_T_tool, base_T_tcp), 0, noise)
     if method == "li":
-        return (*_li(drf_T_tool, base_T_tcp), 0)
+        return (*_li(drf_T_tool, base_T_tcp), 0, noise)
     if method in _AXXB:
         motion_m, motion_n = _relative_motions(drf_T_tool, base_T_tcp)
         tcp_T_tool = _AXXB[method](motion_m, motion_n)
-        return tcp_T_tool, _recover_y(drf_T_tool, base_T_tcp, tcp_T_tool), 0
+        return tcp_T_tool, _recover_y(drf_T_tool, base_T_tcp, tcp_T_tool), 0, noise
     # refined: start from the closed form with the lower weighted cost
     starts, errors = [], []
     for start in (_shah, _li):
@@ -519,7 +542,9 @@ def _solve(drf_T_tool, base_T_tcp, method, noise, robust_loss, robust_scale):
     costs = [np.sum(_mahalanobis(_residual_twists(drf_T_tool, base_T_tcp, x, y), info) ** 2)
              for x, y in starts]
     x0, y0 = starts[int(np.argmin(costs))]
-    return _refine(drf_T_tool, base_T_tcp, x0, y0, noise, robust_loss, robust_scale)
+    if estimate_noise:
+        return _refine_noise(drf_T_tool, base_T_tcp, x0, y0, noise, robust_loss, robust_scale)
+    return (*_refine(drf_T_tool, base_T_tcp, x0, y0, noise, robust_loss, robust_scale), noise)
 
 
 def _check_method(method: str, robust_loss) -> str:
@@ -534,10 +559,11 @@ def _check_method(method: str, robust_loss) -> str:
 def solve_axyb(drf_T_tool, base_T_tcp, method: str = "shah") -> tuple[np.ndarray, np.ndarray]:
     """Solve ``drf_T_tool_i = drf_T_base @ base_T_tcp_i @ tcp_T_tool`` for
     ``(tcp_T_tool, drf_T_base)``; arrays (n, 4, 4) in metres. Raises CalibrationError on
-    degenerate or invalid input. ``"refined"`` uses the default :class:`NoiseModel`."""
+    degenerate or invalid input. ``"refined"`` starts from the default :class:`NoiseModel`
+    and estimates the noise from the residuals."""
     name = _check_method(method, None)
     drf_T_tool, base_T_tcp = check_samples(drf_T_tool, base_T_tcp)
-    tcp_T_tool, drf_T_base, _ = _solve(drf_T_tool, base_T_tcp, name, NoiseModel(), None, 3.0)
+    tcp_T_tool, drf_T_base, _, _ = _solve(drf_T_tool, base_T_tcp, name, NoiseModel(), None, 3.0)
     return tcp_T_tool, drf_T_base
 
 
@@ -548,62 +574,88 @@ def sample_residuals(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base) -> tuple[np
     return se3.distance_mm_deg(drf_T_base @ base_T_tcp @ tcp_T_tool, drf_T_tool)
 
 
-def _covariance(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base, noise) -> tuple[np.ndarray, float]:
-    """First-order covariance of (X, Y) twists, scaled by the a-posteriori noise factor."""
-    info = _information(drf_T_tool, tcp_T_tool, noise)
-    res, hessian, _ = _normal_equations(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base,
-                                        info, np.ones(len(drf_T_tool)))
-    dof = 6 * len(drf_T_tool) - 12
-    chi2 = float(np.sum(_mahalanobis(res, info) ** 2))
+def _covariance(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base, configured: NoiseModel,
+                used: NoiseModel, estimated: bool) -> tuple[np.ndarray, float]:
+    """First-order covariance of (X, Y) twists under the ``used`` model, and the a-posteriori
+    noise factor sqrt(chi2 / dof) of the ``configured`` one, which scales the covariance
+    unless the model was estimated (then it already fits the residuals)."""
+    n = len(drf_T_tool)
+    dof = 6 * n - 12
+    res = _residual_twists(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base)
+    chi2 = float(np.sum(_mahalanobis(res, _information(drf_T_tool, tcp_T_tool, configured)) ** 2))
     noise_scale = math.sqrt(chi2 / dof) if dof > 0 else float("nan")
+    _, hessian, _ = _normal_equations(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base,
+                                      _information(drf_T_tool, tcp_T_tool, used), np.ones(n))
     try:
         cov = np.linalg.inv(hessian)
     except np.linalg.LinAlgError:
         return np.full((12, 12), np.nan), noise_scale
-    return cov * (noise_scale ** 2 if dof > 0 else 1.0), noise_scale
+    return cov * (noise_scale ** 2 if dof > 0 and not estimated else 1.0), noise_scale
 
 
 def calibrate(drf_T_tool, base_T_tcp, method: str = "refined", noise: NoiseModel | None = None,
               robust_loss: str | None = None, robust_scale: float = 3.0,
               reject_outliers: bool = False, outlier_threshold: float = 5.0,
-              max_rejected_fraction: float = 0.25) -> CalibrationResult:
+              max_rejected_fraction: float = 0.25, estimate_noise: bool = True) -> CalibrationResult:
     """Solve AX = YB by ``method`` and say how good the result is.
 
-    ``noise`` weights "refined" and scales the normalized residuals. With
+    ``noise`` weights "refined" and scales the normalized residuals; with ``estimate_noise``
+    "refined" starts from it and estimates the model from the residuals (the result's
+    ``noise``, ``noise_scales``, and the 1-sigma of X and Y under it). With
     ``reject_outliers`` the sample whose noise-whitened residual is largest is dropped and
     the problem re-solved while that residual exceeds ``outlier_threshold`` times
-    max(1, robust noise scale), up to ``max_rejected_fraction`` of the samples.
-    ``robust_loss`` ("huber", "cauchy"; threshold ``robust_scale`` in whitened units)
-    applies to "refined".
+    max(1, robust noise scale), up to ``max_rejected_fraction`` of the samples; when the
+    noise is estimated, that sample is judged by the solution and noise model estimated
+    without it, so it cannot hide by inflating the noise. ``robust_loss`` ("huber",
+    "cauchy"; threshold ``robust_scale`` in whitened units) applies to "refined".
     """
     name = _check_method(method, robust_loss)
     noise = noise or NoiseModel()
+    if not isinstance(noise, NoiseModel):
+        raise CalibrationError(f"noise must be a NoiseModel, got {type(noise).__name__}")
+    estimating = estimate_noise and name == "refined"
     drf_T_tool, base_T_tcp = check_samples(drf_T_tool, base_T_tcp)
     n = len(drf_T_tool)
     used = np.arange(n)
     rejected: list[int] = []
     max_rejected = int(max_rejected_fraction * n)
+
+    def solve(indices):
+        return _solve(drf_T_tool[indices], base_T_tcp[indices], name, noise, robust_loss, robust_scale,
+                      estimating)
+
+    def whitened(solution):
+        tcp_T_tool, drf_T_base, _, model = solution
+        info = _information(drf_T_tool, tcp_T_tool, model)
+        return _mahalanobis(_residual_twists(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base), info)
+
+    solution = solve(used)
     while True:
-        tcp_T_tool, drf_T_base, iterations = _solve(drf_T_tool[used], base_T_tcp[used], name,
-                                                    noise, robust_loss, robust_scale)
-        info = _information(drf_T_tool, tcp_T_tool, noise)
-        dist = _mahalanobis(_residual_twists(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base), info)
+        dist = whitened(solution)
         if not reject_outliers or len(rejected) >= max_rejected or len(used) <= MIN_SAMPLES:
             break
-        scale = max(1.0, float(np.median(dist[used])) / _CHI6_MEDIAN)
         worst = used[int(np.argmax(dist[used]))]
-        if dist[worst] <= outlier_threshold * scale:
-            break
         candidate = used[used != worst]
+        if not estimating and dist[worst] <= outlier_threshold * max(
+                1.0, float(np.median(dist[used])) / _CHI6_MEDIAN):
+            break
         try:
             check_samples(drf_T_tool[candidate], base_T_tcp[candidate])
         except CalibrationError:
             break           # dropping it would leave a degenerate set: keep it
+        without = solve(candidate)
+        if estimating:
+            dist_without = whitened(without)
+            scale = max(1.0, float(np.median(dist_without[candidate])) / _CHI6_MEDIAN)
+            if dist_without[worst] <= outlier_threshold * scale:
+                break
         rejected.append(int(worst))
-        used = candidate
+        used, solution = candidate, without
 
+    tcp_T_tool, drf_T_base, iterations, model = solution
     trans_mm, rot_deg = sample_residuals(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base)
-    cov, noise_scale = _covariance(drf_T_tool[used], base_T_tcp[used], tcp_T_tool, drf_T_base, noise)
+    cov, noise_scale = _covariance(drf_T_tool[used], base_T_tcp[used], tcp_T_tool, drf_T_base, noise, model,
+                                   estimating)
     std = np.sqrt(np.maximum(np.diag(cov), 0.0))
     return CalibrationResult(
         tcp_T_tool=tcp_T_tool, drf_T_base=drf_T_base, method=name, sample_count=n,
@@ -617,4 +669,5 @@ def calibrate(drf_T_tool, base_T_tcp, method: str = "refined", noise: NoiseModel
         drf_T_base_translation_std_mm=float(np.linalg.norm(std[6:9]) * 1e3),
         drf_T_base_rotation_std_deg=float(np.degrees(np.linalg.norm(std[9:12]))),
         condition_score=condition_score(base_T_tcp[used]), noise_scale=noise_scale,
-        iterations=iterations)
+        iterations=iterations, noise=model, noise_estimated=estimating,
+        noise_scales=model.block_scales(noise))
