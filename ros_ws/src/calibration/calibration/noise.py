@@ -243,6 +243,12 @@ def _nonnegative_quadratic_min(matrix: np.ndarray, vector: np.ndarray) -> np.nda
     """``argmin 0.5 x^T M x - x^T b`` over ``x >= 0``, M symmetric positive semi-definite:
     Lawson-Hanson active set (a handful of small solves for the four blocks)."""
     k = len(vector)
+    try:
+        x = np.linalg.solve(matrix, vector)
+        if np.all(x >= 0):
+            return x               # the usual case: every block inside
+    except np.linalg.LinAlgError:
+        pass
     x = np.zeros(k)
     free = np.zeros(k, dtype=bool)
     for _ in range(3 * k):
@@ -314,13 +320,16 @@ def estimate_block_variances(residuals: np.ndarray, jacobian: np.ndarray, blocks
 
 
 def estimate(configured: NoiseModel, start: NoiseModel, residuals: np.ndarray, jacobian: np.ndarray,
-             drf_T_tool: np.ndarray, tcp_T_tool: np.ndarray, weights: np.ndarray | None = None) -> NoiseModel:
+             drf_T_tool: np.ndarray, tcp_T_tool: np.ndarray, weights: np.ndarray | None = None,
+             test_zero_blocks: bool = True) -> NoiseModel:
     """The noise model the ``residuals`` ``(n, 6)`` of samples ``drf_T_tool`` at X =
     ``tcp_T_tool`` say: REML from ``start`` with ``configured`` as the prior; ``weights``
     (robust, per sample) divide each sample's covariance.
 
     A block the configured model leaves at zero enters only when the data demand it: its
-    likelihood-ratio statistic against the fit without it exceeds ``ZERO_BLOCK_LR``. Without
+    likelihood-ratio statistic against the fit without it exceeds ``ZERO_BLOCK_LR``; without
+    ``test_zero_blocks`` such blocks keep the decision ``start`` carries (free where it has
+    them, zero where not), for the later rounds of an alternation. Without
     that rule a block the data can barely tell from another (the robot's rotation from the
     tool DRF's: only X's ~0.1 m lever arm separates them) would trade variance with it from
     one data set to the next. The translation and tracker rotation blocks keep at least 1e-6
@@ -334,7 +343,10 @@ def estimate(configured: NoiseModel, start: NoiseModel, residuals: np.ndarray, j
     def fit(begin, free):
         return estimate_block_variances(residuals, jacobian, blocks, begin, prior, floor=floor, free=free)
 
-    variances, _, objective = fit(start.block_variances(), np.ones(len(prior), dtype=bool))
+    begin = start.block_variances()
+    if not test_zero_blocks:
+        return configured.with_block_variances(fit(begin, (prior > 0) | (begin > 0))[0])
+    variances, _, objective = fit(begin, np.ones(len(prior), dtype=bool))
     free = (prior > 0) | (variances > 0)
     while True:
         entered = np.flatnonzero(free & (prior == 0))

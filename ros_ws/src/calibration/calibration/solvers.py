@@ -499,7 +499,7 @@ def _refine_noise(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base, noise: NoiseMo
         weights = None if robust_loss is None else _robust(
             _mahalanobis(res, _information(drf_T_tool, tcp_T_tool, model or noise)), robust_loss, robust_scale)[1]
         estimate = noise_blocks.estimate(noise, model or noise, res, _jacobian(base_T_tcp, tcp_T_tool),
-                                         drf_T_tool, tcp_T_tool, weights)
+                                         drf_T_tool, tcp_T_tool, weights, test_zero_blocks=model is None)
         if model is not None and _settled(model, estimate):
             break           # X and Y are already solved with (nearly) this model
         model = estimate
