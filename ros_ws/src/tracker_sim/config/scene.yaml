@@ -58,6 +58,8 @@ rigid_bodies:
 tracker:
   noise_lateral_mm: 0.1         # per-axis RMS marker noise across the view (localizer x, y)
   noise_depth_mm: 0.15          # RMS marker noise along the viewing axis (localizer z)
+  noise_correlation_time_s: 0.0 # correlation time of the drifting share of that noise; 0: white
+  noise_correlated_fraction: 0.0  # share of the noise variance that drifts (AR(1) per marker coordinate)
   resolution_mm: 0.01           # marker coordinates are quantised to this step
   visibility_cone_deg: 42.0     # a marker is lost beyond this angle from the line of sight
   max_marker_residual_mm: 0.5   # markers fitting worse are rejected as outliers (no false

@@ -1,15 +1,19 @@
-"""The marker-level tracker model: noise statistics, visibility, volume, outliers, the fit,
-the stream faults and determinism."""
+"""The marker-level tracker model: noise statistics (white and drifting), visibility, volume,
+outliers, the fit, the predicted pose covariance and its cache, the stream faults and
+determinism."""
 
 import dataclasses
+import hashlib
+import math
 
 import numpy as np
 import pytest
 
 from targeting_core import se3
+from targeting_core.measurement import FrameNoise
 from tracker_sim.optotrak import (
-    FaultConfig, Optotrak, RigidBody, DrfVisibility, TrackerConfig, TrackerStream, fit_rigid,
-    predicted_pose_covariance,
+    FaultConfig, Optotrak, PoseCovarianceCache, RigidBody, DrfVisibility, TrackerConfig, TrackerStream,
+    fit_rigid, predicted_pose_covariance,
 )
 from tracker_sim.scene import load_scene
 
@@ -118,6 +122,170 @@ def test_enabling_a_fault_does_not_change_the_noise_sequence(scene, ready_poses)
     faulty = Optotrak(scene.bodies, scene.tracker, FaultConfig(dropout_probability=0.5),
                       seed=2).measure(ready_poses)
     np.testing.assert_array_equal(plain[1].loc_T_body, faulty[1].loc_T_body)
+
+
+# --------------------------------------------------------------------------- drifting noise
+
+def _stream_fingerprint(scene, tracker_config):
+    """sha256 of 60 frames of a faulty stream (dropouts, outliers) through a slow tilt: frame
+    numbers and marker positions in quantisation steps (integers: exact on any platform)."""
+    stream = TrackerStream(Optotrak(scene.bodies, tracker_config,
+                                    FaultConfig(dropout_probability=0.1, outlier_probability=0.05), seed=7))
+    rows = []
+    for i in range(60):
+        frame = stream.next_frame(i * 0.0025, scene.true_body_poses(scene.tool_tilted(scene.ready_base_T_tcp,
+                                                                                      0.5 * i)))
+        if frame is None:
+            rows.append(np.full(25, -1, dtype=np.int64))
+            continue
+        steps = np.concatenate([b.marker_positions.ravel() for b in frame.bodies]) / 1e-5
+        steps = np.where(np.isnan(steps), -10 ** 9, np.rint(np.nan_to_num(steps)))
+        rows.append(np.concatenate([[frame.frame_number], steps]).astype(np.int64))
+    return hashlib.sha256(np.concatenate(rows).tobytes()).hexdigest()
+
+
+# The fingerprint of the model before the drift existed (same scene, seed and faults).
+WHITE_STREAM_SHA256 = "6d0ba2e571605b6fa7b792fb2f878be4947f66b44f20895db59bcac3928e4177"
+
+
+@pytest.mark.parametrize("time_s, fraction", [(0.0, 0.0), (0.5, 0.0), (0.0, 0.5)])
+def test_without_a_drifting_share_the_stream_is_the_white_one_bit_for_bit(scene, time_s, fraction):
+    """Fraction 0 (or correlation time 0: a white 'correlated' share) leaves every draw and
+    every fault as it was; a drifting share changes the noise."""
+    config = dataclasses.replace(scene.tracker, noise_correlation_time_s=time_s, noise_correlated_fraction=fraction)
+    assert _stream_fingerprint(scene, config) == WHITE_STREAM_SHA256
+    drifting = dataclasses.replace(config, noise_correlation_time_s=0.5, noise_correlated_fraction=0.5)
+    assert _stream_fingerprint(scene, drifting) != WHITE_STREAM_SHA256
+
+
+DRIFT_FRACTION, DRIFT_TIME_S, DRIFT_PERIOD_S, DRIFT_FRAMES = 0.5, 0.1, 0.01, 10000
+
+
+@pytest.fixture(scope="module")
+def drifting_run(scene, ready_poses):
+    """10,000 frames at 100 Hz of both (still) DRFs with half the noise variance drifting with
+    a 0.1 s correlation time (no quantisation): marker errors ``(n, 2, 4, 3)`` [m] and pose
+    errors ``(n, 2, 6)`` as (v, omega) twists in the body frames."""
+    config = dataclasses.replace(scene.tracker, resolution_mm=0.0, noise_correlation_time_s=DRIFT_TIME_S,
+                                 noise_correlated_fraction=DRIFT_FRACTION)
+    tracker = Optotrak(scene.bodies, config, seed=21)
+    stream = TrackerStream(tracker)
+    true = tracker.true_marker_positions(ready_poses)
+    markers, poses = np.empty((DRIFT_FRAMES, 2, 4, 3)), np.empty((DRIFT_FRAMES, 2, 4, 4))
+    for i in range(DRIFT_FRAMES):
+        frame = stream.next_frame(i * DRIFT_PERIOD_S, ready_poses)
+        for b, body in enumerate(frame.bodies):
+            markers[i, b], poses[i, b] = body.marker_positions, body.loc_T_body
+    error = se3.inverse(ready_poses) @ poses
+    twists = np.concatenate([error[..., :3, 3], se3.so3_log(error[..., :3, :3])], axis=-1)
+    return config, markers - true, twists
+
+
+def test_drifting_marker_noise_is_ar1_with_the_configured_share_and_time(drifting_run):
+    """Lag-k autocorrelation of every marker coordinate ~ f exp(-k dt / tau), the variance per
+    axis unchanged. Sampling error (Bartlett, 24 series of 10,000 frames, sum of rho_j^2 = 1.13):
+    sd 0.0037 of an autocorrelation and 0.45 % of a standard deviation (8 series per axis), so
+    the tolerances (0.02, 2.5 %) are > 5 sd: a failure by chance has probability < 1e-6."""
+    config, errors, _ = drifting_run
+    per_axis = (errors ** 2).reshape(DRIFT_FRAMES, -1, 3).mean(axis=(0, 1))
+    np.testing.assert_allclose(np.sqrt(per_axis), config.sigma_m, rtol=0.025)
+    unit = (errors / config.sigma_m).reshape(DRIFT_FRAMES, -1)
+    power = np.mean(unit * unit)
+    for lag in (1, 2, 5, 10, 30):
+        expected = DRIFT_FRACTION * math.exp(-lag * DRIFT_PERIOD_S / DRIFT_TIME_S)
+        assert np.mean(unit[:-lag] * unit[lag:]) / power == pytest.approx(expected, abs=0.02), lag
+    # The drift is anisotropic too: its 1 s means (95 % drift) spread 1.5 times as far in depth
+    # (800 independent depth and 1600 lateral means: sd 3.1 % of the ratio; an isotropic drift
+    # would give 1.0).
+    slow = errors.reshape(-1, 100, 8, 3).mean(axis=1)
+    ratio = np.sqrt(np.mean(slow[..., 2] ** 2) / np.mean(slow[..., :2] ** 2))
+    assert ratio == pytest.approx(config.noise_depth_mm / config.noise_lateral_mm, rel=0.16)
+
+
+def test_a_mean_of_frames_is_as_uncertain_as_frame_noise_says(scene, ready_poses, drifting_run):
+    """The pose error of one frame has the predicted covariance, and the mean of 50
+    consecutive frames that times FrameNoise.variance_factor(50) (0.17 here, against 0.02 for
+    white noise). Whitened by the prediction, each body's six components are independent:
+    2 x 200 block means x 6 give the factor to 2.9 % (sd), the frames the single-frame
+    variance to 0.75 %; the tolerances (15 %, 4 %) are > 5 sd (chance failure < 1e-6)."""
+    config, _, twists = drifting_run
+    block = 50
+    noise = FrameNoise(np.eye(6), DRIFT_PERIOD_S, DRIFT_TIME_S, DRIFT_FRACTION)
+    single, means = [], []
+    for b, body in enumerate(scene.bodies):
+        cholesky = np.linalg.cholesky(predicted_pose_covariance(body, ready_poses[b], config))
+        white = np.linalg.solve(cholesky, twists[:, b].T).T
+        single.append(np.mean(white ** 2))
+        means.append(np.mean(white.reshape(-1, block, 6).mean(axis=1) ** 2))
+    assert np.mean(single) == pytest.approx(1.0, rel=0.04)
+    assert np.mean(means) == pytest.approx(noise.variance_factor(block), rel=0.15)
+    assert noise.variance_factor(block) > 5.0 / block  # the check would fail for white noise
+
+
+def test_the_drift_follows_the_frame_times(scene, ready_poses):
+    """Irregular spacing (gaps of 5 ms, 30 ms and 300 ms in turn, as dropouts and freezes
+    make): the correlation of consecutive frames is f exp(-gap / tau) for each gap (0.48, 0.37,
+    0.02). 24 series x 1000 pairs per gap: sd about 0.008, tolerance 0.05 (> 5 sd)."""
+    config = dataclasses.replace(scene.tracker, resolution_mm=0.0, noise_correlation_time_s=DRIFT_TIME_S,
+                                 noise_correlated_fraction=DRIFT_FRACTION)
+    tracker = Optotrak(scene.bodies, config, seed=4)
+    stream = TrackerStream(tracker)
+    gaps = np.tile([0.005, 0.03, 0.3], 1000)
+    times = np.concatenate([[0.0], np.cumsum(gaps)])
+    true = tracker.true_marker_positions(ready_poses)
+    unit = np.array([[b.marker_positions for b in stream.next_frame(t, ready_poses).bodies] for t in times])
+    unit = ((unit - true) / config.sigma_m).reshape(len(times), -1)
+    power = np.mean(unit * unit)
+    for index, gap in enumerate((0.005, 0.03, 0.3)):
+        first = np.arange(index, len(gaps), 3)
+        correlation = np.mean(unit[first] * unit[first + 1]) / power
+        assert correlation == pytest.approx(DRIFT_FRACTION * math.exp(-gap / DRIFT_TIME_S), abs=0.05), gap
+
+
+# --------------------------------------------------------------------------- pose covariance cache
+
+def test_pose_covariance_cache_recomputes_only_when_it_can_have_changed(scene, ready_poses):
+    tracker = Optotrak(scene.bodies, scene.tracker, seed=6)
+    quiet = Optotrak(scene.bodies, dataclasses.replace(scene.tracker, noise_lateral_mm=0.0, noise_depth_mm=0.0,
+                                                       resolution_mm=0.0))
+    cache = PoseCovarianceCache(scene.bodies, scene.tracker)
+    tool = scene.tool
+
+    def same_covariance(actual, expected):
+        np.testing.assert_allclose(actual, expected, rtol=1e-9, atol=1e-12 * np.abs(expected).max())
+
+    def tool_tilted(angle_deg, model=quiet):
+        return model.measure(scene.true_body_poses(scene.tool_tilted(scene.ready_base_T_tcp, angle_deg)))[1]
+
+    first = tool_tilted(0.0, tracker)
+    cov = cache.covariance(first, 10.0)
+    same_covariance(cov, predicted_pose_covariance(tool, first.loc_T_body, scene.tracker))
+    assert cache.recomputed == 1 and not cov.flags.writeable
+    # Another noisy frame (0.2 deg of rotation noise) 0.19 s later: the same array, nothing computed.
+    assert cache.covariance(tool_tilted(0.0, tracker), 10.19) is cov and cache.recomputed == 1
+    # 0.2 s of frame time, or a clock that went back: recomputed.
+    assert cache.covariance(first, 10.21) is not cov and cache.recomputed == 2
+    cache.covariance(first, 5.0)
+    assert cache.recomputed == 3
+    # From an exact pose, a turn of 0.9 deg keeps it, 1.1 deg refreshes it (to the new pose's).
+    cov = cache.covariance(tool_tilted(0.0), 6.0)
+    assert cache.recomputed == 4
+    assert cache.covariance(tool_tilted(0.9), 6.01) is cov
+    turned = tool_tilted(1.1)
+    same_covariance(cache.covariance(turned, 6.02), predicted_pose_covariance(tool, turned.loc_T_body, scene.tracker))
+    assert cache.recomputed == 5
+    # Fewer markers used: recomputed from those, and larger.
+    partial = dataclasses.replace(turned, marker_used=np.array([True, True, True, False]))
+    three = cache.covariance(partial, 6.03)
+    same_covariance(three, predicted_pose_covariance(tool, turned.loc_T_body, scene.tracker, partial.marker_used))
+    assert cache.recomputed == 6 and np.trace(three) > np.trace(cov)
+    # No pose, no covariance; each DRF has its own entry.
+    hidden = dataclasses.replace(turned, loc_T_body=None, status=DrfVisibility.NOT_VISIBLE)
+    assert cache.covariance(hidden, 6.04) is None
+    base = tracker.measure(ready_poses)[0]
+    same_covariance(cache.covariance(base, 6.05),
+                    predicted_pose_covariance(scene.base_drf, base.loc_T_body, scene.tracker))
+    assert cache.recomputed == 7
 
 
 # --------------------------------------------------------------------------- visibility
@@ -247,6 +415,12 @@ def test_freeze_repeats_the_last_frame_then_resumes(scene, ready_poses):
 def test_bad_configurations_are_rejected():
     with pytest.raises(ValueError, match="visibility_cone_deg"):
         TrackerConfig(visibility_cone_deg=0.0)
+    for fraction in (-0.1, 1.5, float("nan")):
+        with pytest.raises(ValueError, match="noise_correlated_fraction"):
+            TrackerConfig(noise_correlated_fraction=fraction)
+    for time_s in (-1.0, float("inf"), float("nan")):
+        with pytest.raises(ValueError, match="noise_correlation_time_s"):
+            TrackerConfig(noise_correlation_time_s=time_s)
     with pytest.raises(ValueError, match="dropout_probability"):
         FaultConfig(dropout_probability=1.5)
     with pytest.raises(ValueError, match="outlier_min_mm"):

@@ -111,12 +111,25 @@ def _write(tmp_path, data):
     (lambda d: d["tracker"].update(noise_depth_mm=-1.0), "noise_depth_mm"),
     (lambda d: d["tracker"].update(nosie_lateral_mm=0.1), "nosie_lateral_mm"),
     (lambda d: d["tracker"]["volume"].update(near_m=7.0), "near_m"),
+    (lambda d: d["tracker"].update(noise_correlated_fraction=1.2), "noise_correlated_fraction"),
+    (lambda d: d["tracker"].update(noise_correlation_time_s=-0.5), "noise_correlation_time_s"),
 ])
 def test_bad_scene_files_are_rejected_with_the_key(tmp_path, edit, message):
     data = yaml.safe_load(default_scene_path().read_text())
     edit(data)
     with pytest.raises(SceneError, match=message):
         load_scene(_write(tmp_path, data))
+
+
+def test_the_noise_drift_is_off_by_default_and_set_by_the_scene_file(scene, tmp_path):
+    assert scene.tracker.noise_correlation_time_s == 0.0 and scene.tracker.noise_correlated_fraction == 0.0
+    assert not scene.tracker.drifts
+    data = yaml.safe_load(default_scene_path().read_text())
+    data["tracker"].update(noise_correlation_time_s=0.5, noise_correlated_fraction=0.25)
+    tracker = load_scene(_write(tmp_path, data)).tracker
+    assert (tracker.noise_correlation_time_s, tracker.noise_correlated_fraction) == (0.5, 0.25) and tracker.drifts
+    del data["tracker"]["noise_correlation_time_s"], data["tracker"]["noise_correlated_fraction"]
+    assert not load_scene(_write(tmp_path, data)).tracker.drifts
 
 
 def test_unreadable_or_empty_files(tmp_path):

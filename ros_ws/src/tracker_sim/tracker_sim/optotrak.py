@@ -7,8 +7,9 @@ Each dynamic reference frame (DRF) is a rigid body of active markers. One tracke
    and facing the tracker within the visibility cone (angle between the marker's emission
    axis and its line of sight to the camera);
 3. per-marker Gaussian noise, anisotropic as the Certus is (lateral x/y and depth z of the
-   localizer frame), optional outlier reflections (fault injection), quantisation to the
-   tracker's resolution;
+   localizer frame), optionally with a share of its variance drifting (an AR(1) process per
+   marker coordinate, the low-frequency noise averaging does not remove), optional outlier
+   reflections (fault injection), quantisation to the tracker's resolution;
 4. a weighted Kabsch fit of the rigid body to the markers seen (at least three), with
    leave-one-out rejection of markers whose residual exceeds ``max_marker_residual_mm``;
 5. a status per DRF: OK, PARTIALLY_VISIBLE, NOT_VISIBLE or OUT_OF_VOLUME, with a message.
@@ -35,7 +36,7 @@ from targeting_core.contract import DrfVisibility
 __all__ = [
     "RigidBody", "MeasurementVolume", "TrackerConfig", "FaultConfig",
     "BodyMeasurement", "Frame", "Optotrak", "TrackerStream", "fit_rigid",
-    "predicted_pose_covariance",
+    "predicted_pose_covariance", "PoseCovarianceCache",
 ]
 
 MM = 1e-3
@@ -152,12 +153,20 @@ class TrackerConfig:
     """Markers whose fit residual exceeds this are rejected as outliers (leave-one-out)."""
     min_markers: int = 3
     """Fewest markers a pose is fitted from (3 is the minimum for a rigid body)."""
+    noise_correlation_time_s: float = 0.0
+    """Correlation time of the drifting share of the marker noise [s]; 0: all noise is white."""
+    noise_correlated_fraction: float = 0.0
+    """Share (0..1) of each marker coordinate's noise variance that drifts: an AR(1) process
+    with ``noise_correlation_time_s``; the total variance stays ``noise_*_mm ** 2``."""
 
     def __post_init__(self) -> None:
-        for name in ("noise_lateral_mm", "noise_depth_mm", "resolution_mm"):
+        for name in ("noise_lateral_mm", "noise_depth_mm", "resolution_mm", "noise_correlation_time_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"tracker: {name} must be finite and >= 0, got {value}")
+        if not (0.0 <= self.noise_correlated_fraction <= 1.0):
+            raise ValueError(f"tracker: noise_correlated_fraction must be in [0, 1], got "
+                             f"{self.noise_correlated_fraction}")
         if not (0.0 < self.visibility_cone_deg <= 90.0):
             raise ValueError(f"tracker: visibility_cone_deg must be in (0, 90], got {self.visibility_cone_deg}")
         if not (self.max_marker_residual_mm > 0.0):
@@ -169,6 +178,11 @@ class TrackerConfig:
     def sigma_m(self) -> np.ndarray:
         """Per-axis marker noise ``(3,)`` [m] in the localizer frame."""
         return np.array([self.noise_lateral_mm, self.noise_lateral_mm, self.noise_depth_mm]) * MM
+
+    @property
+    def drifts(self) -> bool:
+        """Whether a share of the noise is correlated in time (a zero correlation time is white)."""
+        return self.noise_correlated_fraction > 0.0 and self.noise_correlation_time_s > 0.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -311,14 +325,61 @@ def predicted_pose_covariance(body: RigidBody, loc_T_body: np.ndarray, config: T
     return normal_inv @ jac.T @ sigma @ jac @ normal_inv
 
 
+class PoseCovarianceCache:
+    """:func:`predicted_pose_covariance` of each fitted DRF, frame by frame, recomputed only
+    when it can have changed: the set of markers used differs, the pose turned by more than
+    ``max_rotation_deg`` since (the covariance depends on the orientation, not the position),
+    or ``max_age_s`` of frame time passed (or the time went back). About 1 % of frames
+    recompute at 400 Hz for a still DRF, so the status costs little at the full rate.
+    """
+
+    def __init__(self, bodies: Sequence[RigidBody], config: TrackerConfig, max_rotation_deg: float = 1.0,
+                 max_age_s: float = 0.2) -> None:
+        self.bodies = {body.name: body for body in bodies}
+        self.config = config
+        self.max_age_s = max_age_s
+        # cos(angle) of R_a^T R_b is (trace - 1) / 2, and trace(R_a^T R_b) = sum(R_a * R_b).
+        self._min_trace = 1.0 + 2.0 * math.cos(math.radians(max_rotation_deg))
+        self._entries: dict[str, tuple[bytes, np.ndarray, float, np.ndarray]] = {}
+        self.recomputed = 0
+        """How many covariances were computed (a figure for tests and benchmarks)."""
+
+    def covariance(self, measurement: BodyMeasurement, time_s: float) -> np.ndarray | None:
+        """The (6, 6) covariance for one DRF of one frame measured at ``time_s``, None if no
+        pose was fitted. The array returned is shared and read-only."""
+        loc_T_body = measurement.loc_T_body
+        if loc_T_body is None:
+            return None
+        used = measurement.marker_used
+        key = b"" if used is None else used.tobytes()
+        entry = self._entries.get(measurement.name)
+        if entry is not None:
+            entry_key, entry_rot, entry_time, cov = entry
+            if (entry_key == key and entry_time <= time_s < entry_time + self.max_age_s
+                    and float(np.sum(entry_rot * loc_T_body[:3, :3])) >= self._min_trace):
+                return cov
+        cov = predicted_pose_covariance(self.bodies[measurement.name], loc_T_body, self.config, used)
+        cov = 0.5 * (cov + cov.T)
+        cov.setflags(write=False)
+        self._entries[measurement.name] = (key, loc_T_body[:3, :3].copy(), float(time_s), cov)
+        self.recomputed += 1
+        return cov
+
+
 # --------------------------------------------------------------------------- the tracker
 
 class Optotrak:
     """The measurement model for a fixed set of rigid bodies.
 
-    ``measure(loc_T_bodies)`` takes the true poses ``(k, 4, 4)`` of the k bodies (in the
-    order given at construction) and returns one :class:`BodyMeasurement` per body. The
-    random generator is seeded: the same seed and inputs give the same measurements.
+    ``measure(loc_T_bodies, time_s)`` takes the true poses ``(k, 4, 4)`` of the k bodies (in
+    the order given at construction) and returns one :class:`BodyMeasurement` per body. The
+    random generators are seeded: the same seed and inputs give the same measurements.
+
+    With a correlated share of the noise (``TrackerConfig.drifts``) every marker coordinate
+    carries a drift ``d`` beside its white noise: stationary from the first frame
+    (``d ~ N(0, f σ²)``) and from one frame to the next ``d ← ρ d + sqrt(1 - ρ²) sqrt(f) σ z``
+    with ``ρ = exp(-Δt / τ)`` over the frames' times, so its lag correlation is
+    ``exp(-Δt / τ)`` whatever the spacing; the white share has variance ``(1 - f) σ²``.
     """
 
     def __init__(self, bodies: Sequence[RigidBody], config: TrackerConfig | None = None,
@@ -331,10 +392,12 @@ class Optotrak:
         self.bodies = tuple(bodies)
         self.config = config or TrackerConfig()
         self.faults = faults or FaultConfig()
-        noise_seq, fault_seq = np.random.SeedSequence(seed).spawn(2)
-        # Separate streams: switching a fault on does not change the noise sequence.
+        # Separate streams: switching a fault or the drift on does not change the white noise
+        # sequence (spawn's first two children are those of spawn(2), the streams before the drift).
+        noise_seq, fault_seq, drift_seq = np.random.SeedSequence(seed).spawn(3)
         self._noise_rng = np.random.default_rng(noise_seq)
         self._fault_rng = np.random.default_rng(fault_seq)
+        self._drift_rng = np.random.default_rng(drift_seq)
         k, n_max = len(bodies), max(b.marker_count for b in bodies)
         self._exists = np.zeros((k, n_max), dtype=bool)
         self._markers = np.zeros((k, n_max, 3))
@@ -350,6 +413,12 @@ class Optotrak:
         self._totals = self._exists.sum(axis=1)
         self._cos_cone = math.cos(math.radians(self.config.visibility_cone_deg))
         self._sigma = self.config.sigma_m
+        if self.config.drifts:
+            fraction = self.config.noise_correlated_fraction
+            self._sigma = self.config.sigma_m * math.sqrt(1.0 - fraction)
+            self._sigma_drift = self.config.sigma_m * math.sqrt(fraction)
+        self._drift: np.ndarray | None = None
+        self._drift_time_s = 0.0
         volume = self.config.volume
         self._tan_xy = np.array([math.tan(math.radians(volume.half_angle_horizontal_deg)),
                                  math.tan(math.radians(volume.half_angle_vertical_deg))])
@@ -383,8 +452,27 @@ class Optotrak:
         to_camera = -points / np.linalg.norm(points, axis=-1, keepdims=True)
         return np.degrees(np.arccos(np.clip(np.sum(normals * to_camera, axis=-1), -1.0, 1.0)))
 
-    def measure(self, loc_T_bodies) -> tuple[BodyMeasurement, ...]:
-        """Simulate one frame for the bodies' true poses (sequence or name -> pose mapping)."""
+    def _drift_at(self, time_s: float | None, shape: tuple[int, ...]) -> np.ndarray:
+        """The correlated share of the marker noise ``shape`` [m] at ``time_s`` (class docstring).
+
+        Without a time the frame stands outside any sequence: an independent draw from the
+        stationary distribution, leaving the process where it was. A time before the last
+        frame's (a restarted clock) starts the process afresh.
+        """
+        if time_s is None:
+            return self._drift_rng.standard_normal(shape) * self._sigma_drift
+        step = self._drift_rng.standard_normal(shape) * self._sigma_drift
+        if self._drift is None or time_s < self._drift_time_s:
+            self._drift = step
+        else:
+            rho = math.exp(-(time_s - self._drift_time_s) / self.config.noise_correlation_time_s)
+            self._drift = rho * self._drift + math.sqrt(1.0 - rho * rho) * step
+        self._drift_time_s = float(time_s)
+        return self._drift
+
+    def measure(self, loc_T_bodies, time_s: float | None = None) -> tuple[BodyMeasurement, ...]:
+        """Simulate one frame for the bodies' true poses (sequence or name -> pose mapping),
+        measured at ``time_s`` [s] (needed only for the drift to run on between frames)."""
         cfg = self.config
         poses = self._as_poses(loc_T_bodies)
         rot, trans = poses[:, :3, :3], poses[:, :3, 3]
@@ -399,6 +487,8 @@ class Optotrak:
         seen = in_volume & facing
 
         measured = true + self._noise_rng.standard_normal(true.shape) * self._sigma
+        if cfg.drifts:
+            measured += self._drift_at(time_s, true.shape)
         if self.faults.outlier_probability > 0.0:
             outlier = seen & (self._fault_rng.random(seen.shape) < self.faults.outlier_probability)
             direction = self._fault_rng.standard_normal(true.shape)
@@ -511,6 +601,7 @@ class TrackerStream:
     DRF gets NO_GROUND_TRUTH with ``reason`` and no pose. While a freeze is active (fault
     injection) the last frame delivered is returned again verbatim with ``frozen=True``,
     the way a hung driver repeats itself; it is the only way an old pose is ever repeated.
+    The frames' times drive the drift of a correlated noise share (:class:`Optotrak`).
     """
 
     def __init__(self, optotrak: Optotrak) -> None:
@@ -544,6 +635,6 @@ class TrackerStream:
             bodies = tuple(BodyMeasurement(b.name, DrfVisibility.NO_GROUND_TRUTH, None, 0, b.marker_count,
                                            float("nan"), reason) for b in self.optotrak.bodies)
         else:
-            bodies = self.optotrak.measure(loc_T_bodies)
+            bodies = self.optotrak.measure(loc_T_bodies, time_s)
         self._last = Frame(self.frame_number, float(time_s), bodies)
         return self._last
