@@ -161,8 +161,14 @@ TOLERANCE_MM = 0.8
 TOLERANCE_DEG = 0.05
 MAX_ITERATIONS = 100
 GAIN = 1.0
-SETTLE_SAMPLES = 50
-"""Fresh tool frames averaged per measurement (the /targeting parameter's default)."""
+CONFIDENCE = 0.95
+"""Confidence of the CONVERGED claim: both true errors within tolerance."""
+SETTLE_SAMPLES = 10
+"""Fewest fresh tool frames in a measurement (the /targeting parameter's default)."""
+MAX_SAMPLES = 320
+"""Most fresh tool frames in one measurement before correcting with what there is."""
+SAMPLES_LIMIT = 10000
+"""Largest frame count a goal or parameter may ask for."""
 
 
 __all__ = [name for name in dir() if name.isupper() or name in (

@@ -1,16 +1,25 @@
 """The iterative targeting loop (Comparetti et al. 2014, eqs. 3-6), ROS-free.
 
-The loop owns the decisions — residual, tolerance test, correction, clamping, divergence,
+The loop owns the decisions — residual, the stopping rule, correction, clamping, divergence,
 the terminal status — and talks to the world only through two callables, so the same code
-runs in the ``/targeting`` node (measure = average fresh tracker poses, move = MoveToPose)
-and in unit tests against a simulated robot and tracker:
+runs in the ``/targeting`` node (measure = fresh tracker frames, move = MoveToPose) and in
+unit tests against a simulated robot and tracker:
 
-* ``measure() -> (loc_T_tool, base_T_tcp)``: the tool as the tracker sees it after the robot
-  settled, and the flange pose the robot reports at that moment;
+* ``measure(count, fresh) -> ToolFrames``: ``count`` consecutive tracker frames of the tool;
+  ``fresh`` starts a new measurement (after the robot settled), otherwise the frames continue
+  the current one; with them the flange pose the robot reports and the tracker's noise figure;
 * ``move(base_T_tcp_next)``: command the robot and return once it stopped.
 
 Either may raise :class:`TargetingAborted` with a status (tool not visible, robot failed,
 canceled); the loop turns that into the outcome. Lengths are metres inside the loop.
+
+The stopping rule (``docs/design.md`` §"Stopping rule"): each measurement takes frames in
+looks of growing size (``min_samples``, doubling, up to ``max_samples``) until the decision is
+clear — CONVERGED when the upper confidence bounds of both errors are within tolerance
+(:mod:`targeting_core.measurement`), correct now when a lower bound is beyond it, and correct
+with what there is when the cap is reached. The claim "both errors within tolerance" holds
+with probability at least ``confidence``: ``1 - confidence`` is split over the two errors and
+over the looks at which CONVERGED could be declared (Bonferroni).
 """
 
 from __future__ import annotations
@@ -24,6 +33,8 @@ import numpy as np
 
 from targeting_core import contract, law, se3
 from targeting_core.contract import Status
+from targeting_core.measurement import (ErrorBounds, FrameNoise, Measurement, MeasurementError, average_frames,
+                                        error_bounds, norm_bound)
 
 
 class TargetingAborted(Exception):
@@ -33,6 +44,10 @@ class TargetingAborted(Exception):
         super().__init__(message)
         self.status = status
         self.message = message
+
+
+LOOK_GROWTH = 2
+"""Each look of a measurement has this many times the frames of the one before."""
 
 
 @dataclasses.dataclass
@@ -46,6 +61,32 @@ class LoopConfig:
     max_correction_mm: float = 50.0
     max_correction_deg: float = 20.0
     divergence_window: int = 5
+    confidence: float = contract.CONFIDENCE
+    min_samples: int = contract.SETTLE_SAMPLES
+    max_samples: int = contract.MAX_SAMPLES
+
+    def looks(self) -> list[int]:
+        """Frame counts at which a measurement is judged: min_samples, times LOOK_GROWTH each
+        look, up to max_samples."""
+        sizes = [self.min_samples]
+        while sizes[-1] < self.max_samples:
+            sizes.append(min(LOOK_GROWTH * sizes[-1], self.max_samples))
+        return sizes
+
+    def alphas(self, noise: FrameNoise | None) -> tuple[float, float]:
+        """How ``1 - confidence`` is split between the translation and the rotation error.
+
+        Fixed before any frame is seen, from the tracker's stated noise against each
+        tolerance: the error the noise makes harder to confirm gets the larger share (at
+        least 5 % each); equal shares without a noise figure."""
+        alpha = 1.0 - self.confidence
+        if noise is None:
+            return alpha / 2, alpha / 2
+        cov = noise.frame_covariance
+        weight_t = float(np.linalg.eigvalsh(cov[:3, :3])[-1]) / (self.tolerance_mm * 1e-3) ** 2
+        weight_r = float(np.linalg.eigvalsh(cov[3:, 3:])[-1]) / math.radians(self.tolerance_deg) ** 2
+        share_t = min(max(weight_t / (weight_t + weight_r) if weight_t + weight_r > 0 else 0.5, 0.05), 0.95)
+        return alpha * share_t, alpha * (1.0 - share_t)
 
     def validate(self) -> None:
         """Raise TargetingAborted(INVALID_GOAL) naming the first bad value."""
@@ -56,6 +97,13 @@ class LoopConfig:
             (self.max_iterations >= 1, f"max_iterations must be >= 1, got {self.max_iterations}"),
             (self.max_correction_mm > 0 and self.max_correction_deg > 0, "correction limits must be > 0"),
             (self.divergence_window >= 1, f"divergence_window must be >= 1, got {self.divergence_window}"),
+            (math.isfinite(self.confidence) and 0.5 < self.confidence <= 0.9999,
+             f"confidence must be in (0.5, 0.9999], got {self.confidence}"),
+            (1 <= self.min_samples <= contract.SAMPLES_LIMIT,
+             f"settle_samples must be in 1..{contract.SAMPLES_LIMIT}, got {self.min_samples}"),
+            (self.min_samples <= self.max_samples <= contract.SAMPLES_LIMIT,
+             f"max_samples must be in settle_samples ({self.min_samples})..{contract.SAMPLES_LIMIT}, "
+             f"got {self.max_samples}"),
         ]
         for ok, message in checks:
             if not ok:
@@ -63,15 +111,28 @@ class LoopConfig:
 
 
 def config_from_goal(translation_tolerance_mm: float, rotation_tolerance_deg: float,
-                     max_iterations: int, gain: float, **limits) -> LoopConfig:
-    """LoopConfig from the action goal's fields, where 0 means the default (DESIGN.md §4)."""
+                     max_iterations: int, gain: float, confidence: float = 0.0, **limits) -> LoopConfig:
+    """LoopConfig from the action goal's fields, where 0 means the default
+    (``docs/design.md`` §"Graph contract")."""
     config = LoopConfig(
         tolerance_mm=translation_tolerance_mm if translation_tolerance_mm != 0 else contract.TOLERANCE_MM,
         tolerance_deg=rotation_tolerance_deg if rotation_tolerance_deg != 0 else contract.TOLERANCE_DEG,
         max_iterations=int(max_iterations) if max_iterations != 0 else contract.MAX_ITERATIONS,
-        gain=gain if gain != 0 else contract.GAIN, **limits)
+        gain=gain if gain != 0 else contract.GAIN,
+        confidence=confidence if confidence != 0 else contract.CONFIDENCE, **limits)
     config.validate()
     return config
+
+
+@dataclasses.dataclass
+class ToolFrames:
+    """What ``measure`` returns: consecutive frames of the tool, the flange pose the robot
+    reports meanwhile, and the tracker's noise figure for the tool's frames (None: unknown,
+    the frames' own scatter is all there is)."""
+
+    loc_T_tool: np.ndarray
+    base_T_tcp: np.ndarray
+    noise: FrameNoise | None = None
 
 
 @dataclasses.dataclass
@@ -84,9 +145,13 @@ class Iteration:
     base_T_tcp: np.ndarray
     translation_error_mm: float
     rotation_error_deg: float
+    bounds: ErrorBounds
+    samples: int
+    covariance: np.ndarray
     base_T_tcp_next: Optional[np.ndarray] = None
     clamped: bool = False
     started: float = 0.0
+    spread_mm: float = 0.0
 
 
 @dataclasses.dataclass
@@ -101,70 +166,177 @@ class Outcome:
     translation_error_history_mm: list = dataclasses.field(default_factory=list)
     rotation_error_history_deg: list = dataclasses.field(default_factory=list)
     duration: float = 0.0
+    translation_error_bound_mm: float = math.nan
+    rotation_error_bound_deg: float = math.nan
+    confidence: float = 0.0
+    samples: int = 0
+    """Tracker frames in the final measurement."""
+    frames: int = 0
+    """Tracker frames over the whole goal."""
 
 
-def _normalised_error(it: Iteration, config: LoopConfig) -> float:
-    return max(it.translation_error_mm / config.tolerance_mm, it.rotation_error_deg / config.tolerance_deg)
+def _normalised(translation_mm: float, rotation_deg: float, config: LoopConfig) -> float:
+    return max(translation_mm / config.tolerance_mm, rotation_deg / config.tolerance_deg)
+
+
+def _decide(loc_T_target, config: LoopConfig, measure) -> tuple[Measurement, np.ndarray, ErrorBounds, np.ndarray, bool, int]:
+    """Take frames look by look until the decision is clear; returns the measurement, the
+    residual, its bounds, the reported flange pose, whether CONVERGED may be claimed, and
+    the frames taken.
+
+    After an undecided look the next one is the first of the ladder at which the errors, if
+    they were as small as their lower bounds say they may be, could be confirmed. When none
+    could, or an error is surely out, the loop corrects — once the measurement is precise
+    enough that its noise will not dominate the error the correction leaves
+    (:func:`_precise_look`).
+    """
+    looks = config.looks()
+    taken = measure(looks[0], True)
+    frames, base_T_tcp, noise = np.asarray(taken.loc_T_tool), taken.base_T_tcp, taken.noise
+    alpha_t, alpha_r = config.alphas(noise)
+    # Bonferroni over the looks that may declare CONVERGED; "surely out" only costs a move.
+    converge_t, converge_r = alpha_t / len(looks), alpha_r / len(looks)
+    while True:
+        try:
+            measurement = average_frames(frames, noise)
+        except MeasurementError as exc:
+            raise TargetingAborted(Status.TOOL_NOT_VISIBLE, f"no usable measurement: {exc}") from None
+        tool_T_target = se3.inverse(measurement.loc_T_tool) @ loc_T_target
+        converge = error_bounds(tool_T_target, measurement.covariance, converge_t, converge_r)
+        if converge.within(config.tolerance_mm, config.tolerance_deg):
+            return measurement, tool_T_target, converge, base_T_tcp, True, len(frames)
+        outside = error_bounds(tool_T_target, measurement.covariance, alpha_t, alpha_r)
+        next_look = None
+        if not outside.outside(config.tolerance_mm, config.tolerance_deg):
+            next_look = _confirmable_look(converge, len(frames), looks, noise, config, converge_t, converge_r)
+        if next_look is None:  # correcting is the way: with a measurement precise enough for it
+            next_look = _precise_look(converge, len(frames), looks, noise, config)
+            if next_look is None:
+                return measurement, tool_T_target, converge, base_T_tcp, False, len(frames)
+        more = measure(next_look - len(frames), False)
+        frames = np.concatenate([frames, np.asarray(more.loc_T_tool)])
+        base_T_tcp, noise = more.base_T_tcp, more.noise if more.noise is not None else noise
+
+
+PRECISION_OF_TOLERANCE = 0.5
+PRECISION_OF_ERROR = 0.25
+"""A correction is made from a measurement whose noise (the norm's typical size √3 σ) is at
+most ``max(PRECISION_OF_TOLERANCE × tolerance, PRECISION_OF_ERROR × error)`` for each error:
+far from the target a few frames steer as well as many; near it, a noisy correction would
+leave an error of the noise's size that the next measurement cannot confirm."""
+
+
+def _shrink(samples: int, n: int, noise: FrameNoise | None) -> float:
+    """How the σ of a mean of ``samples`` frames shrinks at ``n`` frames."""
+    if noise is not None:
+        return math.sqrt(noise.variance_factor(n) / noise.variance_factor(samples))
+    return math.sqrt(samples / n)
+
+
+def _precise_look(bounds: ErrorBounds, samples: int, looks: list[int], noise: FrameNoise | None,
+                  config: LoopConfig) -> int | None:
+    """None when a correction may be made from ``samples`` frames, else the look to sample up
+    to first (the first precise enough, or the last)."""
+    def precise(n: int) -> bool:
+        shrink = math.sqrt(3.0) * _shrink(samples, n, noise)
+        return (bounds.translation_sigma_mm * shrink
+                <= max(PRECISION_OF_TOLERANCE * config.tolerance_mm, PRECISION_OF_ERROR * bounds.translation_mm)
+                and bounds.rotation_sigma_deg * shrink
+                <= max(PRECISION_OF_TOLERANCE * config.tolerance_deg, PRECISION_OF_ERROR * bounds.rotation_deg))
+
+    if precise(samples):
+        return None
+    later = [n for n in looks if n > samples]
+    return next((n for n in later if precise(n)), later[-1] if later else None)
+
+
+def _confirmable_look(bounds: ErrorBounds, samples: int, looks: list[int], noise: FrameNoise | None,
+                      config: LoopConfig, alpha_t: float, alpha_r: float) -> int | None:
+    """The first look after ``samples`` at which errors at their lower bounds (at the
+    converge level: optimistic) would be confirmed within tolerance (expected observation
+    ``sqrt(e² + 3σ²)``), or None."""
+    for n in looks:
+        if n <= samples:
+            continue
+        shrink = _shrink(samples, n, noise)
+        sigma_t, sigma_r = bounds.translation_sigma_mm * shrink, bounds.rotation_sigma_deg * shrink
+        observed_t = math.hypot(bounds.translation_lower_mm, math.sqrt(3.0) * sigma_t)
+        observed_r = math.hypot(bounds.rotation_lower_deg, math.sqrt(3.0) * sigma_r)
+        if (norm_bound(observed_r, sigma_r, alpha_r) < config.tolerance_deg
+                and norm_bound(observed_t, sigma_t, alpha_t) < config.tolerance_mm):
+            return n
+    return None
 
 
 def run_targeting(loc_T_target: np.ndarray, tcp_T_tool_hat: np.ndarray, config: LoopConfig,
-                  measure: Callable[[], tuple[np.ndarray, np.ndarray]],
+                  measure: Callable[[int, bool], ToolFrames],
                   move: Callable[[np.ndarray], None],
                   on_iteration: Callable[[Iteration], None] | None = None,
                   should_cancel: Callable[[], bool] | None = None,
                   clock: Callable[[], float] = time.monotonic) -> Outcome:
-    """Measure, correct, repeat until within tolerance; never raises for a goal's failure.
+    """Measure, correct, repeat until the errors are within tolerance at the configured
+    confidence; never raises for a goal's failure.
 
     ``on_iteration`` sees every measurement once its correction is decided (feedback).
-    Divergence: the normalised error ``max(t / tol_mm, r / tol_deg)`` grew for
-    ``divergence_window`` consecutive measurements and exceeds its value at the start.
+    Divergence is judged on the bounds, not on noisy point estimates: the normalised error
+    ``max(t / tol_mm, r / tol_deg)`` grew *surely* (this lower bound above the previous upper
+    bound) for ``divergence_window`` consecutive measurements, and surely exceeds its value at
+    the start.
     """
     started = clock()
     history_mm: list[float] = []
     history_deg: list[float] = []
     moves = 0
+    frames_total = 0
+    last: list[Iteration] = []
 
     def outcome(status: Status, message: str) -> Outcome:
+        final = last[-1] if last else None
         return Outcome(status, message, moves,
                        history_mm[-1] if history_mm else math.nan,
                        history_deg[-1] if history_deg else math.nan,
-                       history_mm, history_deg, clock() - started)
+                       history_mm, history_deg, clock() - started,
+                       final.bounds.translation_upper_mm if final else math.nan,
+                       final.bounds.rotation_upper_deg if final else math.nan,
+                       config.confidence, final.samples if final else 0, frames_total)
 
     try:
         config.validate()
         se3.validate_pose(loc_T_target, "target")
         se3.validate_pose(tcp_T_tool_hat, "calibration tcp_T_tool")
-        errors: list[float] = []
+        lower: list[float] = []
+        upper: list[float] = []
         growing = 0
         for j in range(config.max_iterations + 1):
             if should_cancel is not None and should_cancel():
                 raise TargetingAborted(Status.CANCELED, f"canceled before measurement {j}")
-            loc_T_tool, base_T_tcp = measure()
-            tool_T_target = se3.inverse(loc_T_tool) @ loc_T_target
-            error_mm, error_deg = se3.distance_mm_deg(tool_T_target)
-            it = Iteration(j, loc_T_tool, tool_T_target, base_T_tcp,
-                           float(error_mm), float(error_deg), started=clock())
+            measurement, tool_T_target, bounds, base_T_tcp, converged, samples = _decide(
+                loc_T_target, config, measure)
+            frames_total += samples
+            it = Iteration(j, measurement.loc_T_tool, tool_T_target, base_T_tcp, bounds.translation_mm,
+                           bounds.rotation_deg, bounds, samples, measurement.covariance, started=clock(),
+                           spread_mm=measurement.spread_mm)
+            last[:] = [it]
             history_mm.append(it.translation_error_mm)
             history_deg.append(it.rotation_error_deg)
 
-            if law.within_tolerance(tool_T_target, config.tolerance_mm, config.tolerance_deg):
+            if converged:
                 _notify(on_iteration, it)
                 return outcome(Status.CONVERGED,
-                               f"converged after {moves} corrective move(s): "
-                               f"{it.translation_error_mm:.3f} mm, {it.rotation_error_deg:.4f} deg")
-            errors.append(_normalised_error(it, config))
-            growing = growing + 1 if len(errors) > 1 and errors[-1] > errors[-2] else 0
-            if growing >= config.divergence_window and errors[-1] > errors[0]:
+                               f"converged after {moves} corrective move(s): {_describe(it, config)}")
+            lower.append(_normalised(bounds.translation_lower_mm, bounds.rotation_lower_deg, config))
+            upper.append(_normalised(bounds.translation_upper_mm, bounds.rotation_upper_deg, config))
+            growing = growing + 1 if len(lower) > 1 and lower[-1] > upper[-2] else 0
+            if growing >= config.divergence_window and lower[-1] > upper[0]:
                 _notify(on_iteration, it)
                 return outcome(Status.DIVERGED,
-                               f"error grew for {growing} consecutive iterations "
+                               f"error grew beyond its confidence bounds for {growing} consecutive iterations "
                                f"({history_mm[0]:.2f} -> {it.translation_error_mm:.2f} mm, "
                                f"{history_deg[0]:.3f} -> {it.rotation_error_deg:.3f} deg)")
             if j == config.max_iterations:
                 _notify(on_iteration, it)
                 return outcome(Status.MAX_ITERATIONS,
-                               f"not within tolerance after {moves} corrective moves "
-                               f"({it.translation_error_mm:.3f} mm, {it.rotation_error_deg:.4f} deg)")
+                               f"not within tolerance after {moves} corrective moves ({_describe(it, config)})")
 
             tcp_T_tcp_next = law.correction(tcp_T_tool_hat, tool_T_target, config.gain)
             tcp_T_tcp_next, clamped = law.clamp_correction(
@@ -181,6 +353,12 @@ def run_targeting(loc_T_target: np.ndarray, tcp_T_tool_hat: np.ndarray, config: 
         return outcome(exc.status, exc.message)
     except se3.PoseError as exc:
         return outcome(Status.INVALID_GOAL, str(exc))
+
+
+def _describe(it: Iteration, config: LoopConfig) -> str:
+    b = it.bounds
+    return (f"{b.translation_mm:.3f} mm (bound {b.translation_upper_mm:.3f}), {b.rotation_deg:.4f} deg "
+            f"(bound {b.rotation_upper_deg:.4f}) at {config.confidence:.0%} confidence, {it.samples} frames")
 
 
 def _notify(callback, it: Iteration) -> None:

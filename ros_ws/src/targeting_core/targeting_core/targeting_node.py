@@ -8,6 +8,7 @@ outcome onto ``/targeting/result`` so that recordings hold the whole history.
 
 from __future__ import annotations
 
+import collections
 import math
 import threading
 import time
@@ -24,7 +25,8 @@ from sensor_msgs.msg import JointState
 
 from targeting_core import contract, law, se3
 from targeting_core.contract import LOCALIZER, LWR_BASE, Status
-from targeting_core.loop import Iteration, Outcome, TargetingAborted, config_from_goal, run_targeting
+from targeting_core.loop import Iteration, Outcome, TargetingAborted, ToolFrames, config_from_goal, run_targeting
+from targeting_core.measurement import FrameNoise, MeasurementError
 from targeting_core.ros_actions import PromptActionServer, SafeActionClient
 from targeting_core.ros_conversions import (matrix_to_pose_stamped, pose_msg_to_matrix,
                                             pose_stamped_to_matrix, stamp_to_seconds)
@@ -35,7 +37,11 @@ from targeting_interfaces.msg import (DrfStatus, HandEyeCalibration, TargetingIt
 
 PARAMETERS = (
     Param("calibration_file", "", f"Calibration YAML to use instead of {contract.CALIBRATION_HAND_EYE} ('' = topic)"),
-    Param("settle_samples", contract.SETTLE_SAMPLES, "Fresh tool poses averaged per measurement", 1, 1000),
+    Param("settle_samples", contract.SETTLE_SAMPLES, "Fewest fresh tool frames in a measurement", 1,
+          contract.SAMPLES_LIMIT),
+    Param("max_samples", contract.MAX_SAMPLES, "Most fresh tool frames in one measurement before correcting with "
+          "what there is", 1, contract.SAMPLES_LIMIT),
+    Param("confidence", contract.CONFIDENCE, "Default confidence of the CONVERGED claim", 0.51, 0.9999),
     Param("settle_time", 0.0, "Wait after the robot stopped before sampling [s]", 0.0, 10.0),
     Param("tool_pose_timeout", 2.0, "No fresh tool pose within this ends the goal TOOL_NOT_VISIBLE [s]", 0.01, 60.0),
     Param("still_velocity", 1e-3, "Joint speed below which the robot counts as still [rad/s]", 0.0, 1.0),
@@ -63,7 +69,13 @@ class TargetingNode(Node):
         self._busy = False
         self._tcp_T_tool_hat: np.ndarray | None = None
         self._calibration_source = ""
-        self._tool_samples: list[tuple[float, np.ndarray]] = []
+        # Tool frames as they arrive, and how many arrived in all (an absolute frame index).
+        self._tool_frames: collections.deque[tuple[float, np.ndarray]] = collections.deque(
+            maxlen=2 * contract.SAMPLES_LIMIT)
+        self._tool_count = 0
+        self._next_frame: int | None = None
+        self._tool_noise: FrameNoise | None = None
+        self._noise_warned = False
         self._tool_status: DrfStatus | None = None
         self._base_T_tcp: tuple[float, np.ndarray] | None = None
         self._joint_speed = math.inf
@@ -132,13 +144,23 @@ class TargetingNode(Node):
             self.get_logger().warn(f"ignoring tool pose: {exc}", throttle_duration_sec=5.0)
             return
         with self._lock:
-            self._tool_samples.append((stamp_to_seconds(msg.header.stamp), loc_T_tool))
-            del self._tool_samples[:-1000]
+            self._tool_frames.append((stamp_to_seconds(msg.header.stamp), loc_T_tool))
+            self._tool_count += 1
             self._lock.notify_all()
 
     def _on_tracker_status(self, msg: TrackerStatus) -> None:
+        noise = None
+        covariance = np.asarray(msg.tool.pose_covariance, dtype=float).reshape(6, 6)
+        if msg.tool.visible and np.any(covariance) and msg.frame_rate_hz > 0:
+            try:
+                noise = FrameNoise(covariance, 1.0 / msg.frame_rate_hz, msg.noise_correlation_time_s,
+                                   msg.noise_correlated_fraction)
+            except MeasurementError as exc:
+                self.get_logger().warn(f"ignoring the tracker's noise figure: {exc}", throttle_duration_sec=5.0)
         with self._lock:
             self._tool_status = msg.tool
+            if noise is not None:
+                self._tool_noise = noise
 
     def _on_tcp_pose(self, msg: PoseStamped) -> None:
         try:
@@ -191,7 +213,10 @@ class TargetingNode(Node):
             status=int(outcome.status), message=outcome.message, iterations=outcome.iterations,
             translation_error_mm=outcome.translation_error_mm, rotation_error_deg=outcome.rotation_error_deg,
             translation_error_history_mm=[float(v) for v in outcome.translation_error_history_mm],
-            rotation_error_history_deg=[float(v) for v in outcome.rotation_error_history_deg])
+            rotation_error_history_deg=[float(v) for v in outcome.rotation_error_history_deg],
+            translation_error_bound_mm=outcome.translation_error_bound_mm,
+            rotation_error_bound_deg=outcome.rotation_error_bound_deg, confidence=outcome.confidence,
+            samples=outcome.samples, frames=outcome.frames)
         self._publish_result(goal_id, goal, outcome, config, injected_deg, axis)
         summary = f"goal {goal_id[:8]}: {outcome.status.name}: {outcome.message}"
         if outcome.status == Status.CONVERGED:
@@ -208,11 +233,15 @@ class TargetingNode(Node):
 
     def _run(self, handle, goal, goal_id: str, injected_deg: float, axis: np.ndarray):
         try:
+            min_samples = int(goal.settle_samples) or int(self.get_parameter("settle_samples").value)
+            max_samples = int(goal.max_samples) or max(int(self.get_parameter("max_samples").value), min_samples)
             config = config_from_goal(
                 goal.translation_tolerance_mm, goal.rotation_tolerance_deg, goal.max_iterations,
-                goal.gain, max_correction_mm=self.get_parameter("max_correction_mm").value,
+                goal.gain, goal.confidence or float(self.get_parameter("confidence").value),
+                max_correction_mm=self.get_parameter("max_correction_mm").value,
                 max_correction_deg=self.get_parameter("max_correction_deg").value,
-                divergence_window=self.get_parameter("divergence_window").value)
+                divergence_window=self.get_parameter("divergence_window").value,
+                min_samples=min_samples, max_samples=max_samples)
             loc_T_target = pose_stamped_to_matrix(goal.target, LOCALIZER, "target")
         except TargetingAborted as exc:
             return Outcome(exc.status, exc.message), None
@@ -226,20 +255,22 @@ class TargetingNode(Node):
                            f"{contract.CALIBRATION_HAND_EYE}, or set the calibration_file parameter)"), config
         if injected_deg != 0.0:
             tcp_T_tool_hat = law.inject_calibration_error(tcp_T_tool_hat, injected_deg, axis)
-        samples = goal.settle_samples or int(self.get_parameter("settle_samples").value)
         self.get_logger().info(
             f"goal {goal_id[:8]}: target {np.round(loc_T_target[:3, 3] * 1e3, 2).tolist()} mm, "
-            f"tol {config.tolerance_mm} mm / {config.tolerance_deg} deg, gain {config.gain}, "
+            f"tol {config.tolerance_mm} mm / {config.tolerance_deg} deg at {config.confidence:.2%}, "
+            f"frames {config.min_samples}..{config.max_samples}, gain {config.gain}, "
             f"calibration from {source}, injected N {injected_deg} deg")
 
-        state = {"motion_end": 0.0, "spread_mm": 0.0, "measure_time": 0.0, "move_time": 0.0,
+        state = {"motion_end": 0.0, "measure_time": 0.0, "move_time": 0.0,
                  "motion_duration": 0.0}
 
-        def measure():
+        def measure(count: int, fresh: bool) -> ToolFrames:
             started = time.monotonic()
-            loc_T_tool, base_T_tcp, spread = self._measure(samples, state["motion_end"], handle)
-            state["spread_mm"], state["measure_time"] = spread, time.monotonic() - started
-            return loc_T_tool, base_T_tcp
+            if fresh:
+                state["measure_time"] = 0.0
+            frames = self._measure(count, fresh, state["motion_end"], handle)
+            state["measure_time"] += time.monotonic() - started
+            return frames
 
         def move(base_T_tcp_next):
             started = time.monotonic()
@@ -261,48 +292,73 @@ class TargetingNode(Node):
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
-    def _measure(self, samples: int, after: float, handle) -> tuple[np.ndarray, np.ndarray, float]:
-        """Average ``samples`` tool poses stamped after the robot settled."""
+    def _measure(self, count: int, fresh: bool, after: float, handle) -> ToolFrames:
+        """``count`` consecutive tool frames: the first ones stamped after the robot settled
+        (``fresh``), or the ones that follow the frames taken last."""
         timeout = float(self.get_parameter("tool_pose_timeout").value)
         still = float(self.get_parameter("still_velocity").value)
         settle = float(self.get_parameter("settle_time").value)
         deadline = time.monotonic() + timeout + settle
         with self._lock:
-            # The robot must be still, and its reported pose newer than the end of the motion.
-            while not (self._joint_speed <= still and self._joint_stamp >= after
-                       and self._base_T_tcp is not None and self._base_T_tcp[0] >= after):
-                self._check_cancel(handle)
-                if time.monotonic() - self._joint_received > 1.0 + timeout:
-                    self._check_robot_alive()
-                if time.monotonic() > deadline:
-                    raise TargetingAborted(Status.ROBOT_FAILED,
-                                           "robot state not received or robot not still "
-                                           f"within {timeout + settle:.1f} s (is /lwr_sim running?)")
-                self._lock.wait(timeout=0.05)
+            if fresh:
+                # The robot must be still, and its reported pose newer than the end of the motion.
+                while not (self._joint_speed <= still and self._joint_stamp >= after
+                           and self._base_T_tcp is not None and self._base_T_tcp[0] >= after):
+                    self._check_cancel(handle)
+                    if time.monotonic() - self._joint_received > 1.0 + timeout:
+                        self._check_robot_alive()
+                    if time.monotonic() > deadline:
+                        raise TargetingAborted(Status.ROBOT_FAILED,
+                                               "robot state not received or robot not still "
+                                               f"within {timeout + settle:.1f} s (is /lwr_sim running?)")
+                    self._lock.wait(timeout=0.05)
+                start = max(after, self._base_T_tcp[0]) + settle
+                self._next_frame = self._first_frame_after(start)
             base_T_tcp = self._base_T_tcp[1]
-            start = max(after, self._base_T_tcp[0]) + settle
-            deadline = time.monotonic() + timeout + settle
+            noise = self._tool_noise
+            period = noise.frame_period_s if noise is not None else 0.01
+            deadline = time.monotonic() + timeout + settle + count * period
             while True:
-                fresh = [pose for stamp, pose in self._tool_samples if stamp >= start]
-                if len(fresh) >= samples:
+                if self._next_frame is None and fresh:
+                    self._next_frame = self._first_frame_after(start)
+                first = self._next_frame if self._next_frame is not None else self._tool_count
+                available = self._tool_count - first
+                if available >= count:
                     break
                 self._check_cancel(handle)
                 self._lock.wait(timeout=0.05)
                 if time.monotonic() > deadline:
-                    status = self._tool_status
-                    why = (f"tracker reports tool {contract.DrfVisibility(status.status).name}"
-                           f" ({status.markers_seen}/{status.markers_total} markers"
-                           f"{': ' + status.message if status.message else ''})"
-                           if status is not None and status.status in iter(contract.DrfVisibility)
-                           else "no tracker status received")
                     raise TargetingAborted(
                         Status.TOOL_NOT_VISIBLE,
-                        f"only {len(fresh)} of {samples} fresh tool poses within {timeout:.1f} s; "
-                        f"{why}; the robot holds its pose")
-        fresh_poses = np.stack(fresh[-samples:])
-        loc_T_tool = se3.average_poses(fresh_poses)
-        spread_mm = float(np.sqrt(np.mean(np.sum((fresh_poses[:, :3, 3] - loc_T_tool[:3, 3]) ** 2, axis=-1)))) * 1e3
-        return loc_T_tool, base_T_tcp, spread_mm
+                        f"only {max(available, 0)} of {count} fresh tool frames within "
+                        f"{timeout + count * period:.1f} s; {self._tracker_says()}; the robot holds its pose")
+            offset = self._tool_count - len(self._tool_frames)
+            if first < offset:
+                raise TargetingAborted(Status.TOOL_NOT_VISIBLE, "tool frames arrived faster than they were taken")
+            frames = np.stack([self._tool_frames[i - offset][1] for i in range(first, first + count)])
+            self._next_frame = first + count
+            if noise is None and not self._noise_warned:
+                self._noise_warned = True
+                self.get_logger().warn("the tracker states no noise figure for the tool: the error bounds rest "
+                                       "on the frames' own scatter")
+        return ToolFrames(frames, base_T_tcp, noise)
+
+    def _first_frame_after(self, start: float) -> int | None:
+        """The absolute index of the first tool frame stamped at or after ``start``, or None
+        while none has arrived (caller holds the lock)."""
+        offset = self._tool_count - len(self._tool_frames)
+        for i in range(len(self._tool_frames) - 1, -1, -1):
+            if self._tool_frames[i][0] < start:
+                return offset + i + 1 if i + 1 < len(self._tool_frames) else None
+        return offset if self._tool_frames else None
+
+    def _tracker_says(self) -> str:
+        status = self._tool_status
+        if status is None or status.status not in {v.value for v in contract.DrfVisibility}:
+            return "no tracker status received"
+        return (f"tracker reports tool {contract.DrfVisibility(status.status).name}"
+                f" ({status.markers_seen}/{status.markers_total} markers"
+                f"{': ' + status.message if status.message else ''})")
 
     def _check_cancel(self, handle) -> None:
         if handle.is_cancel_requested:
@@ -361,13 +417,20 @@ class TargetingNode(Node):
         handle.publish_feedback(IterativeTargeting.Feedback(
             iteration=it.index, translation_error_mm=it.translation_error_mm,
             rotation_error_deg=it.rotation_error_deg, measured_tool_pose=measured,
-            commanded_tcp_pose=commanded, clamped=it.clamped))
+            commanded_tcp_pose=commanded, clamped=it.clamped,
+            translation_error_bound_mm=it.bounds.translation_upper_mm,
+            rotation_error_bound_deg=it.bounds.rotation_upper_deg, samples=it.samples))
         msg = TargetingIteration(
             goal_id=goal_id, iteration=it.index, translation_error_mm=it.translation_error_mm,
             rotation_error_deg=it.rotation_error_deg, target=goal.target, measured_tool_pose=measured,
             reported_tcp_pose=reported, commanded_tcp_pose=commanded, clamped=it.clamped,
             injected_calibration_error_deg=injected_deg, gain=config.gain,
-            tool_samples_spread_mm=timing["spread_mm"], measure_time=timing["measure_time"],
+            tool_samples_spread_mm=it.spread_mm, samples=it.samples,
+            translation_error_bound_mm=it.bounds.translation_upper_mm,
+            rotation_error_bound_deg=it.bounds.rotation_upper_deg,
+            translation_error_lower_mm=it.bounds.translation_lower_mm,
+            rotation_error_lower_deg=it.bounds.rotation_lower_deg, confidence=config.confidence,
+            measure_time=timing["measure_time"],
             move_time=timing["move_time"], motion_duration=timing["motion_duration"])
         msg.header.stamp = stamp
         msg.header.frame_id = LOCALIZER
@@ -382,7 +445,10 @@ class TargetingNode(Node):
             rotation_tolerance_deg=config.tolerance_deg if config else goal.rotation_tolerance_deg,
             gain=config.gain if config else goal.gain, injected_calibration_error_deg=injected_deg,
             injected_calibration_error_axis=[float(v) for v in axis[:3]] if axis.size >= 3 else [0.0] * 3,
-            target=goal.target, duration=outcome.duration)
+            target=goal.target, duration=outcome.duration,
+            translation_error_bound_mm=outcome.translation_error_bound_mm,
+            rotation_error_bound_deg=outcome.rotation_error_bound_deg, confidence=outcome.confidence,
+            samples=outcome.samples, frames=outcome.frames)
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.header.frame_id = LOCALIZER
         self._result_pub.publish(msg)

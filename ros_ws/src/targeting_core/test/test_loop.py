@@ -1,5 +1,6 @@
 """The targeting loop against a simulated cell (ROS-free): an inaccurate robot, a noisy
-tracker and a perturbed calibration, as in the paper's experiments."""
+tracker and a perturbed calibration, as in the paper's experiments; accuracy judged against
+the cell's truth."""
 
 import math
 
@@ -7,40 +8,17 @@ import numpy as np
 import pytest
 
 from targeting_core import law, se3
+from targeting_core.cell import SimulatedCell as Cell
 from targeting_core.loop import LoopConfig, Status, TargetingAborted, config_from_goal, run_targeting
 
+NOISE_FREE = (0.0,) * 6
 
-class SimulatedCell:
-    """Tracker and robot of one cell: the robot executes base_T_tcp commands with a fixed
-    kinematic error, the tracker sees the tool through the true hand-eye transform."""
 
-    def __init__(self, seed=0, noise_mm=0.0, noise_deg=0.0, robot_error_mm=1.0, robot_error_deg=1.0):
-        rng = np.random.default_rng(seed)
-        self.rng = rng
-        self.loc_T_base = se3.make_pose(se3.axis_angle_rotation([0.2, 1.0, 0.1], 2.5), [0.3, -0.1, 2.0])
-        self.tcp_T_tool = se3.make_pose(se3.axis_angle_rotation([1.0, 0.0, 0.3], 0.7), [0.0, 0.05, 0.1])
-        axis = rng.normal(size=3)
-        self.tcp_T_tcp_true = se3.make_pose(se3.axis_angle_rotation(axis, math.radians(robot_error_deg)),
-                                            rng.normal(size=3) / math.sqrt(3) * robot_error_mm * 1e-3)
-        self.base_T_tcp = se3.make_pose(se3.axis_angle_rotation([1.0, 0.0, 0.0], math.pi), [0.55, 0.0, 0.45])
-        self.noise_mm, self.noise_deg = noise_mm, noise_deg
-        self.moves = []
-
-    def loc_T_tool_true(self):
-        return self.loc_T_base @ self.base_T_tcp @ self.tcp_T_tcp_true @ self.tcp_T_tool
-
-    def measure(self):
-        noise = se3.se3_exp(np.concatenate([self.rng.normal(size=3) * self.noise_mm * 1e-3,
-                                            self.rng.normal(size=3) * math.radians(self.noise_deg)]))
-        return self.loc_T_tool_true() @ noise, self.base_T_tcp.copy()
-
-    def move(self, base_T_tcp_next):
-        self.moves.append(base_T_tcp_next)
-        self.base_T_tcp = base_T_tcp_next
-
-    def target_near_start(self, mm=20.0, deg=5.0):
-        offset = se3.make_pose(se3.axis_angle_rotation([0.3, -0.5, 1.0], math.radians(deg)), [mm * 1e-3, -mm * 5e-4, 0.0])
-        return self.loc_T_tool_true() @ offset
+def SimulatedCell(seed=0, noise=True, robot_error_mm=1.0, robot_error_deg=1.0):
+    """The shared simulated cell with the Certus-like tool noise, or none."""
+    if noise:
+        return Cell(seed=seed, robot_error_mm=robot_error_mm, robot_error_deg=robot_error_deg)
+    return Cell(seed=seed, frame_sigma=NOISE_FREE, robot_error_mm=robot_error_mm, robot_error_deg=robot_error_deg)
 
 
 def test_converges_with_exact_calibration_and_robot_error():
@@ -50,9 +28,12 @@ def test_converges_with_exact_calibration_and_robot_error():
     assert outcome.status == Status.CONVERGED, outcome.message
     # Robot error is a fixed flange offset: the tracker closes the loop in a couple of moves.
     assert 1 <= outcome.iterations <= 3
-    assert outcome.translation_error_mm < 0.8 and outcome.rotation_error_deg < 0.05
+    assert outcome.translation_error_bound_mm < 0.8 and outcome.rotation_error_bound_deg < 0.05
+    assert outcome.translation_error_mm <= outcome.translation_error_bound_mm
+    assert outcome.rotation_error_deg <= outcome.rotation_error_bound_deg
     assert len(outcome.translation_error_history_mm) == outcome.iterations + 1
-    t_err_mm, r_err_deg = se3.distance_mm_deg(cell.loc_T_tool_true(), target)
+    assert outcome.confidence == 0.95 and 10 <= outcome.samples <= 320 and outcome.frames == cell.frames_taken
+    t_err_mm, r_err_deg = cell.true_error(target)
     assert t_err_mm < 0.8 and r_err_deg < 0.05
 
 
@@ -64,7 +45,7 @@ def test_zero_iterations_when_already_on_target():
 
 @pytest.mark.parametrize("n_deg", [20.0, 40.0, 55.0])
 def test_iterations_grow_with_calibration_error_as_the_theory_says(n_deg):
-    cell = SimulatedCell(robot_error_mm=0.0, robot_error_deg=0.0)
+    cell = SimulatedCell(noise=False, robot_error_mm=0.0, robot_error_deg=0.0)
     target = cell.target_near_start(mm=30.0, deg=10.0)
     x_hat = law.inject_calibration_error(cell.tcp_T_tool, n_deg, (1, 1, 1))
     outcome = run_targeting(target, x_hat, LoopConfig(max_iterations=200), cell.measure, cell.move)
@@ -77,7 +58,7 @@ def test_iterations_grow_with_calibration_error_as_the_theory_says(n_deg):
 
 
 def test_beyond_sixty_degrees_the_loop_diverges():
-    cell = SimulatedCell(robot_error_mm=0.0, robot_error_deg=0.0)
+    cell = SimulatedCell(noise=False, robot_error_mm=0.0, robot_error_deg=0.0)
     x_hat = law.inject_calibration_error(cell.tcp_T_tool, 75.0, (1, 1, 1))
     outcome = run_targeting(cell.target_near_start(), x_hat, LoopConfig(max_correction_deg=180.0,
                             max_correction_mm=1000.0), cell.measure, cell.move)
@@ -87,7 +68,7 @@ def test_beyond_sixty_degrees_the_loop_diverges():
 
 
 def test_max_iterations_is_reported_with_the_moves_made():
-    cell = SimulatedCell(robot_error_mm=0.0, robot_error_deg=0.0)
+    cell = SimulatedCell(noise=False, robot_error_mm=0.0, robot_error_deg=0.0)
     x_hat = law.inject_calibration_error(cell.tcp_T_tool, 50.0, (1, 1, 1))
     outcome = run_targeting(cell.target_near_start(), x_hat, LoopConfig(max_iterations=3), cell.measure, cell.move)
     assert outcome.status == Status.MAX_ITERATIONS
@@ -96,14 +77,17 @@ def test_max_iterations_is_reported_with_the_moves_made():
 
 
 def test_noise_and_gain_still_converge():
-    cell = SimulatedCell(seed=4, noise_mm=0.05, noise_deg=0.005)
-    outcome = run_targeting(cell.target_near_start(), law.inject_calibration_error(cell.tcp_T_tool, 30.0),
+    cell = SimulatedCell(seed=4)
+    target = cell.target_near_start()
+    outcome = run_targeting(target, law.inject_calibration_error(cell.tcp_T_tool, 30.0),
                             LoopConfig(gain=0.7), cell.measure, cell.move)
     assert outcome.status == Status.CONVERGED, outcome.message
+    t_err_mm, r_err_deg = cell.true_error(target)
+    assert t_err_mm < 0.8 and r_err_deg < 0.05
 
 
 def test_large_corrections_are_clamped_and_reported():
-    cell = SimulatedCell(robot_error_mm=0.0, robot_error_deg=0.0)
+    cell = SimulatedCell(noise=False, robot_error_mm=0.0, robot_error_deg=0.0)
     target = cell.target_near_start(mm=80.0, deg=2.0)
     seen = []
     outcome = run_targeting(target, cell.tcp_T_tool, LoopConfig(max_correction_mm=30.0), cell.measure,
@@ -118,7 +102,7 @@ def test_large_corrections_are_clamped_and_reported():
 def test_aborts_from_the_world_end_the_goal_with_their_status():
     cell = SimulatedCell()
 
-    def occluded():
+    def occluded(_count, _fresh):
         raise TargetingAborted(Status.TOOL_NOT_VISIBLE, "tool DRF NOT_VISIBLE")
 
     outcome = run_targeting(cell.target_near_start(), cell.tcp_T_tool, LoopConfig(), occluded, cell.move)
@@ -133,7 +117,7 @@ def test_aborts_from_the_world_end_the_goal_with_their_status():
 
 
 def test_cancel_is_checked_every_iteration():
-    cell = SimulatedCell(robot_error_mm=0.0, robot_error_deg=0.0)
+    cell = SimulatedCell(noise=False, robot_error_mm=0.0, robot_error_deg=0.0)
     x_hat = law.inject_calibration_error(cell.tcp_T_tool, 50.0)
     outcome = run_targeting(cell.target_near_start(), x_hat, LoopConfig(), cell.measure, cell.move,
                             should_cancel=lambda: len(cell.moves) >= 2)
@@ -142,12 +126,19 @@ def test_cancel_is_checked_every_iteration():
 
 def test_goal_defaults_and_invalid_values():
     config = config_from_goal(0.0, 0.0, 0, 0.0)
-    assert (config.tolerance_mm, config.tolerance_deg, config.max_iterations, config.gain) == (0.8, 0.05, 100, 1.0)
+    assert (config.tolerance_mm, config.tolerance_deg, config.max_iterations, config.gain,
+            config.confidence) == (0.8, 0.05, 100, 1.0, 0.95)
     for args, match in [((-1.0, 0.0, 0, 0.0), "translation tolerance"), ((0.0, math.nan, 0, 0.0), "rotation tolerance"),
-                        ((0.0, 0.0, 0, 1.5), "gain"), ((0.0, 0.0, 0, -0.2), "gain")]:
+                        ((0.0, 0.0, 0, 1.5), "gain"), ((0.0, 0.0, 0, -0.2), "gain"),
+                        ((0.0, 0.0, 0, 0.0, 0.5), "confidence"), ((0.0, 0.0, 0, 0.0, 0.99999), "confidence"),
+                        ((0.0, 0.0, 0, 0.0, math.nan), "confidence")]:
         with pytest.raises(TargetingAborted, match=match) as info:
             config_from_goal(*args)
         assert info.value.status == Status.INVALID_GOAL
+    for limits, match in [({"min_samples": 0}, "settle_samples"), ({"min_samples": 2**32 - 1}, "settle_samples"),
+                          ({"min_samples": 50, "max_samples": 20}, "max_samples")]:
+        with pytest.raises(TargetingAborted, match=match):
+            config_from_goal(0.0, 0.0, 0, 0.0, **limits)
     cell = SimulatedCell()
     bad_target = cell.target_near_start()
     bad_target[0, 0] = math.nan

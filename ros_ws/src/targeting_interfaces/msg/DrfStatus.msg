@@ -13,3 +13,5 @@ uint32 markers_seen     # markers that contributed to the fit
 uint32 markers_total    # markers on the rigid body
 float64 fit_rms_mm      # RMS distance between measured and fitted marker positions [mm]; NaN if not fitted
 string message          # why the DRF is not (fully) visible; empty when OK
+float64[36] pose_covariance  # the tracker's predicted covariance of one frame's pose error, row-major 6x6 of the
+                             # twist (v [m], omega [rad]) in the DRF's own frame; zeros when not fitted

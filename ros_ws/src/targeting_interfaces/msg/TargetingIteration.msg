@@ -14,6 +14,12 @@ bool clamped                                # the correction was clamped to the 
 float64 injected_calibration_error_deg      # N^theta injected into X_hat for this goal [deg]
 float64 gain                                # k used for the correction
 float64 tool_samples_spread_mm              # RMS spread of the averaged tool poses [mm]
+uint32 samples                              # tracker frames in measurement j
+float64 translation_error_bound_mm          # upper confidence bound of translation_error_mm [mm]
+float64 rotation_error_bound_deg            # upper confidence bound of rotation_error_deg [deg]
+float64 translation_error_lower_mm          # lower confidence bound [mm]
+float64 rotation_error_lower_deg            # lower confidence bound [deg]
+float64 confidence                          # the goal's confidence
 float64 measure_time                        # wall time of measurement j: waiting for the robot to settle and for fresh tool poses [s]
 float64 move_time                           # wall time of the move that preceded measurement j, request to result [s]; 0 for j = 0
 float64 motion_duration                     # motion time the robot reported for that move [s]

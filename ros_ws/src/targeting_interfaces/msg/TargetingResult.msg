@@ -17,3 +17,8 @@ float64 injected_calibration_error_deg   # N^theta injected into X_hat [deg]
 float64[3] injected_calibration_error_axis
 geometry_msgs/PoseStamped target         # loc_T_target
 float64 duration                         # wall time of the goal [s]
+float64 translation_error_bound_mm       # upper confidence bounds of the final errors [mm]
+float64 rotation_error_bound_deg         # [deg]
+float64 confidence                       # both true errors are within their bounds with this probability
+uint32 samples                           # tracker frames in the final measurement
+uint32 frames                            # tracker frames over the whole goal

@@ -1,0 +1,94 @@
+"""A simulated cell for the loop's Monte-Carlo tests and benchmarks (ROS-free).
+
+An inaccurate robot (a fixed flange error, per-motion repeatability scatter) holds the tool;
+a tracker sees it through the true hand-eye transform, one frame at a time, with a per-frame
+pose noise of covariance ``frame_covariance`` of which ``correlated_fraction`` is an AR(1)
+process of ``correlation_time_s`` (drift that averaging a short window does not remove).
+It knows the truth, so a test judges the loop's claim against it, never against what the
+loop measured. The marker-level tracker model is :mod:`tracker_sim.optotrak`; this one works
+on the pose directly, fast enough for 10,000 goals.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.signal
+
+from targeting_core import se3
+from targeting_core.loop import ToolFrames
+from targeting_core.measurement import FrameNoise
+
+CERTUS_TOOL_FRAME_SIGMA = (0.05e-3, 0.05e-3, 0.075e-3, math.radians(0.13), math.radians(0.134), math.radians(0.0625))
+"""Per-frame 1-σ of the default scene's tool pose, (v [m], ω [rad]) in the tool frame, as
+:func:`tracker_sim.optotrak.predicted_pose_covariance` gives it at the ready pose."""
+
+
+class SimulatedCell:
+    """Robot, tool and tracker of one cell, seeded; see the module docstring."""
+
+    def __init__(self, seed: int = 0, frame_sigma=CERTUS_TOOL_FRAME_SIGMA, frame_period_s: float = 0.01,
+                 correlation_time_s: float = 0.0, correlated_fraction: float = 0.0,
+                 robot_error_mm: float = 1.0, robot_error_deg: float = 1.0, repeatability_mm: float = 0.0,
+                 report_noise: bool = True) -> None:
+        rng = np.random.default_rng(seed)
+        self.rng = rng
+        self.loc_T_base = se3.make_pose(se3.axis_angle_rotation([0.2, 1.0, 0.1], 2.5), [0.3, -0.1, 2.0])
+        self.tcp_T_tool = se3.make_pose(se3.axis_angle_rotation([1.0, 0.0, 0.3], 0.7), [0.0, 0.05, 0.1])
+        self.tcp_T_tcp_true = se3.make_pose(
+            se3.axis_angle_rotation(rng.normal(size=3), math.radians(robot_error_deg)),
+            rng.normal(size=3) / math.sqrt(3) * robot_error_mm * 1e-3)
+        self.base_T_tcp = se3.make_pose(se3.axis_angle_rotation([1.0, 0.0, 0.0], math.pi), [0.55, 0.0, 0.45])
+        self.repeatability_mm = repeatability_mm
+        self.scatter = np.eye(4)
+        self.noise = FrameNoise(np.diag(np.square(frame_sigma)), frame_period_s, correlation_time_s,
+                                correlated_fraction)
+        self.report_noise = report_noise
+        self._chol = np.linalg.cholesky(self.noise.frame_covariance + 1e-30 * np.eye(6))
+        self._rho = math.exp(-frame_period_s / correlation_time_s) if correlation_time_s > 0 else 0.0
+        self._drift = self._chol @ rng.normal(size=6) * math.sqrt(correlated_fraction)
+        self.moves: list[np.ndarray] = []
+        self.frames_taken = 0
+
+    def loc_T_tool_true(self) -> np.ndarray:
+        return self.loc_T_base @ self.base_T_tcp @ self.tcp_T_tcp_true @ self.scatter @ self.tcp_T_tool
+
+    def _frame_noise(self, count: int) -> np.ndarray:
+        """``count`` consecutive noise twists: white part plus the AR(1) drift."""
+        fraction = self.noise.correlated_fraction
+        white = (self.rng.normal(size=(count, 6)) @ self._chol.T) * math.sqrt(1.0 - fraction)
+        if fraction == 0.0:
+            return white
+        innovation = (self.rng.normal(size=(count, 6)) @ self._chol.T) * math.sqrt(
+            max(1.0 - self._rho ** 2, 0.0) * fraction)
+        drift = scipy.signal.lfilter([1.0], [1.0, -self._rho], innovation, axis=0,
+                                     zi=self._rho * self._drift[None, :])[0]
+        self._drift = drift[-1]
+        return white + drift
+
+    def measure(self, count: int, fresh: bool) -> ToolFrames:
+        """The loop's ``measure``: ``count`` frames of the tool as the tracker sees it."""
+        del fresh  # frames are consecutive either way; the drift runs on between measurements
+        self.frames_taken += count
+        frames = self.loc_T_tool_true() @ se3.se3_exp(self._frame_noise(count))
+        return ToolFrames(frames, self.base_T_tcp.copy(), self.noise if self.report_noise else None)
+
+    def move(self, base_T_tcp_next: np.ndarray) -> None:
+        """The loop's ``move``: the robot goes there, off by its error and a fresh scatter."""
+        self.moves.append(base_T_tcp_next)
+        self.base_T_tcp = base_T_tcp_next
+        if self.repeatability_mm > 0:
+            self.scatter = se3.make_pose(np.eye(3), self.rng.normal(size=3) * self.repeatability_mm / 3 * 1e-3)
+
+    def target_near_start(self, mm: float = 20.0, deg: float = 5.0, axis=(0.3, -0.5, 1.0)) -> np.ndarray:
+        offset = se3.make_pose(se3.axis_angle_rotation(axis, math.radians(deg)), [mm * 1e-3, -mm * 5e-4, 0.0])
+        return self.loc_T_tool_true() @ offset
+
+    def true_error(self, loc_T_target: np.ndarray) -> tuple[float, float]:
+        """The true (mm, deg) distance of the tool from the target."""
+        error_mm, error_deg = se3.distance_mm_deg(self.loc_T_tool_true(), loc_T_target)
+        return float(error_mm), float(error_deg)
+
+
+__all__ = ["CERTUS_TOOL_FRAME_SIGMA", "SimulatedCell"]
