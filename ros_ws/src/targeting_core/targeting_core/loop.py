@@ -64,6 +64,9 @@ class LoopConfig:
     confidence: float = contract.CONFIDENCE
     min_samples: int = contract.SETTLE_SAMPLES
     max_samples: int = contract.MAX_SAMPLES
+    point_estimate: bool = False
+    """The paper's rule, kept for comparison: one measurement of ``min_samples`` frames,
+    CONVERGED when its point estimates are within tolerance (no confidence)."""
 
     def looks(self) -> list[int]:
         """Frame counts at which a measurement is judged: min_samples, times LOOK_GROWTH each
@@ -203,6 +206,9 @@ def _decide(loc_T_target, config: LoopConfig, measure) -> tuple[Measurement, np.
             raise TargetingAborted(Status.TOOL_NOT_VISIBLE, f"no usable measurement: {exc}") from None
         tool_T_target = se3.inverse(measurement.loc_T_tool) @ loc_T_target
         converge = error_bounds(tool_T_target, measurement.covariance, converge_t, converge_r)
+        if config.point_estimate:
+            converged = law.within_tolerance(tool_T_target, config.tolerance_mm, config.tolerance_deg)
+            return measurement, tool_T_target, converge, base_T_tcp, bool(converged), len(frames)
         if converge.within(config.tolerance_mm, config.tolerance_deg):
             return measurement, tool_T_target, converge, base_T_tcp, True, len(frames)
         outside = error_bounds(tool_T_target, measurement.covariance, alpha_t, alpha_r)

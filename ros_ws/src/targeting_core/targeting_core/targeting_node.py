@@ -42,6 +42,8 @@ PARAMETERS = (
     Param("max_samples", contract.MAX_SAMPLES, "Most fresh tool frames in one measurement before correcting with "
           "what there is", 1, contract.SAMPLES_LIMIT),
     Param("confidence", contract.CONFIDENCE, "Default confidence of the CONVERGED claim", 0.51, 0.9999),
+    Param("stopping_rule", "bound", "'bound': CONVERGED when the confidence bounds are within tolerance; 'point': "
+          "the paper's rule (settle_samples frames, point estimates), kept for comparison"),
     Param("settle_time", 0.0, "Wait after the robot stopped before sampling [s]", 0.0, 10.0),
     Param("tool_pose_timeout", 2.0, "No fresh tool pose within this ends the goal TOOL_NOT_VISIBLE [s]", 0.01, 60.0),
     Param("still_velocity", 1e-3, "Joint speed below which the robot counts as still [rad/s]", 0.0, 1.0),
@@ -241,7 +243,8 @@ class TargetingNode(Node):
                 max_correction_mm=self.get_parameter("max_correction_mm").value,
                 max_correction_deg=self.get_parameter("max_correction_deg").value,
                 divergence_window=self.get_parameter("divergence_window").value,
-                min_samples=min_samples, max_samples=max_samples)
+                min_samples=min_samples, max_samples=max_samples,
+                point_estimate=self._point_estimate_rule())
             loc_T_target = pose_stamped_to_matrix(goal.target, LOCALIZER, "target")
         except TargetingAborted as exc:
             return Outcome(exc.status, exc.message), None
@@ -286,6 +289,12 @@ class TargetingNode(Node):
         outcome = run_targeting(loc_T_target, tcp_T_tool_hat, config, measure, move, on_iteration,
                                 should_cancel=lambda: handle.is_cancel_requested)
         return outcome, config
+
+    def _point_estimate_rule(self) -> bool:
+        rule = self.get_parameter("stopping_rule").value
+        if rule not in ("bound", "point"):
+            raise TargetingAborted(Status.INVALID_GOAL, f"parameter stopping_rule is {rule!r}: 'bound' or 'point'")
+        return rule == "point"
 
     # ------------------------------------------------------------------ measurement and motion
 

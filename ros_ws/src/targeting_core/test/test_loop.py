@@ -144,3 +144,14 @@ def test_goal_defaults_and_invalid_values():
     bad_target[0, 0] = math.nan
     outcome = run_targeting(bad_target, cell.tcp_T_tool, LoopConfig(), cell.measure, cell.move)
     assert outcome.status == Status.INVALID_GOAL and "NaN" in outcome.message
+
+
+def test_the_papers_point_estimate_rule_takes_fixed_frames_and_no_bounds():
+    cell = SimulatedCell(seed=2)
+    seen = []
+    config = LoopConfig(min_samples=50, max_samples=50, point_estimate=True)
+    outcome = run_targeting(cell.target_near_start(), cell.tcp_T_tool, config, cell.measure, cell.move,
+                            on_iteration=seen.append)
+    assert outcome.status == Status.CONVERGED, outcome.message
+    assert all(it.samples == 50 for it in seen) and cell.frames_taken == 50 * len(seen)
+    assert outcome.translation_error_mm < 0.8 and outcome.rotation_error_deg < 0.05
