@@ -72,6 +72,8 @@ PARAMS = (
           0.0, 100.0),
     Param("robot_noise_deg", _NOISE.robot_rotation_deg, "per-axis noise of the reported flange rotation [deg]",
           0.0, 10.0),
+    Param("base_drf_noise_scale", 1.0, "base DRF pose noise as a multiple of tracker_noise_mm/deg (1: both DRFs "
+          "alike, 0: noise on the relative pose only); 'refined' starts from this model and estimates it", 0.0, 100.0),
     Param("pose_count", _DEFAULTS.pose_count, "auto_calibrate: poses planned when the goal says 0", 3, 500),
     Param("rotation_range_deg", _DEFAULTS.rotation_range_deg,
           "auto_calibrate: rotation amplitude about the flange [deg]", 1.0, 89.0),
@@ -88,8 +90,44 @@ PARAMS = (
 )
 
 
-def calibration_msg(calibration: storage.StoredCalibration, stamp) -> HandEyeCalibration:
-    """HandEyeCalibration message of a stored calibration."""
+NOISE_PARAMS = ("tracker_noise_mm", "tracker_noise_deg", "base_drf_noise_scale", "robot_noise_mm", "robot_noise_deg")
+
+
+def noise_model(p: dict) -> solvers.NoiseModel:
+    """The configured noise model from the node's parameter values; CalibrationError (a
+    ValueError: the node does not start) names the parameters and the bad entry."""
+    scale = p["base_drf_noise_scale"]
+    try:
+        return solvers.NoiseModel(p["tracker_noise_mm"], p["tracker_noise_deg"], p["robot_noise_mm"],
+                                  p["robot_noise_deg"], base_drf_translation_mm=scale * p["tracker_noise_mm"],
+                                  base_drf_rotation_deg=scale * p["tracker_noise_deg"])
+    except solvers.CalibrationError as exc:
+        values = ", ".join(f"{name}={p[name]}" for name in NOISE_PARAMS)
+        raise solvers.CalibrationError(f"parameters {values}: {exc}") from None
+
+
+def fill_noise(msg: HandEyeCalibration, result: solvers.CalibrationResult | None) -> HandEyeCalibration:
+    """The noise fields of ``msg``: the model ``result`` was weighted with, its per-block
+    scales and noise scale; NaN without a result (a calibration loaded from a file)."""
+    nan = float("nan")
+    model = result.noise if result is not None else None
+    drf_mm, drf_deg = model.base_drf_mm_deg() if model is not None else (nan, nan)
+    msg.noise_estimated = bool(result is not None and result.noise_estimated)
+    msg.tracker_noise_mm = float(model.tracker_translation_mm) if model is not None else nan
+    msg.tracker_noise_deg = float(model.tracker_rotation_deg) if model is not None else nan
+    msg.base_drf_noise_mm, msg.base_drf_noise_deg = float(drf_mm), float(drf_deg)
+    msg.robot_noise_mm = float(model.robot_translation_mm) if model is not None else nan
+    msg.robot_noise_deg = float(model.robot_rotation_deg) if model is not None else nan
+    msg.noise_scale = float(result.noise_scale) if result is not None else nan
+    for block in solvers.NOISE_BLOCKS:
+        setattr(msg, f"{block}_noise_scale", float(result.noise_scales.get(block, nan)) if result is not None else nan)
+    return msg
+
+
+def calibration_msg(calibration: storage.StoredCalibration, stamp,
+                    result: solvers.CalibrationResult | None = None) -> HandEyeCalibration:
+    """HandEyeCalibration message of a stored calibration, with the noise model of the
+    ``result`` it was computed as (NaN noise fields without one)."""
     msg = HandEyeCalibration()
     msg.header.stamp = stamp
     msg.header.frame_id = contract.BASE_DRF
@@ -105,7 +143,7 @@ def calibration_msg(calibration: storage.StoredCalibration, stamp) -> HandEyeCal
     msg.drf_t_base_translation_std_mm = float(calibration.drf_T_base_translation_std_mm)
     msg.drf_t_base_rotation_std_deg = float(calibration.drf_T_base_rotation_std_deg)
     msg.condition_score = float(calibration.condition_score)
-    return msg
+    return fill_noise(msg, result)
 
 
 def _never() -> bool:
@@ -143,8 +181,7 @@ class CalibrationNode(Node):
         if p["robust_loss"] not in ("", "huber", "cauchy"):
             raise ValueError(f"robust_loss must be '', 'huber' or 'cauchy', got '{p['robust_loss']}'")
         self.solver = SolverOptions(
-            solvers.NoiseModel(p["tracker_noise_mm"], p["tracker_noise_deg"], p["robot_noise_mm"],
-                               p["robot_noise_deg"]),
+            noise_model(p),
             robust_loss=p["robust_loss"] or None, reject_outliers=p["reject_outliers"],
             outlier_threshold=p["outlier_threshold"])
         self.config = ProcedureConfig(
@@ -163,6 +200,7 @@ class CalibrationNode(Node):
         self._bad_input: dict[str, str] = {}
         self.samples: list[storage.Sample] = []
         self.calibration: storage.StoredCalibration | None = None
+        self.result: solvers.CalibrationResult | None = None   # what self.calibration was computed as, if it was
 
         sub_group = MutuallyExclusiveCallbackGroup()
         serve_group = ReentrantCallbackGroup()
@@ -331,14 +369,14 @@ class CalibrationNode(Node):
         """Make ``result`` the calibration in force and publish it."""
         stored = storage.StoredCalibration.from_result(result, time.time())
         with self._data:
-            self.calibration = stored
+            self.calibration, self.result = stored, result
         self._publish()
         self.get_logger().info(f"calibration computed: {result.summary()}")
 
     def _publish(self) -> HandEyeCalibration | None:
         if self.calibration is None:
             return None
-        msg = calibration_msg(self.calibration, self.get_clock().now().to_msg())
+        msg = calibration_msg(self.calibration, self.get_clock().now().to_msg(), self.result)
         self._hand_eye_pub.publish(msg)
         return msg
 
@@ -354,7 +392,7 @@ class CalibrationNode(Node):
         self._store(result)
         response.success = True
         response.message = result.summary()
-        response.calibration = calibration_msg(self.calibration, self.get_clock().now().to_msg())
+        response.calibration = calibration_msg(self.calibration, self.get_clock().now().to_msg(), result)
         response.translation_residuals_mm = [float(v) for v in result.translation_residuals_mm]
         response.rotation_residuals_deg = [float(v) for v in result.rotation_residuals_deg]
         response.rejected_samples = [int(i) for i in result.rejected_samples]
@@ -379,7 +417,7 @@ class CalibrationNode(Node):
         with self._data:
             self.samples = samples
             if calibration is not None:
-                self.calibration = calibration
+                self.calibration, self.result = calibration, None
         return calibration, samples, self._publish() if calibration is not None else None
 
     def _on_save(self, request: SaveCalibration.Request, response: SaveCalibration.Response):
@@ -474,7 +512,7 @@ class CalibrationNode(Node):
         result.poses_planned = outcome.poses_planned
         result.poses_sampled, result.poses_skipped = len(outcome.samples), len(outcome.skipped)
         if outcome.succeeded:
-            result.calibration = calibration_msg(self.calibration, self.get_clock().now().to_msg())
+            result.calibration = calibration_msg(self.calibration, self.get_clock().now().to_msg(), outcome.result)
             save_path = goal_handle.request.save_path.strip()
             try:
                 result.saved_path = self._save(save_path) if save_path else ""

@@ -15,3 +15,19 @@ float64 tcp_t_tool_rotation_std_deg     # 1-sigma uncertainty of X's rotation [d
 float64 drf_t_base_translation_std_mm   # 1-sigma uncertainty of Y's translation [mm]; NaN if unknown
 float64 drf_t_base_rotation_std_deg     # 1-sigma uncertainty of Y's rotation [deg]; NaN if unknown
 float64 condition_score                 # conditioning of the pose set (1 = ideal, 0 = degenerate)
+# The noise model the solution was weighted with: per-axis 1-sigma of one averaged sample in
+# body frames, estimated from the residuals ("refined", noise_estimated) or as configured.
+# NaN if unknown (a calibration loaded from a file).
+bool noise_estimated
+float64 tracker_noise_mm                # tool DRF pose (the relative pose's own), translation [mm]
+float64 tracker_noise_deg               # tool DRF pose, rotation [deg]
+float64 base_drf_noise_mm               # base DRF pose, translation [mm]
+float64 base_drf_noise_deg              # base DRF pose, rotation [deg]
+float64 robot_noise_mm                  # reported flange pose, translation [mm]
+float64 robot_noise_deg                 # reported flange pose, rotation [deg]
+float64 noise_scale                     # sqrt(chi2 / dof) under the configured model: ~1 when it is right
+# Estimated over configured 1-sigma per noise block (inf: only the estimate has it; NaN: neither):
+float64 translation_noise_scale         # every translation noise (tool DRF, base DRF, robot alike)
+float64 tracker_rotation_noise_scale    # the tool DRF's rotation
+float64 base_drf_rotation_noise_scale   # the base DRF's rotation, over its lever arm
+float64 robot_rotation_noise_scale      # the flange's rotation, over X's lever arm
