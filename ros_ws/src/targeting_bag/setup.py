@@ -1,24 +1,5 @@
-from setuptools import find_packages, setup
+"""Everything is declared in setup.cfg."""
 
-package_name = "targeting_bag"
+from setuptools import setup
 
-setup(
-    name=package_name,
-    version="0.1.0",
-    packages=find_packages(exclude=["test"]),
-    data_files=[
-        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
-        ("share/" + package_name, ["package.xml"]),
-    ],
-    install_requires=["setuptools"],
-    zip_safe=True,
-    maintainer="keyhole-targeting maintainers",
-    maintainer_email="maintainers@keyhole-targeting.invalid",
-    description="MCAP recorder node, replay, analysis and reports.",
-    license="Apache-2.0",
-    entry_points={
-        "console_scripts": [
-            "recorder = targeting_bag.recorder_node:main",
-        ],
-    },
-)
+setup()
