@@ -1,7 +1,9 @@
 """``scripts/target``: send one IterativeTargeting goal and follow it live.
 
-Prints one line per iteration (errors, clamp) and the result; exits 0 only when the goal
-CONVERGED (1 for any other terminal status, 2 for bad arguments or no server).
+Prints one line per iteration (each error with its upper confidence bound, the frames
+measured, clamp) and the result; exits 0 only when the goal CONVERGED (1 for any other
+terminal status, including a goal the node refused as INVALID_GOAL; 2 for bad arguments or
+no server).
 """
 
 from __future__ import annotations
@@ -55,7 +57,12 @@ def build_parser() -> argparse.ArgumentParser:
                         help=f"corrective moves allowed (default {contract.MAX_ITERATIONS})")
     parser.add_argument("--gain", type=float, default=0.0, help=f"gain k in (0, 1] (default {contract.GAIN})")
     parser.add_argument("--settle-samples", type=int, default=0,
-                        help="tool poses averaged per measurement (default: the node's parameter)")
+                        help="fewest tracker frames in a measurement (default: the node's parameter)")
+    parser.add_argument("--max-samples", type=int, default=0,
+                        help="most tracker frames in a measurement (default: the node's parameter)")
+    parser.add_argument("--confidence", type=float, default=0.0,
+                        help="probability with which CONVERGED holds, in (0.5, 0.9999] "
+                             f"(default {contract.CONFIDENCE})")
     parser.add_argument("--timeout", type=float, default=600.0, help="give up after this many seconds (default 600)")
     parser.add_argument("--server-timeout", type=float, default=10.0,
                         help="wait this long for the action server (default 10 s)")
@@ -63,8 +70,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def send_goal(client: GraphClient, loc_T_target: np.ndarray, *, tol_mm=0.0, tol_deg=0.0,
-              max_iterations=0, gain=0.0, settle_samples=0, timeout=600.0, server_timeout=10.0,
-              on_feedback=None):
+              max_iterations=0, gain=0.0, settle_samples=0, max_samples=0, confidence=0.0,
+              timeout=600.0, server_timeout=10.0, on_feedback=None):
     """Send one goal through ``client`` and block until its result; returns ``(status, result)``
     with the targeting status code. A field of 0 means the node's default.
 
@@ -74,10 +81,30 @@ def send_goal(client: GraphClient, loc_T_target: np.ndarray, *, tol_mm=0.0, tol_
     goal = IterativeTargeting.Goal(
         target=matrix_to_pose_stamped(loc_T_target, contract.LOCALIZER, client.now()),
         translation_tolerance_mm=float(tol_mm), rotation_tolerance_deg=float(tol_deg),
-        max_iterations=int(max_iterations), gain=float(gain), settle_samples=int(settle_samples))
+        max_iterations=int(max_iterations), gain=float(gain), settle_samples=int(settle_samples),
+        max_samples=int(max_samples), confidence=float(confidence))
     outcome = client.send_goal(IterativeTargeting, contract.ITERATIVE_TARGETING, goal, timeout,
                                server_timeout=server_timeout, on_feedback=on_feedback)
     return outcome.result.status, outcome.result
+
+
+def feedback_line(fb) -> str:
+    """One iteration: each error with its upper confidence bound, and the frames measured."""
+    clamp = "  (correction clamped)" if fb.clamped else ""
+    return (f"iteration {fb.iteration:3d}: {fb.translation_error_mm:9.3f} mm (<= {fb.translation_error_bound_mm:.3f}) "
+            f"{fb.rotation_error_deg:8.4f} deg (<= {fb.rotation_error_bound_deg:.4f}) {fb.samples:4d} frames{clamp}")
+
+
+def result_lines(status: int, result) -> list[str]:
+    """The status and message; with the final errors, their bounds, the confidence and the
+    frames when the goal measured anything (a refused goal did not)."""
+    lines = [f"{contract.status_name(status)}: {result.message}"]
+    if result.samples:
+        lines += [f"  {result.iterations} corrective moves, final error {result.translation_error_mm:.3f} mm "
+                  f"(<= {result.translation_error_bound_mm:.3f}), {result.rotation_error_deg:.4f} deg "
+                  f"(<= {result.rotation_error_bound_deg:.4f}) at {result.confidence:.2%} confidence",
+                  f"  {result.frames} tracker frames, {result.samples} in the final measurement"]
+    return lines
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -89,24 +116,20 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
     def on_feedback(fb):
-        clamp = "  (correction clamped)" if fb.clamped else ""
-        print(f"iteration {fb.iteration:3d}: {fb.translation_error_mm:9.3f} mm  "
-              f"{fb.rotation_error_deg:8.4f} deg{clamp}", flush=True)
+        print(feedback_line(fb), flush=True)
 
     try:
         with GraphClient("target_client") as client:
             status, result = send_goal(
                 client, loc_T_target, tol_mm=args.tol_mm, tol_deg=args.tol_deg,
                 max_iterations=args.max_iterations, gain=args.gain, settle_samples=args.settle_samples,
-                timeout=args.timeout, server_timeout=args.server_timeout, on_feedback=on_feedback)
+                max_samples=args.max_samples, confidence=args.confidence, timeout=args.timeout, server_timeout=args.server_timeout, on_feedback=on_feedback)
     except GraphError as exc:
         print(f"target: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130
-    print(f"{contract.status_name(status)}: {result.message}")
-    print(f"  {result.iterations} corrective moves, final error {result.translation_error_mm:.3f} mm, "
-          f"{result.rotation_error_deg:.4f} deg")
+    print("\n".join(result_lines(status, result)))
     return 0 if status == contract.Status.CONVERGED else 1
 
 
