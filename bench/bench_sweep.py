@@ -13,7 +13,6 @@ import time
 import numpy as np
 
 from bench.common import Row, peak_rss_mib
-
 from targeting_core import law, se3, sweep
 from targeting_core import perturbations as pert
 
@@ -62,7 +61,7 @@ def run(quick: bool = False) -> list[Row]:
     subset = rng.choice(total, size=40 if quick else 300, replace=False)
     i_theta, i_case = np.unravel_index(subset, iterations.shape)
     start = time.perf_counter()
-    looped = np.array([_loop_case(bases[c], targets[c], n_pose[t]) for t, c in zip(i_theta, i_case)])
+    looped = np.array([_loop_case(bases[c], targets[c], n_pose[t]) for t, c in zip(i_theta, i_case, strict=True)])
     loop_s = time.perf_counter() - start
     agree = bool(np.array_equal(looped, iterations[i_theta, i_case]))
     start = time.perf_counter()

@@ -17,11 +17,11 @@ import numpy as np
 import pytest
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
-from targeting_core.ros_actions import SafeActionClient
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from targeting_bringup.graph import Graph
 from targeting_core import se3, testing
+from targeting_core.ros_actions import SafeActionClient
 from targeting_core.ros_conversions import matrix_to_pose_msg, matrix_to_pose_stamped, pose_stamped_to_matrix
 from targeting_interfaces.action import IterativeTargeting
 from targeting_interfaces.msg import HandEyeCalibration

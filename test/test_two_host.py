@@ -58,9 +58,9 @@ def _teardown(procs, hosts) -> None:
 
 
 def test_calibrate_and_target_across_two_hosts(tmp_path, ros_domain):
-    from tracker_sim.scene import load_scene
-
     import yaml
+
+    from tracker_sim.scene import load_scene
 
     # The tracker's delivered rate across the link varies on a busy machine: measure with 20
     # frames and wait up to 5 s for them rather than the default 50 within 2 s.

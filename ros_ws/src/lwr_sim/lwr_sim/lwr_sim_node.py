@@ -21,8 +21,7 @@ from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from lwr_sim.kinematics import (JOINT_NAMES, READY, IkStatus, LwrKinematics,
-                                sample_kinematic_errors)
+from lwr_sim.kinematics import JOINT_NAMES, READY, IkStatus, LwrKinematics, sample_kinematic_errors
 from lwr_sim.trajectory import QuinticTrajectory, motion_duration
 from targeting_core import contract, se3
 from targeting_core.ros_actions import PromptActionServer

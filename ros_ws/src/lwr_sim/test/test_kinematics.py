@@ -18,7 +18,7 @@ def dh_forward(q, joints=7):
     """Flange pose (or frame ``joints``) by the standard DH convention: Rz(theta) Tz(d) Tx(a)
     Rx(alpha) per joint."""
     pose = np.eye(4)
-    for theta, d, alpha in list(zip(q, DH_D, np.radians(DH_ALPHA_DEG)))[:joints]:
+    for theta, d, alpha in list(zip(q, DH_D, np.radians(DH_ALPHA_DEG), strict=True))[:joints]:
         ct, st, ca, sa = math.cos(theta), math.sin(theta), math.cos(alpha), math.sin(alpha)
         pose = pose @ np.array([[ct, -st * ca, st * sa, 0.0],
                                 [st, ct * ca, -ct * sa, 0.0],
@@ -51,7 +51,7 @@ def test_forward_kinematics_matches_an_independent_dh_model(nominal):
     rng = np.random.default_rng(1)
     qs = rng.uniform(nominal.lower, nominal.upper, (200, 7))
     batch = nominal.forward(qs)
-    for q, pose in zip(qs, batch):
+    for q, pose in zip(qs, batch, strict=True):
         np.testing.assert_allclose(pose, dh_forward(q), atol=1e-12)
     np.testing.assert_allclose(nominal.forward(qs[0]), batch[0])
     # Straight up at zero: the flange 310.5 + 400 + 390 + 78 mm above the base.

@@ -6,11 +6,11 @@ import time
 import numpy as np
 import pytest
 from geometry_msgs.msg import PoseStamped
-from targeting_core.ros_actions import SafeActionClient
 from sensor_msgs.msg import JointState
 
 from lwr_sim import kinematics as kin
 from targeting_core import se3
+from targeting_core.ros_actions import SafeActionClient
 from targeting_core.ros_conversions import matrix_to_pose_stamped, pose_stamped_to_matrix
 from targeting_interfaces.action import MoveToPose
 

@@ -23,8 +23,9 @@ import pathlib
 import shutil
 import struct
 import tempfile
-from typing import Iterator
+from collections.abc import Iterator
 
+import yaml
 from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.interfaces import ConnectionExtRosbag2
@@ -33,7 +34,6 @@ from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 from rosbags.rosbag2.metadata import dump_qos_v9
 from rosbags.rosbag2.storage_mcap import McapWriter
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
-import yaml
 from ruamel.yaml import YAML
 
 _YamlDumper = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
@@ -335,7 +335,7 @@ class OpenBag:
                 self._tmpdir.cleanup()
                 self._tmpdir = None
 
-    def __enter__(self) -> "OpenBag":
+    def __enter__(self) -> OpenBag:
         return self
 
     def __exit__(self, *exc) -> None:

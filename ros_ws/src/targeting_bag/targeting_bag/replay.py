@@ -98,8 +98,8 @@ def _play(args, plans) -> int:
     import rclpy
     from rclpy.duration import Duration
     from rclpy.node import Node
-    from rclpy.signals import SignalHandlerOptions
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from rclpy.signals import SignalHandlerOptions
     from rosgraph_msgs.msg import Clock
 
     from targeting_bag.bagfile import open_bag

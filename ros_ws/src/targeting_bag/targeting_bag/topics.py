@@ -17,8 +17,15 @@ from rosbags.interfaces import (
     QosTime,
 )
 
-from targeting_core.contract import (ACTION_STATUS, QOS_KINDS, RELIABLE, SENSOR_DATA, TOPICS_BY_NAME,
-                                     TRANSIENT_LOCAL, TopicSpec)
+from targeting_core.contract import (
+    ACTION_STATUS,
+    QOS_KINDS,
+    RELIABLE,
+    SENSOR_DATA,
+    TOPICS_BY_NAME,
+    TRANSIENT_LOCAL,
+    TopicSpec,
+)
 
 _ZERO = QosTime(0, 0)
 _INFINITE = QosTime(9223372036, 854775807)  # rmw's "infinite" duration as rosbag2 writes it

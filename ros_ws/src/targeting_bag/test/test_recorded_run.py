@@ -6,9 +6,9 @@ import signal
 import time
 
 import pytest
+from geometry_msgs.msg import PoseStamped
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from geometry_msgs.msg import PoseStamped
 from targeting_bag import analysis, bagfile, synthetic
 from targeting_interfaces.msg import HandEyeCalibration, TargetingIteration, TargetingResult
 
@@ -56,7 +56,7 @@ def test_analysis_of_a_recorded_run_reproduces_the_published_results(ros, launch
     assert not result.cut_short
     published = {m.goal_id: m for topic, _, m in messages if topic == "/targeting/result"}
     assert [g.goal_id for g in result.goals] == [g.goal_id for g in goals]
-    for found, true in zip(result.goals, goals):
+    for found, true in zip(result.goals, goals, strict=True):
         assert found.status == published[true.goal_id].status_name == "CONVERGED"
         assert found.iterations == published[true.goal_id].iterations == true.iterations
         assert found.translation_error_mm == pytest.approx(published[true.goal_id].translation_error_mm)

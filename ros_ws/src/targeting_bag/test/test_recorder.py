@@ -6,12 +6,12 @@ import signal
 import time
 
 import pytest
+from action_msgs.msg import GoalStatus, GoalStatusArray
+from geometry_msgs.msg import PoseStamped
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rosbags.interfaces import QosDurability, QosReliability
 from rosbags.rosbag2 import Reader
 
-from action_msgs.msg import GoalStatus, GoalStatusArray
-from geometry_msgs.msg import PoseStamped
 from targeting_bag import bagfile
 from targeting_interfaces.msg import HandEyeCalibration, TargetingIteration, TargetingResult
 

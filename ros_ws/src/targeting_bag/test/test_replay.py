@@ -6,10 +6,10 @@ import subprocess
 import sys
 
 import pytest
+from geometry_msgs.msg import PoseStamped
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
-from geometry_msgs.msg import PoseStamped
 from targeting_bag import bagfile, synthetic
 from targeting_interfaces.msg import HandEyeCalibration, TargetingIteration, TargetingResult
 

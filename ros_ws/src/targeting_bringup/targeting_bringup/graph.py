@@ -16,7 +16,7 @@ import subprocess
 import sys
 import threading
 import time
-from typing import Iterable
+from collections.abc import Iterable
 
 from ament_index_python.packages import PackageNotFoundError, get_package_prefix, get_package_share_directory
 
@@ -103,7 +103,7 @@ class Graph:
 
     # ------------------------------------------------------------------ lifecycle
 
-    def start(self, timeout: float = 60.0) -> "Graph":
+    def start(self, timeout: float = 60.0) -> Graph:
         """Start every node and wait until all are up; on any failure stop those started."""
         try:
             self._start(timeout)
@@ -200,7 +200,7 @@ class Graph:
         self.processes.clear()
         return codes
 
-    def __enter__(self) -> "Graph":
+    def __enter__(self) -> Graph:
         return self.start()
 
     def __exit__(self, *exc) -> None:

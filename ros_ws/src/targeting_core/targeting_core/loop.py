@@ -27,14 +27,21 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from typing import Callable, Optional
+from collections.abc import Callable
 
 import numpy as np
 
 from targeting_core import contract, law, se3
 from targeting_core.contract import Status
-from targeting_core.measurement import (ErrorBounds, FrameNoise, Measurement, MeasurementError, average_frames,
-                                        error_bounds, norm_bound)
+from targeting_core.measurement import (
+    ErrorBounds,
+    FrameNoise,
+    Measurement,
+    MeasurementError,
+    average_frames,
+    error_bounds,
+    norm_bound,
+)
 
 
 class TargetingAborted(Exception):
@@ -151,7 +158,7 @@ class Iteration:
     bounds: ErrorBounds
     samples: int
     covariance: np.ndarray
-    base_T_tcp_next: Optional[np.ndarray] = None
+    base_T_tcp_next: np.ndarray | None = None
     clamped: bool = False
     started: float = 0.0
     spread_mm: float = 0.0

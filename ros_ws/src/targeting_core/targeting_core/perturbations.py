@@ -34,7 +34,7 @@ frame can be given with :class:`Study`.
 from __future__ import annotations
 
 import dataclasses
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -144,7 +144,7 @@ class Study:
                 "n_axis": unit(self.n_axis), "rotation_axis": unit(self.rotation_axis),
                 "translation_direction": unit(self.translation_direction), "frame": self.frame}
 
-    def replace(self, **changes) -> "Study":
+    def replace(self, **changes) -> Study:
         return dataclasses.replace(self, **changes)
 
     def poses(self, parameter: str, values) -> tuple[np.ndarray, np.ndarray]:

@@ -16,7 +16,8 @@ from __future__ import annotations
 import dataclasses
 import threading
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import rclpy
 from action_msgs.msg import GoalStatus
@@ -120,7 +121,7 @@ class GraphClient:
 
     # ------------------------------------------------------------------ lifetime
 
-    def __enter__(self) -> "GraphClient":
+    def __enter__(self) -> GraphClient:
         return self
 
     def __exit__(self, *_exc) -> None:
@@ -212,7 +213,7 @@ class GraphClient:
             Parameter(name=name, value=parameter_value(value)) for name, value in values.items()])
         response = self.call(SetParameters, contract.set_parameters_service(node_name.lstrip("/")),
                              request, timeout)
-        refused = [f"{name}: {r.reason}" for name, r in zip(values, response.results) if not r.successful]
+        refused = [f"{name}: {r.reason}" for name, r in zip(values, response.results, strict=False) if not r.successful]
         if refused:
             raise GraphError(f"/{node_name.lstrip('/')} refused " + "; ".join(refused))
 

@@ -29,7 +29,7 @@ import concurrent.futures
 import dataclasses
 import math
 import os
-from typing import Callable, Optional
+from collections.abc import Callable
 
 import numpy as np
 
@@ -137,7 +137,7 @@ def _matvec(m, v):
 
 def _run_chunk(tool_T_target0: np.ndarray, n_pose: np.ndarray, gain: np.ndarray, tol_mm: float,
                tol_deg: float, max_iter: int, noise_mm: float, noise_deg: float,
-               rng: Optional[np.random.Generator], details: bool):
+               rng: np.random.Generator | None, details: bool):
     """Iterate one chunk; returns iterations (and the true final errors if ``details``)."""
     n = tool_T_target0.shape[0]
     rq, rt = _soa_from_poses(tool_T_target0)
@@ -254,17 +254,17 @@ def _take(arr: np.ndarray, flat: np.ndarray, batch: tuple[int, ...], trailing: i
         return arr.reshape((-1,) + tail)[flat]
     full = (1,) * (len(batch) - len(lead)) + lead
     multi = np.unravel_index(flat, batch)
-    idx = tuple(m if size != 1 else np.zeros_like(m) for m, size in zip(multi, full))
+    idx = tuple(m if size != 1 else np.zeros_like(m) for m, size in zip(multi, full, strict=True))
     return arr.reshape(full + tail)[idx]
 
 
 def simulate(base_T_tcp0, loc_T_target, N, tol_mm: float = contract.TOLERANCE_MM,
              tol_deg: float = contract.TOLERANCE_DEG, max_iter: int = contract.MAX_ITERATIONS,
              gain=contract.GAIN, *, tcp_T_tool=None, noise_mm: float = 0.0,
-             noise_deg: float = 0.0, seed: Optional[int] = None,
-             chunk_size: int = DEFAULT_CHUNK_SIZE, workers: Optional[int] = None,
+             noise_deg: float = 0.0, seed: int | None = None,
+             chunk_size: int = DEFAULT_CHUNK_SIZE, workers: int | None = None,
              return_details: bool = False,
-             progress: Optional[Callable[[int], None]] = None):
+             progress: Callable[[int], None] | None = None):
     """Run the iterative targeting law on a batch of cases (DESIGN.md §7, paper eq. 8).
 
     ``base_T_tcp0`` (start flange pose B_0), ``loc_T_target`` (T) and ``N`` (calibration

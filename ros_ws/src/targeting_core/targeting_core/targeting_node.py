@@ -28,12 +28,15 @@ from targeting_core.contract import LOCALIZER, LWR_BASE, Status
 from targeting_core.loop import Iteration, Outcome, TargetingAborted, ToolFrames, config_from_goal, run_targeting
 from targeting_core.measurement import FrameNoise, MeasurementError
 from targeting_core.ros_actions import PromptActionServer, SafeActionClient
-from targeting_core.ros_conversions import (matrix_to_pose_stamped, pose_msg_to_matrix,
-                                            pose_stamped_to_matrix, stamp_to_seconds)
+from targeting_core.ros_conversions import (
+    matrix_to_pose_stamped,
+    pose_msg_to_matrix,
+    pose_stamped_to_matrix,
+    stamp_to_seconds,
+)
 from targeting_core.ros_node import Param, declare_parameters, run_node, topic_qos
 from targeting_interfaces.action import IterativeTargeting, MoveToPose
-from targeting_interfaces.msg import (DrfStatus, HandEyeCalibration, TargetingIteration,
-                                      TargetingResult, TrackerStatus)
+from targeting_interfaces.msg import DrfStatus, HandEyeCalibration, TargetingIteration, TargetingResult, TrackerStatus
 
 PARAMETERS = (
     Param("calibration_file", "", f"Calibration YAML to use instead of {contract.CALIBRATION_HAND_EYE} ('' = topic)"),

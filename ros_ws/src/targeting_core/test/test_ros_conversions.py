@@ -4,13 +4,19 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import given
+from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 from targeting_core import se3
-from targeting_core.ros_conversions import (matrix_to_pose_msg, matrix_to_pose_stamped,
-                                            pose_msg_to_matrix, pose_stamped_to_matrix,
-                                            seconds_to_stamp, stamp_to_seconds)
+from targeting_core.ros_conversions import (
+    matrix_to_pose_msg,
+    matrix_to_pose_stamped,
+    pose_msg_to_matrix,
+    pose_stamped_to_matrix,
+    seconds_to_stamp,
+    stamp_to_seconds,
+)
 
 vectors = hnp.arrays(float, 3, elements=st.floats(-10, 10))
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
 from targeting_core import se3
 from targeting_core.cell import SimulatedCell
 from targeting_core.loop import LoopConfig, Status, TargetingAborted, run_targeting
