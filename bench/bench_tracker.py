@@ -2,7 +2,9 @@
 processes, and its CPU use at 100 Hz.
 
 * Model: ``Optotrak.measure`` for both DRFs of the default scene (markers, noise, volume,
-  visibility, Kabsch fit, statuses), frames per second of one core.
+  visibility, Kabsch fit, statuses), frames per second of one core; the stream with half the
+  noise variance drifting; the node's status fill per frame (``fill_status``: both DRFs with
+  the cached predicted pose covariance, as at 400 Hz) and one uncached covariance.
 * Node: the real ``/tracker_sim`` started with scripts/run on its own ROS domain at each
   frame rate setting, fed 100 Hz ground truth from this process, which also receives
   ``/tracker/status`` and ``/tracker/tool/pose`` on a single-threaded executor. The
@@ -15,6 +17,7 @@ processes, and its CPU use at 100 Hz.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import pathlib
 import tempfile
@@ -51,13 +54,53 @@ def model_rows(quick: bool) -> list[Row]:
         stream_times[i] = time.perf_counter() - start
     stream_rate = 1.0 / float(np.median(stream_times))
     rate = 1.0 / float(np.median(times))
+    drifting = dataclasses.replace(scene.tracker, noise_correlation_time_s=0.5, noise_correlated_fraction=0.5)
+    drift_stream = TrackerStream(Optotrak(scene.bodies, drifting, seed=0))
+    drift_times = np.empty(n)
+    frames = []
+    for i in range(n):
+        start = time.perf_counter()
+        frames.append(drift_stream.next_frame(i * 0.0025, poses))
+        drift_times[i] = time.perf_counter() - start
+    drift_rate = 1.0 / float(np.median(drift_times))
+    fill_us, covariance_us, recomputed = _status_fill_us(scene, frames)
     return [
         Row(NAME, "model evaluation rate, both DRFs (median frame)", rate, "Hz", ">= 1000 Hz", bool(rate >= 1000.0),
             f"{n} frames, median {np.median(times) * 1e6:.0f} us, p99 {np.percentile(times, 99) * 1e6:.0f} us"),
         Row(NAME, "stream evaluation rate (model + frame bookkeeping, median frame)", stream_rate, "Hz",
             ">= 1000 Hz", bool(stream_rate >= 1000.0),
             f"mean over the run {n / stream_times.sum():.0f} Hz (includes pauses of a busy machine)"),
+        Row(NAME, "stream evaluation rate with drifting noise (fraction 0.5, 0.5 s)", drift_rate, "Hz",
+            ">= 1000 Hz", bool(drift_rate >= 1000.0),
+            f"median {np.median(drift_times) * 1e6:.0f} us against {np.median(stream_times) * 1e6:.0f} us white"),
+        Row(NAME, "status fill per frame at 400 Hz (both DRFs, cached pose covariance)", fill_us, "us",
+            "< 100 us", bool(fill_us < 100.0),
+            f"mean over {n} frames; {recomputed} covariances recomputed ({covariance_us:.0f} us each, median), "
+            f"a frame is {1e6 / 400:.0f} us"),
     ]
+
+
+def _status_fill_us(scene, frames) -> tuple[float, float, int]:
+    """Mean cost [us] of the node's status fill per frame, median cost of one covariance, and
+    how many the cache computed, over frames taken 2.5 ms apart."""
+    from builtin_interfaces.msg import Time as TimeMsg
+
+    from tracker_sim.optotrak import PoseCovarianceCache, predicted_pose_covariance
+    from tracker_sim.tracker_sim_node import fill_status, make_status
+
+    covariances = PoseCovarianceCache(scene.bodies, scene.tracker)
+    msg, stamp = make_status(400.0, scene.tracker), TimeMsg()
+    start = time.perf_counter()
+    for frame in frames:
+        fill_status(msg, frame, stamp, covariances)
+    fill_us = (time.perf_counter() - start) / len(frames) * 1e6
+    pose = frames[-1].bodies[1].loc_T_body
+    single = np.empty(200)
+    for i in range(len(single)):
+        start = time.perf_counter()
+        predicted_pose_covariance(scene.tool, pose, scene.tracker)
+        single[i] = time.perf_counter() - start
+    return fill_us, float(np.median(single)) * 1e6, covariances.recomputed
 
 
 class _Receiver:

@@ -1,16 +1,27 @@
 """The node's glue without the middleware in the loop: the fast quaternion conversion, the
-ground-truth buffer (validation, staleness, interpolation for a configured latency)."""
+status (visibility, the predicted pose covariance, the noise figures), the ground-truth buffer
+(validation, staleness, interpolation for a configured latency)."""
 
+import dataclasses
 import time
 
 import numpy as np
 import pytest
+from geometry_msgs.msg import PoseStamped
 from rclpy.parameter import Parameter
 
 from targeting_core import se3
+from targeting_core.contract import DrfVisibility
 from targeting_core.ros_conversions import matrix_to_pose_stamped, pose_stamped_to_matrix, seconds_to_stamp
-from geometry_msgs.msg import PoseStamped
-from tracker_sim.tracker_sim_node import TrackerSimNode, fill_pose_stamped, quat_xyzw
+from tracker_sim.optotrak import Optotrak, PoseCovarianceCache, TrackerStream, predicted_pose_covariance
+from tracker_sim.scene import load_scene
+from tracker_sim.tracker_sim_node import (
+    TrackerSimNode,
+    fill_pose_stamped,
+    fill_status,
+    make_status,
+    quat_xyzw,
+)
 
 
 def test_fast_quaternion_matches_se3():
@@ -27,6 +38,43 @@ def test_fill_pose_stamped_round_trip():
     msg = fill_pose_stamped(PoseStamped(), pose, seconds_to_stamp(12.5))
     np.testing.assert_allclose(pose_stamped_to_matrix(msg), pose, atol=1e-12)
     assert msg.header.stamp.sec == 12 and msg.header.stamp.nanosec == 500_000_000
+
+
+def test_status_carries_the_noise_figures_and_each_fitted_pose_covariance():
+    """One reused message over a stream at 400 Hz: the constant noise figures, the predicted
+    covariance of each fitted DRF (row-major, from the markers used), zeros once the tool is
+    hidden, and few recomputations for a still DRF (one per 0.2 s)."""
+    scene = load_scene()
+    tracker = dataclasses.replace(scene.tracker, noise_correlation_time_s=0.5, noise_correlated_fraction=0.5)
+    stream = TrackerStream(Optotrak(scene.bodies, tracker, seed=2))
+    covariances = PoseCovarianceCache(scene.bodies, tracker)
+    msg = make_status(400.0, tracker)
+    assert (msg.frame_rate_hz, msg.noise_correlation_time_s, msg.noise_correlated_fraction) == (400.0, 0.5, 0.5)
+    assert not np.any(msg.tool.pose_covariance) and not np.any(msg.base_drf.pose_covariance)
+    ready = scene.true_body_poses(scene.ready_base_T_tcp)
+    for i in range(400):
+        frame = stream.next_frame(10.0 + i / 400.0, ready)
+        out = fill_status(msg, frame, seconds_to_stamp(frame.time_s), covariances)
+    assert out is msg and msg.frame_number == 400 and msg.header.stamp.sec == 10
+    assert msg.header.frame_id == "localizer" and (msg.base_drf.name, msg.tool.name) == ("base_drf", "tool")
+    assert covariances.recomputed == 2 * 5  # two DRFs, 1 s of frames
+    for drf, body, truth in ((msg.base_drf, scene.base_drf, ready[0]), (msg.tool, scene.tool, ready[1])):
+        assert drf.status == DrfVisibility.OK and drf.visible and drf.markers_seen == 4
+        expected = predicted_pose_covariance(body, truth, tracker)
+        np.testing.assert_allclose(np.reshape(drf.pose_covariance, (6, 6)), expected,
+                                   rtol=0.02, atol=1e-3 * np.abs(expected).max())
+    # 0.06-0.14 deg of rotation per axis and frame (0.2 deg in all); the drift leaves a frame's variance.
+    sigma_deg = np.degrees(np.sqrt(np.diag(np.reshape(msg.tool.pose_covariance, (6, 6)))[3:]))
+    assert np.all((0.06 < sigma_deg) & (sigma_deg < 0.14))
+    hidden = scene.true_body_poses(scene.tool_tilted(scene.ready_base_T_tcp, 50.0))
+    fill_status(msg, stream.next_frame(11.0, hidden), seconds_to_stamp(11.0), covariances)
+    assert msg.tool.status == DrfVisibility.NOT_VISIBLE and not msg.tool.visible
+    assert not np.any(msg.tool.pose_covariance) and np.any(msg.base_drf.pose_covariance)
+    assert "visibility cone" in msg.tool.message and np.isnan(msg.tool.fit_rms_mm)
+    # Without ground truth neither DRF has a covariance; the noise figures stay.
+    fill_status(msg, stream.next_frame(11.1, None, "stale"), seconds_to_stamp(11.1), covariances)
+    assert not np.any(msg.base_drf.pose_covariance) and msg.base_drf.message == "stale"
+    assert msg.noise_correlated_fraction == 0.5 and msg.frame_rate_hz == 400.0
 
 
 @pytest.fixture

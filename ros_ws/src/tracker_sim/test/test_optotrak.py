@@ -12,8 +12,15 @@ import pytest
 from targeting_core import se3
 from targeting_core.measurement import FrameNoise
 from tracker_sim.optotrak import (
-    FaultConfig, Optotrak, PoseCovarianceCache, RigidBody, DrfVisibility, TrackerConfig, TrackerStream,
-    fit_rigid, predicted_pose_covariance,
+    DrfVisibility,
+    FaultConfig,
+    Optotrak,
+    PoseCovarianceCache,
+    RigidBody,
+    TrackerConfig,
+    TrackerStream,
+    fit_rigid,
+    predicted_pose_covariance,
 )
 from tracker_sim.scene import load_scene
 
@@ -103,7 +110,7 @@ def test_pose_noise_matches_marker_noise_propagated_through_the_fit(scene, ready
 def test_noise_free_tracker_is_exact(scene, ready_poses):
     quiet = dataclasses.replace(scene.tracker, noise_lateral_mm=0.0, noise_depth_mm=0.0, resolution_mm=0.0)
     frame = Optotrak(scene.bodies, quiet).measure(ready_poses)
-    for body, truth in zip(frame, ready_poses):
+    for body, truth in zip(frame, ready_poses, strict=True):
         np.testing.assert_allclose(body.loc_T_body, truth, atol=1e-12)
         assert body.fit_rms_mm < 1e-9
 
@@ -351,7 +358,7 @@ def test_outliers_are_rejected_or_flagged(scene, ready_poses):
     tracker = Optotrak(scene.bodies, scene.tracker, faults, seed=8)
     flagged = fitted_after_rejection = refused = 0
     for _ in range(1500):
-        for body, truth in zip(tracker.measure(ready_poses), ready_poses):
+        for body, truth in zip(tracker.measure(ready_poses), ready_poses, strict=True):
             if "outlier" in body.message:
                 flagged += 1
                 if body.visible:

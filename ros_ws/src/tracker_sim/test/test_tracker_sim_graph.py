@@ -1,6 +1,7 @@
 """The real /tracker_sim node across processes: 400 Hz frames with correct frame_id and
 stamps; at 100 Hz, the pose stream stopping when the tool tilts out of view, and the
-ground-truth watchdog (stale or rejected truth: no pose, NO_GROUND_TRUTH with the reason)."""
+ground-truth watchdog (stale or rejected truth: no pose, NO_GROUND_TRUTH with the reason);
+the status's noise figures and per-DRF pose covariances."""
 
 import bisect
 import threading
@@ -75,7 +76,7 @@ def receiver(ros_domain):
     context.try_shutdown()
 
 
-def _start(ros, receiver, launch, rate_hz):
+def _start(ros, receiver, launch, rate_hz, **params):
     scene = load_scene()
     node = ros.node("tracker_graph_test")
     truth = GroundTruth(node, scene.ready_base_T_tcp)
@@ -83,7 +84,7 @@ def _start(ros, receiver, launch, rate_hz):
     tool = ros.collect(receiver, PoseStamped, "/tracker/tool/pose", qos_profile_sensor_data)
     base = ros.collect(receiver, PoseStamped, "/tracker/base_drf/pose", qos_profile_sensor_data)
     proc = launch("tracker_sim", "tracker_sim", params={"frame_rate_hz": rate_hz, "seed": 3,
-                                                     "ground_truth_timeout_s": 0.5})
+                                                     "ground_truth_timeout_s": 0.5, **params})
     try:
         ros.wait_until(lambda: len(tool) > 20, timeout=30.0, what="tool poses")
     except TimeoutError as exc:
@@ -127,6 +128,7 @@ def test_tracker_node_at_400_hz_rate_frame_and_stamps(ros, receiver, launch):
         assert s.base_drf.status == DrfStatus.OK and s.tool.status == DrfStatus.OK
         assert s.tool.visible and s.tool.markers_seen == s.tool.markers_total == 4
         assert 0.0 < s.tool.fit_rms_mm < scene.tracker.max_marker_residual_mm
+        assert s.frame_rate_hz == RATE_HZ and s.noise_correlation_time_s == s.noise_correlated_fraction == 0.0
 
     # Poses: frame localizer, stamped with the measurement time of a tracker frame.
     status_ns = [_ns(s) for s in frames]
@@ -153,9 +155,29 @@ def test_tracker_node_at_400_hz_rate_frame_and_stamps(ros, receiver, launch):
     assert proc.returncode is None, proc.log()
 
 
+def _check_pose_covariance(drf):
+    """A fitted DRF's covariance at the ready pose: symmetric, positive semi-definite, about
+    0.05/0.075 mm and 0.06-0.14 deg per axis (tracker_sim.optotrak.predicted_pose_covariance)."""
+    cov = np.reshape(drf.pose_covariance, (6, 6))
+    np.testing.assert_allclose(cov, cov.T, rtol=0.0, atol=1e-15 * np.abs(cov).max())
+    assert np.linalg.eigvalsh(cov).min() > -1e-12 * np.abs(cov).max()
+    sigma = np.sqrt(np.diag(cov))
+    assert np.all((0.04e-3 < sigma[:3]) & (sigma[:3] < 0.09e-3)), sigma[:3]
+    assert np.all((0.06 < np.degrees(sigma[3:])) & (np.degrees(sigma[3:]) < 0.14)), np.degrees(sigma[3:])
+
+
 def test_tracker_node_visibility_and_ground_truth_watchdog(ros, receiver, launch):
-    scene, truth, statuses, tool, base, proc = _start(ros, receiver, launch, 100.0)
+    """Also: the status carries the noise figures as set, and a pose covariance exactly when a
+    pose was fitted (zeros when hidden or without ground truth)."""
+    scene, truth, statuses, tool, base, proc = _start(ros, receiver, launch, 100.0, noise_correlation_time_s=0.5,
+                                                      noise_correlated_fraction=0.5)
     ready = scene.ready_base_T_tcp
+    visible = [s for s in statuses if s.tool.status == DrfStatus.OK]
+    assert visible
+    for s in visible[-20:]:
+        assert (s.frame_rate_hz, s.noise_correlation_time_s, s.noise_correlated_fraction) == (100.0, 0.5, 0.5)
+        _check_pose_covariance(s.tool)
+        _check_pose_covariance(s.base_drf)
     # Tilt the tool 50 deg away from the tracker: NOT_VISIBLE, no more tool poses.
     truth.set(scene.tool_tilted(ready, 50.0))
     _wait_status(ros, statuses, lambda s: s.tool.status == DrfStatus.NOT_VISIBLE, "tool NOT_VISIBLE")
@@ -166,6 +188,8 @@ def test_tracker_node_visibility_and_ground_truth_watchdog(ros, receiver, launch
     assert not last.tool.visible and last.tool.markers_seen == 0 and np.isnan(last.tool.fit_rms_mm)
     assert "visibility cone" in last.tool.message
     assert last.base_drf.status == DrfStatus.OK
+    assert not np.any(last.tool.pose_covariance)
+    _check_pose_covariance(last.base_drf)
     assert not [p for p in tool if _ns(p) >= hidden_since]
     assert [p for p in base if _ns(p) >= hidden_since]
 
@@ -184,6 +208,8 @@ def test_tracker_node_visibility_and_ground_truth_watchdog(ros, receiver, launch
     count = len(statuses)
     ros.wait_until(lambda: len(statuses) > count + 20, timeout=5.0, what="frames without truth")
     assert "stale" in statuses[-1].base_drf.message and not statuses[-1].base_drf.visible
+    assert not np.any(statuses[-1].base_drf.pose_covariance) and not np.any(statuses[-1].tool.pose_covariance)
+    assert statuses[-1].noise_correlated_fraction == 0.5
     assert not [p for p in tool + base if _ns(p) >= stale_since]
     assert proc.returncode is None, proc.log()
 

@@ -37,9 +37,23 @@ def _stamp(msg) -> float:
     return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
 
+def mean_sd_factor(status) -> float:
+    """How much less a mean of AVERAGE_FRAMES consecutive frames scatters than one frame
+    (1/sqrt(50) for white noise), from the noise figures the tracker's status states."""
+    from targeting_core.measurement import FrameNoise
+
+    if status is None or status.frame_rate_hz <= 0.0:
+        return 1.0 / np.sqrt(AVERAGE_FRAMES)
+    noise = FrameNoise(np.eye(6), 1.0 / status.frame_rate_hz, status.noise_correlation_time_s,
+                       status.noise_correlated_fraction)
+    return float(np.sqrt(noise.variance_factor(AVERAGE_FRAMES)))
+
+
 def summarise(name: str, loc_T_expected: np.ndarray, loc_T_measured: np.ndarray,
-              predicted_rms: tuple[float, float]) -> tuple[list[str], bool]:
-    """Report lines for one DRF and whether it agrees with the truth within the noise."""
+              predicted_rms: tuple[float, float], mean_factor: float = 1.0 / np.sqrt(AVERAGE_FRAMES)
+              ) -> tuple[list[str], bool]:
+    """Report lines for one DRF and whether it agrees with the truth within the noise;
+    ``mean_factor`` is :func:`mean_sd_factor`."""
     from targeting_core import se3
 
     t_mm, r_deg = se3.distance_mm_deg(loc_T_expected, loc_T_measured)
@@ -59,9 +73,10 @@ def summarise(name: str, loc_T_expected: np.ndarray, loc_T_measured: np.ndarray,
         at_mm, ar_deg = se3.distance_mm_deg(averaged)
         lines.append(f"  {AVERAGE_FRAMES}-frame mean translation {at_mm.mean():.4f} mm (max {at_mm.max():.4f}); "
                      f"rotation {ar_deg.mean():.4f} deg (max {ar_deg.max():.4f}) over {blocks} blocks")
-        # An average of 50 frames should be ~7x closer than one frame; a bias would show here.
-        ok = ok and at_mm.max() < 5.0 * predicted_rms[0] / np.sqrt(AVERAGE_FRAMES) + 0.01 \
-            and ar_deg.max() < 5.0 * predicted_rms[1] / np.sqrt(AVERAGE_FRAMES) + 0.002
+        # An average of 50 white frames is ~7x closer than one frame (less when the noise
+        # drifts); a bias would show here.
+        ok = ok and at_mm.max() < 5.0 * predicted_rms[0] * mean_factor + 0.01 \
+            and ar_deg.max() < 5.0 * predicted_rms[1] * mean_factor + 0.002
     return lines, ok
 
 
@@ -139,6 +154,9 @@ def main(argv: list[str] | None = None) -> int:
         for drf in (last.base_drf, last.tool):
             print(f"  status {drf.name}: {drf.status} visible={drf.visible} markers {drf.markers_seen}/"
                   f"{drf.markers_total} fit RMS {drf.fit_rms_mm:.3f} mm {drf.message}")
+        print(f"  noise          {last.noise_correlated_fraction:g} of the marker noise variance drifting "
+              f"(correlation time {last.noise_correlation_time_s:g} s) at {last.frame_rate_hz:g} Hz: a "
+              f"{AVERAGE_FRAMES}-frame mean scatters {mean_sd_factor(last):.3f} times one frame")
         stamps = np.array([_stamp(s) for s in statuses])
         numbers = np.array([s.frame_number for s in statuses])
         if len(stamps) > 1 and stamps[-1] > stamps[0]:
@@ -180,7 +198,8 @@ def main(argv: list[str] | None = None) -> int:
             continue
         body = scene.base_drf if name == "base_drf" else scene.tool
         lines, ok = summarise(name, np.array(expected), np.array(measured),
-                              _predicted_rms(body, expected[-1], scene.tracker))
+                              _predicted_rms(body, expected[-1], scene.tracker),
+                              mean_sd_factor(statuses[-1] if statuses else None))
         latency_ms = np.array(latency) * 1e3
         lines.append(f"  latency        stamp to arrival here: median {np.median(latency_ms):.3f} ms, "
                      f"p99 {np.percentile(latency_ms, 99):.3f} ms"

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -307,22 +307,23 @@ def predicted_pose_covariance(body: RigidBody, loc_T_body: np.ndarray, config: T
     loc_T_fitted`` as a twist ``(v [m], omega [rad])`` in the body frame, for the
     (unweighted) Kabsch fit of ``used`` markers under the tracker's anisotropic noise.
 
-    The fit is least squares with Jacobian ``J_i = [R, -R [m_i]x]`` per marker, so the
-    covariance is ``(J^T J)^-1 J^T Sigma J (J^T J)^-1`` with ``Sigma`` the per-marker noise
-    (plus the quantisation variance ``resolution^2 / 12``).
+    The fit is least squares with Jacobian ``J_i = R B_i``, ``B_i = [I, -[m_i]x]``, per marker,
+    so the covariance is ``(J^T J)^-1 J^T Sigma J (J^T J)^-1`` with ``Sigma`` the per-marker
+    noise (plus the quantisation variance ``resolution^2 / 12``); ``J^T J = sum B_i^T B_i``
+    and ``J^T Sigma J = sum B_i^T (R^T Sigma_i R) B_i``, the noise turned into the body frame.
     """
-    loc_T_body = np.asarray(loc_T_body, dtype=float)
-    rot = loc_T_body[:3, :3]
+    rot = np.asarray(loc_T_body, dtype=float)[:3, :3]
     markers = body.markers if used is None else body.markers[np.asarray(used, dtype=bool)]
-    skew = np.zeros((len(markers), 3, 3))
-    skew[:, 0, 1], skew[:, 0, 2] = -markers[:, 2], markers[:, 1]
-    skew[:, 1, 0], skew[:, 1, 2] = markers[:, 2], -markers[:, 0]
-    skew[:, 2, 0], skew[:, 2, 1] = -markers[:, 1], markers[:, 0]
-    jac = np.concatenate([np.broadcast_to(rot, skew.shape), -rot @ skew], axis=2).reshape(-1, 6)
+    basis = np.zeros((len(markers), 3, 6))
+    basis[:, 0, 0] = basis[:, 1, 1] = basis[:, 2, 2] = 1.0
+    basis[:, 0, 4], basis[:, 0, 5] = markers[:, 2], -markers[:, 1]
+    basis[:, 1, 3], basis[:, 1, 5] = -markers[:, 2], markers[:, 0]
+    basis[:, 2, 3], basis[:, 2, 4] = markers[:, 1], -markers[:, 0]
     variance = config.sigma_m ** 2 + (config.resolution_mm * MM) ** 2 / 12.0
-    sigma = np.kron(np.eye(len(markers)), np.diag(variance))
-    normal_inv = np.linalg.inv(jac.T @ jac)
-    return normal_inv @ jac.T @ sigma @ jac @ normal_inv
+    noise_body = (rot.T * variance) @ rot
+    flat = basis.reshape(-1, 6)
+    normal_inv = np.linalg.inv(flat.T @ flat)
+    return normal_inv @ (flat.T @ (noise_body @ basis).reshape(-1, 6)) @ normal_inv
 
 
 class PoseCovarianceCache:
@@ -340,7 +341,7 @@ class PoseCovarianceCache:
         self.max_age_s = max_age_s
         # cos(angle) of R_a^T R_b is (trace - 1) / 2, and trace(R_a^T R_b) = sum(R_a * R_b).
         self._min_trace = 1.0 + 2.0 * math.cos(math.radians(max_rotation_deg))
-        self._entries: dict[str, tuple[bytes, np.ndarray, float, np.ndarray]] = {}
+        self._entries: dict[str, tuple[bytes, list[float], float, np.ndarray]] = {}
         self.recomputed = 0
         """How many covariances were computed (a figure for tests and benchmarks)."""
 
@@ -352,16 +353,18 @@ class PoseCovarianceCache:
             return None
         used = measurement.marker_used
         key = b"" if used is None else used.tobytes()
+        (r0, r1, r2, _), (r3, r4, r5, _), (r6, r7, r8, _), _ = loc_T_body.tolist()
         entry = self._entries.get(measurement.name)
         if entry is not None:
-            entry_key, entry_rot, entry_time, cov = entry
-            if (entry_key == key and entry_time <= time_s < entry_time + self.max_age_s
-                    and float(np.sum(entry_rot * loc_T_body[:3, :3])) >= self._min_trace):
+            entry_key, (e0, e1, e2, e3, e4, e5, e6, e7, e8), entry_time, cov = entry
+            # Plain floats: numpy's per-call overhead would be most of a frame's cost here.
+            trace = r0 * e0 + r1 * e1 + r2 * e2 + r3 * e3 + r4 * e4 + r5 * e5 + r6 * e6 + r7 * e7 + r8 * e8
+            if entry_key == key and entry_time <= time_s < entry_time + self.max_age_s and trace >= self._min_trace:
                 return cov
         cov = predicted_pose_covariance(self.bodies[measurement.name], loc_T_body, self.config, used)
         cov = 0.5 * (cov + cov.T)
         cov.setflags(write=False)
-        self._entries[measurement.name] = (key, loc_T_body[:3, :3].copy(), float(time_s), cov)
+        self._entries[measurement.name] = (key, [r0, r1, r2, r3, r4, r5, r6, r7, r8], float(time_s), cov)
         self.recomputed += 1
         return cov
 

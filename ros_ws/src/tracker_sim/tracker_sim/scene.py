@@ -39,7 +39,7 @@ class SceneError(ValueError):
 
 @dataclasses.dataclass(frozen=True)
 class Scene:
-    """The ground truth. Poses are 4x4 arrays in metres (see DESIGN.md frames)."""
+    """The ground truth. Poses are 4x4 arrays in metres (docs/design.md §3 "Frames")."""
 
     loc_T_drf: np.ndarray
     drf_T_base: np.ndarray
@@ -92,7 +92,7 @@ class Scene:
         loc_T_tool_new = about_tool @ loc_T_tool
         return se3.inverse(self.loc_T_base) @ loc_T_tool_new @ se3.inverse(self.tcp_T_tool)
 
-    def with_tracker(self, **changes: Any) -> "Scene":
+    def with_tracker(self, **changes: Any) -> Scene:
         """A copy with some :class:`TrackerConfig` fields replaced (e.g. the node's parameters)."""
         return dataclasses.replace(self, tracker=dataclasses.replace(self.tracker, **changes))
 

@@ -7,7 +7,10 @@ every frame and publishes
 
 * ``/tracker/base_drf/pose`` and ``/tracker/tool/pose`` (PoseStamped, frame ``localizer``,
   sensor-data QoS, stamped with the measurement time), only for a DRF whose pose was fitted;
-* ``/tracker/status`` (TrackerStatus) every frame, whether or not anything was fitted.
+* ``/tracker/status`` (TrackerStatus) every frame, whether or not anything was fitted: per
+  DRF its visibility and the predicted covariance of one frame's pose, and the tracker's
+  noise figures (frame rate, correlation time and share of the drifting marker noise) that
+  a consumer needs to know how much averaging frames helps.
 
 Without fresh ground truth (none received within ``ground_truth_timeout_s``, or only
 rejected messages) no pose is published and every DRF reports NO_GROUND_TRUTH with the
@@ -32,8 +35,17 @@ from targeting_core import contract, se3
 from targeting_core.contract import BASE_DRF, LOCALIZER, LWR_BASE, TOOL, DrfVisibility
 from targeting_core.ros_conversions import pose_stamped_to_matrix
 from targeting_core.ros_node import Param, declare_parameters, run_node, topic_qos
-from targeting_interfaces.msg import TrackerStatus
-from tracker_sim.optotrak import FaultConfig, MeasurementVolume, Optotrak, TrackerConfig, TrackerStream
+from targeting_interfaces.msg import DrfStatus, TrackerStatus
+from tracker_sim.optotrak import (
+    BodyMeasurement,
+    FaultConfig,
+    Frame,
+    MeasurementVolume,
+    Optotrak,
+    PoseCovarianceCache,
+    TrackerConfig,
+    TrackerStream,
+)
 from tracker_sim.scene import load_scene
 
 POSE_TOPICS = {BASE_DRF: contract.TRACKER_BASE_DRF_POSE, TOOL: contract.TRACKER_TOOL_POSE}
@@ -52,6 +64,12 @@ def tracker_parameters(tracker: TrackerConfig) -> tuple[Param, ...]:
               "per-axis RMS marker noise across the view (x, y) [mm]", 0.0, 10.0, read_only=True),
         Param("noise_depth_mm", tracker.noise_depth_mm, "RMS marker noise along the viewing axis (z) [mm]",
               0.0, 10.0, read_only=True),
+        Param("noise_correlation_time_s", tracker.noise_correlation_time_s, "correlation time of the "
+              "drifting share of the marker noise (an AR(1) process per marker coordinate) [s]; 0: white",
+              0.0, 60.0, read_only=True),
+        Param("noise_correlated_fraction", tracker.noise_correlated_fraction, "share of the marker noise "
+              "variance that drifts with noise_correlation_time_s (0..1; the total stays noise_*_mm)",
+              0.0, 1.0, read_only=True),
         Param("resolution_mm", tracker.resolution_mm, "quantisation step of marker coordinates [mm]; 0: none",
               0.0, 1.0, read_only=True),
         Param("visibility_cone_deg", tracker.visibility_cone_deg, "markers are lost beyond this angle "
@@ -115,6 +133,48 @@ def fill_pose_stamped(msg: PoseStamped, a_T_b: np.ndarray, stamp: TimeMsg) -> Po
     return msg
 
 
+NO_COVARIANCE = np.zeros(36)
+NO_COVARIANCE.setflags(write=False)
+
+
+def make_status(frame_rate_hz: float, tracker: TrackerConfig) -> TrackerStatus:
+    """The TrackerStatus the node reuses every frame, with what does not change: frame, DRF
+    names and the tracker's noise figures."""
+    msg = TrackerStatus()
+    msg.header.frame_id = LOCALIZER
+    msg.base_drf.name, msg.tool.name = BASE_DRF, TOOL
+    msg.frame_rate_hz = float(frame_rate_hz)
+    msg.noise_correlation_time_s = float(tracker.noise_correlation_time_s)
+    msg.noise_correlated_fraction = float(tracker.noise_correlated_fraction)
+    for drf in (msg.base_drf, msg.tool):
+        drf.pose_covariance = NO_COVARIANCE
+    return msg
+
+
+def fill_drf_status(msg: DrfStatus, body: BodyMeasurement, covariance: np.ndarray | None) -> DrfStatus:
+    """Write one DRF's result into a reused DrfStatus; ``covariance`` (6, 6) is the predicted
+    covariance of its pose (row-major into ``pose_covariance``), None without a pose (zeros)."""
+    msg.status = int(body.status)
+    msg.visible = body.visible
+    msg.markers_seen = body.markers_seen
+    msg.markers_total = body.markers_total
+    msg.fit_rms_mm = float(body.fit_rms_mm)
+    msg.message = body.message
+    msg.pose_covariance = NO_COVARIANCE if covariance is None else covariance.reshape(36)
+    return msg
+
+
+def fill_status(msg: TrackerStatus, frame: Frame, stamp: TimeMsg, covariances: PoseCovarianceCache) -> TrackerStatus:
+    """Write one frame into the reused status from :func:`make_status`; the covariances come
+    from the cache (measured cost of a frame: see bench/bench_tracker.py)."""
+    msg.header.stamp = stamp
+    msg.frame_number = frame.frame_number
+    for body in frame.bodies:
+        fill_drf_status(msg.base_drf if body.name == BASE_DRF else msg.tool, body,
+                        covariances.covariance(body, frame.time_s))
+    return msg
+
+
 class TrackerSimNode(Node):
     """Thin adapter: ground truth in, :class:`TrackerStream` frames out as messages."""
 
@@ -128,7 +188,8 @@ class TrackerSimNode(Node):
         self.frame_rate_hz = p["frame_rate_hz"]
         self.latency_s = p["latency_ms"] * 1e-3
         self.ground_truth_timeout_s = p["ground_truth_timeout_s"]
-        tracker = {name: p[name] for name in ("noise_lateral_mm", "noise_depth_mm", "resolution_mm",
+        tracker = {name: p[name] for name in ("noise_lateral_mm", "noise_depth_mm", "noise_correlation_time_s",
+                                              "noise_correlated_fraction", "resolution_mm",
                                               "visibility_cone_deg", "max_marker_residual_mm")}
         tracker["volume"] = MeasurementVolume(
             near_m=p["volume_near_m"], far_m=p["volume_far_m"],
@@ -159,9 +220,8 @@ class TrackerSimNode(Node):
         self._pose_msgs = {name: PoseStamped() for name in POSE_TOPICS}
         for msg in self._pose_msgs.values():
             msg.header.frame_id = LOCALIZER
-        self._status_msg = TrackerStatus()
-        self._status_msg.header.frame_id = LOCALIZER
-        self._status_msg.base_drf.name, self._status_msg.tool.name = BASE_DRF, TOOL
+        self._status_msg = make_status(self.frame_rate_hz, self.scene.tracker)
+        self.covariances = PoseCovarianceCache(self.scene.bodies, self.scene.tracker)
 
         self._pose_pubs = {name: self.create_publisher(PoseStamped, topic, topic_qos(topic))
                            for name, topic in POSE_TOPICS.items()}
@@ -183,7 +243,9 @@ class TrackerSimNode(Node):
             f"tracker_sim: scene {self.scene.path}, frame rate {self.frame_rate_hz:g} Hz, latency "
             f"{self.latency_s * 1e3:g} ms, ground-truth timeout {self.ground_truth_timeout_s:g} s, "
             f"noise {tracker['noise_lateral_mm']:g}/{tracker['noise_lateral_mm']:g}/"
-            f"{tracker['noise_depth_mm']:g} mm (x/y/z), resolution {tracker['resolution_mm']:g} mm, "
+            f"{tracker['noise_depth_mm']:g} mm (x/y/z), of its variance a share "
+            f"{tracker['noise_correlated_fraction']:g} drifting with correlation time "
+            f"{tracker['noise_correlation_time_s']:g} s, resolution {tracker['resolution_mm']:g} mm, "
             f"visibility cone {tracker['visibility_cone_deg']:g} deg, volume {tracker['volume']}, "
             f"outlier threshold {tracker['max_marker_residual_mm']:g} mm, seed {seed}, faults {faults}; "
             f"bodies {[(b.name, b.marker_count) for b in self.scene.bodies]}")
@@ -285,23 +347,14 @@ class TrackerSimNode(Node):
         if frame is None:  # injected dropout: this frame never reaches the bus
             return
         stamp = TimeMsg(sec=meas_ns // 1_000_000_000, nanosec=meas_ns % 1_000_000_000)
-        status = self._status_msg
-        status.header.stamp = stamp
-        status.frame_number = frame.frame_number
         for body in frame.bodies:
             if body.loc_T_body is not None:
                 self._pose_pubs[body.name].publish(
                     fill_pose_stamped(self._pose_msgs[body.name], body.loc_T_body, stamp))
-            drf = status.base_drf if body.name == BASE_DRF else status.tool
-            drf.status = int(body.status)
-            drf.visible = body.visible
-            drf.markers_seen = body.markers_seen
-            drf.markers_total = body.markers_total
-            drf.fit_rms_mm = float(body.fit_rms_mm)
-            drf.message = body.message
+        self._status_pub.publish(fill_status(self._status_msg, frame, stamp, self.covariances))
+        for body in frame.bodies:
             if body.status != self._last_status[body.name]:
                 self._log_transition(body.name, body.status, body.message)
-        self._status_pub.publish(status)
 
     def _log_transition(self, name: str, status: DrfVisibility, message: str) -> None:
         """Log a DRF's status change, at most once a second per DRF (flicker at the edge of
