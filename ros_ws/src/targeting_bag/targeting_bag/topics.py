@@ -46,7 +46,7 @@ def rosbags_qos(kind: str) -> Qos:
 
 
 def parse_topic_entry(entry: str) -> TopicSpec:
-    """A topic from a ``topics`` parameter entry: ``/name`` (a topic of DESIGN.md §4 or one of
+    """A topic from a ``topics`` parameter entry: ``/name`` (a topic of the graph contract, docs/design.md §2, or one of
     the targeting topics) or ``/name:pkg/msg/Type[:qos_kind]`` for any other topic.
 
     Raises ValueError with what is wrong."""

@@ -2,7 +2,7 @@
 
 One place for the maths that the ``/targeting`` node (through ``targeting_core.loop``) and
 the batch robustness study (``targeting_core.sweep``) both rely on. Every function accepts a
-leading batch shape ``(..., 4, 4)``. Names follow DESIGN.md §2:
+leading batch shape ``(..., 4, 4)``. Names follow docs/design.md §3 "Frames and notation":
 
 * ``tcp_T_tool_hat`` = X̂, the hand-eye calibration in use; the true one is ``tcp_T_tool`` = X
   and ``X̂ = X @ N`` with N the calibration error (the paper's eq. 2, written in our

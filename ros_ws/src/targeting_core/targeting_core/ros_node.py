@@ -77,7 +77,9 @@ def run_node(node_class: Callable[[], Any], args=None, num_threads: int = 4,
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except RCLError:  # the signal handler shut the context down mid-wait: a normal stop
+    except (RCLError, RuntimeError):
+        # The signal handler shut the context down mid-wait (RCLError) or mid-take (rclpy's
+        # take_message RuntimeError): once the context is down that is a normal stop.
         if rclpy.ok():
             raise
     finally:

@@ -265,7 +265,7 @@ def simulate(base_T_tcp0, loc_T_target, N, tol_mm: float = contract.TOLERANCE_MM
              chunk_size: int = DEFAULT_CHUNK_SIZE, workers: int | None = None,
              return_details: bool = False,
              progress: Callable[[int], None] | None = None):
-    """Run the iterative targeting law on a batch of cases (DESIGN.md §7, paper eq. 8).
+    """Run the iterative targeting law on a batch of cases (docs/design.md §4, paper eq. 8).
 
     ``base_T_tcp0`` (start flange pose B_0), ``loc_T_target`` (T) and ``N`` (calibration
     error) are ``(4, 4)`` or ``(..., 4, 4)`` arrays with translations in mm; their batch shapes

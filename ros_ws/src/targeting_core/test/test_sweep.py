@@ -1,4 +1,4 @@
-"""Tests of the batch simulator targeting_core.sweep.simulate (DESIGN.md §7)."""
+"""Tests of the batch simulator targeting_core.sweep.simulate (docs/design.md §4 "Python API without ROS")."""
 
 import numpy as np
 import pytest

@@ -3,7 +3,7 @@
 # tracker_sim and evaluation code (tests, analysis) read this file.
 #
 # Poses: position [x, y, z] in metres, orientation quaternion [x, y, z, w]; `a_T_b` is the
-# pose of frame b in frame a (DESIGN.md section 2).
+# pose of frame b in frame a (docs/design.md §3 "Poses").
 #
 # How the default was laid out (lwr_base: z up, x towards the tracker):
 # * the tracker (localizer, z = viewing axis away from the camera) stands at
