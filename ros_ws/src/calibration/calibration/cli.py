@@ -13,10 +13,6 @@ import time
 
 from calibration import solvers, storage
 
-SERVER_MATCH_S = 0.5
-"""Pause between finding the server and the goal: a server that has not matched the client's
-response readers yet drops the response, and the goal would wait for its whole timeout."""
-
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
@@ -46,16 +42,13 @@ def run_auto_calibrate(poses=0, rotation_deg=0.0, translation_mm=0.0, method="",
     """Send one AutoCalibrate goal and block until its result (GraphError: no server, rejected,
     or no result within ``timeout`` s, the goal then canceled)."""
     from targeting_core import contract
-    from targeting_core.ros_client import GraphClient, GraphError
+    from targeting_core.ros_client import GraphClient
     from targeting_interfaces.action import AutoCalibrate
 
     goal = AutoCalibrate.Goal(pose_count=int(poses), rotation_range_deg=float(rotation_deg),
                               translation_range_mm=float(translation_mm), method=method,
                               seed=int(seed), save_path=save_path)
     with GraphClient("calibrate_client", num_threads=2) as client:
-        if not client.action(AutoCalibrate, contract.AUTO_CALIBRATE).wait_for_server(timeout_sec=server_timeout):
-            raise GraphError(f"no action server {contract.AUTO_CALIBRATE} (is the calibration node running?)")
-        time.sleep(SERVER_MATCH_S)
         outcome = client.send_goal(AutoCalibrate, contract.AUTO_CALIBRATE, goal, timeout,
                                    server_timeout=server_timeout, on_feedback=on_feedback)
     return outcome.result

@@ -32,11 +32,17 @@ from targeting_core.ros_actions import SafeActionClient
 from targeting_core.ros_node import RCLError, qos_profile, tune_interpreter
 
 SERVICE_MATCH_S = 0.2
-"""Pause before a new service client's first call, for the server to match its response reader."""
+"""Pause before a new service or action client's first request, for the server to match its
+response readers: when the request topic is discovered first, the response of a request sent
+at once is lost and the caller waits for its whole timeout."""
 
 
 class GraphError(RuntimeError):
     """A service, action, parameter or topic of the graph did not answer as asked."""
+
+
+class GoalRejected(GraphError):
+    """An action server answered the goal and refused it (busy, or the goal is not valid)."""
 
 
 @dataclasses.dataclass
@@ -198,11 +204,7 @@ class GraphClient:
         if not client.wait_for_service(timeout_sec=server_timeout):
             raise GraphError(f"no service {name} within {server_timeout:g} s (is scripts/bringup running?)")
         key = (srv_type, name)
-        if key not in self._matched:
-            # The server may not have matched this client's response reader yet when the
-            # request topic is discovered: the response of a first call right away is lost.
-            time.sleep(SERVICE_MATCH_S)
-            self._matched.add(key)
+        self._first_request(key)
         return self.wait(client.call_async(request if request is not None else srv_type.Request()),
                          timeout, f"service {name}")
 
@@ -213,9 +215,18 @@ class GraphClient:
             Parameter(name=name, value=parameter_value(value)) for name, value in values.items()])
         response = self.call(SetParameters, contract.set_parameters_service(node_name.lstrip("/")),
                              request, timeout)
-        refused = [f"{name}: {r.reason}" for name, r in zip(values, response.results, strict=False) if not r.successful]
+        refused = [f"{name}: {r.reason}" for name, r in zip(values, response.results, strict=False)
+                   if not r.successful]
         if refused:
             raise GraphError(f"/{node_name.lstrip('/')} refused " + "; ".join(refused))
+
+    def _first_request(self, key) -> None:
+        """Pause once per client before its first request (:data:`SERVICE_MATCH_S`)."""
+        with self._lock:
+            first = key not in self._matched
+            self._matched.add(key)
+        if first:
+            time.sleep(SERVICE_MATCH_S)
 
     # ------------------------------------------------------------------ actions
 
@@ -239,6 +250,7 @@ class GraphClient:
         if not client.wait_for_server(timeout_sec=server_timeout):
             raise GraphError(f"no action server {name} within {server_timeout:g} s "
                              "(is scripts/bringup running?)")
+        self._first_request((action_type, name))
         deadline = time.monotonic() + timeout
         feedback = (lambda msg: on_feedback(msg.feedback)) if on_feedback else None
         sent = client.send_goal_async(goal, feedback_callback=feedback)
@@ -246,7 +258,7 @@ class GraphClient:
             raise GraphError(f"{name}: the goal was not answered within {timeout:g} s")
         handle = sent.result()
         if not handle.accepted:
-            raise GraphError(f"{name}: the goal was rejected (is another goal running?)")
+            raise GoalRejected(f"{name}: the goal was rejected (is another goal running?)")
         if on_accepted is not None:
             on_accepted(handle)
         result = handle.get_result_async()
@@ -315,4 +327,4 @@ class GraphClient:
         return qos_profile(qos) if isinstance(qos, str) else qos
 
 
-__all__ = ["SERVICE_MATCH_S", "GoalOutcome", "GraphClient", "GraphError", "parameter_value"]
+__all__ = ["SERVICE_MATCH_S", "GoalOutcome", "GoalRejected", "GraphClient", "GraphError", "parameter_value"]
