@@ -43,7 +43,7 @@ from targeting_bringup.graph_protocol import (
 )
 from targeting_core import contract
 from targeting_core import perturbations as pert
-from targeting_core.ros_client import GraphClient, GraphError
+from targeting_core.ros_client import GoalRejected, GraphClient, GraphError
 from targeting_core.ros_conversions import matrix_to_pose_msg, matrix_to_pose_stamped
 from targeting_core.testing import DomainLease
 from targeting_interfaces.action import AutoCalibrate, IterativeTargeting, MoveToPose
@@ -155,8 +155,9 @@ def target(client: GraphClient, loc_T_target: np.ndarray, max_iterations: int, t
            gain: float, timeout: float) -> dict:
     """One IterativeTargeting goal; the client's view of its result (the bag has the rest).
 
-    A goal the server does not accept is a :data:`REJECTED` run, one without a result after
-    ``timeout`` s a :data:`TIMEOUT` run (canceled); neither stops the repeat."""
+    A goal the server refuses is a :data:`REJECTED` run, one without a result after
+    ``timeout`` s a :data:`TIMEOUT` run (canceled); neither stops the repeat. A goal nobody
+    answers (no server, lost response) fails the repeat: the graph is broken."""
     goal = IterativeTargeting.Goal(
         target=matrix_to_pose_stamped(loc_T_target, contract.LOCALIZER, client.now()),
         translation_tolerance_mm=float(tol_mm), rotation_tolerance_deg=float(tol_deg),
@@ -165,9 +166,11 @@ def target(client: GraphClient, loc_T_target: np.ndarray, max_iterations: int, t
     try:
         outcome = client.send_goal(IterativeTargeting, contract.ITERATIVE_TARGETING, goal, timeout,
                                    server_timeout=SERVER_TIMEOUT_S, on_accepted=accepted.append)
-    except GraphError as exc:
+    except GoalRejected as exc:
+        return {"goal_id": "", "status": REJECTED, "iterations": 0, "message": str(exc)}
+    except GraphError:
         if not accepted:
-            return {"goal_id": "", "status": REJECTED, "iterations": 0, "message": str(exc)}
+            raise
         return {"goal_id": bytes(accepted[0].goal_id.uuid).hex(), "status": TIMEOUT, "iterations": 0,
                 "message": f"no result within {timeout:.0f} s (canceled)"}
     result = outcome.result
