@@ -330,8 +330,8 @@ class PoseCovarianceCache:
     """:func:`predicted_pose_covariance` of each fitted DRF, frame by frame, recomputed only
     when it can have changed: the set of markers used differs, the pose turned by more than
     ``max_rotation_deg`` since (the covariance depends on the orientation, not the position),
-    or ``max_age_s`` of frame time passed (or the time went back). About 1 % of frames
-    recompute at 400 Hz for a still DRF, so the status costs little at the full rate.
+    or ``max_age_s`` of frame time passed (or the time went back). A still DRF at 400 Hz
+    recomputes once in 80 frames, so the status costs little at the full rate.
     """
 
     def __init__(self, bodies: Sequence[RigidBody], config: TrackerConfig, max_rotation_deg: float = 1.0,
@@ -462,9 +462,9 @@ class Optotrak:
         stationary distribution, leaving the process where it was. A time before the last
         frame's (a restarted clock) starts the process afresh.
         """
-        if time_s is None:
-            return self._drift_rng.standard_normal(shape) * self._sigma_drift
         step = self._drift_rng.standard_normal(shape) * self._sigma_drift
+        if time_s is None:
+            return step
         if self._drift is None or time_s < self._drift_time_s:
             self._drift = step
         else:
