@@ -1,7 +1,8 @@
 """``scripts/analyse BAG [--out DIR] [--json]``: analyse a recorded targeting run.
 
-Prints the summary table (or, with ``--json``, the numbers as JSON) and writes PNG plots, a
-self-contained HTML report and ``analysis.json`` into the output folder. Exit status: 0 when
+Prints the summary table with the truth check (or, with ``--json``, the numbers as JSON)
+and writes PNG plots, a self-contained HTML report and ``analysis.json`` into the output
+folder. Exit status: 0 when
 the bag was analysed (also when it was cut short, which is said), 1 when it cannot be read
 (one line on stderr, no traceback), 2 for bad arguments.
 """
@@ -18,9 +19,11 @@ def _parser() -> argparse.ArgumentParser:
         prog="scripts/analyse",
         description="Analyse a recorded targeting run (rosbag2/MCAP bag written by /recorder): "
                     "per goal its status, iterations, the error per iteration as the tracker "
-                    "saw it and the true error from the ground truth, the injected N^theta "
-                    "and the calibration in force; prints a summary table and writes plots, "
-                    "an HTML report and analysis.json.")
+                    "saw it with its confidence bounds, the tracker frames measured, the true "
+                    "error from the ground truth, the injected N^theta and the calibration in "
+                    "force, and the truth check (is every CONVERGED goal truly within "
+                    "tolerance?); prints a summary table and writes plots, an HTML report and "
+                    "analysis.json.")
     parser.add_argument("bag", type=pathlib.Path, help="bag directory (or its .mcap file)")
     parser.add_argument("--out", type=pathlib.Path, default=None, metavar="DIR",
                         help="folder for the report (default: BAG_analysis next to the bag)")

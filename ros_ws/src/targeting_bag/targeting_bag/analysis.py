@@ -10,6 +10,11 @@ after it), composed with the scene's true frames,
 stamps (immune to the recorder's scheduling), or the bag's reception times when a stream is
 not stamped; the times reported are the bag's.
 
+Bags recorded before the messages carried confidence bounds and frame counts hold the older
+definitions (a bag embeds the schema it was written with): those fields are read by name and
+are None when absent. The *truth check* (:class:`TruthCheck`) asks of every CONVERGED goal
+whether its true error is within the goal's tolerances — the claim CONVERGED makes.
+
 Use :func:`analyse_bag` (returns an :class:`Analysis`), :func:`summary_table`,
 :func:`to_json`; plots and the HTML report are in :mod:`targeting_bag.report`.
 """
@@ -37,7 +42,8 @@ CALIBRATION_TOPIC = "/calibration/hand_eye"
 GROUND_TRUTH_MAX_AGE_S = 5.0
 """A ground-truth sample older than this (before the iteration) is not used."""
 
-STATUS_NAMES = {0: "CONVERGED", 1: "MAX_ITERATIONS", 2: "DIVERGED", 3: "TOOL_NOT_VISIBLE",
+CONVERGED = "CONVERGED"
+STATUS_NAMES = {0: CONVERGED, 1: "MAX_ITERATIONS", 2: "DIVERGED", 3: "TOOL_NOT_VISIBLE",
                 4: "ROBOT_FAILED", 5: "INVALID_GOAL", 6: "NO_CALIBRATION", 7: "CANCELED"}
 NO_RESULT = "NO_RESULT"
 
@@ -94,6 +100,12 @@ class IterationRecord:
     tool_in_target_mm: list[float]     # measured tool position in the target frame [mm]
     true_tool_in_target_mm: list[float] | None
     tool_samples_spread_mm: float
+    samples: int | None                # tracker frames in the measurement
+    translation_error_bound_mm: float | None   # upper confidence bounds of the errors
+    rotation_error_bound_deg: float | None
+    translation_error_lower_mm: float | None   # lower confidence bounds
+    rotation_error_lower_deg: float | None
+    confidence: float | None           # of the bounds
     measure_time_s: float | None       # wall time of the measurement, if the message has it
     move_time_s: float | None          # wall time of the move before it, if the message has it
     interval_s: float | None           # time since the previous measurement of this goal
@@ -131,6 +143,12 @@ class GoalRecord:
     true_rotation_error_deg: float | None
     translation_tolerance_mm: float | None
     rotation_tolerance_deg: float | None
+    translation_error_bound_mm: float | None   # upper confidence bounds of the final errors
+    rotation_error_bound_deg: float | None
+    confidence: float | None           # of the bounds (None: the bag does not say)
+    samples: int | None                # tracker frames in the final measurement
+    frames: int | None                 # tracker frames over the whole goal
+    truly_within: bool | None          # true errors within the tolerances (None: unknown)
     gain: float | None
     injected_calibration_error_deg: float | None
     injected_calibration_error_axis: list[float] | None
@@ -156,6 +174,7 @@ class Analysis:
     scene: str | None
     true_error_note: str
     goals: list[GoalRecord]
+    truth_check: TruthCheck
 
     def goal(self, goal_id: str) -> GoalRecord:
         return next(g for g in self.goals if g.goal_id == goal_id)
@@ -178,6 +197,23 @@ def _pose(msg_pose) -> np.ndarray | None:
 
 def _finite(value: float) -> float | None:
     return float(value) if value is not None and math.isfinite(value) else None
+
+
+def _field(msg, name: str) -> float | None:
+    """A float field by name: None when the bag's definition lacks it or it is not finite."""
+    return _finite(getattr(msg, name, None)) if msg is not None else None
+
+
+def _count(msg, name: str) -> int | None:
+    """A count field by name: None when the bag's definition lacks it."""
+    value = getattr(msg, name, None) if msg is not None else None
+    return int(value) if value is not None else None
+
+
+def _confidence(msg) -> float | None:
+    """The confidence of a message's bounds; 0 (a goal refused before any measurement) is none."""
+    value = _field(msg, "confidence")
+    return value if value is not None and value > 0.0 else None
 
 
 def _stamp_s(header) -> float:
@@ -274,7 +310,7 @@ def analyse_bag(path: str | os.PathLike, scene: SceneTruth | None = None,
     return Analysis(bag=str(path), cut_short=cut_short, cut_short_reason=reason,
                     duration_s=duration, message_counts=counts, metadata=custom,
                     scene=scene.path if scene is not None else None, true_error_note=note,
-                    goals=goals)
+                    goals=goals, truth_check=truth_check(goals, note))
 
 
 def _goal(index, goal_id, its, result, calibrations, ground_truth, scene, start_s) -> GoalRecord:
@@ -303,6 +339,12 @@ def _goal(index, goal_id, its, result, calibrations, ground_truth, scene, start_
             clamped=bool(msg.clamped), tool_in_target_mm=[float(v) for v in in_target],
             true_tool_in_target_mm=true_in_target,
             tool_samples_spread_mm=float(msg.tool_samples_spread_mm),
+            samples=_count(msg, "samples"),
+            translation_error_bound_mm=_field(msg, "translation_error_bound_mm"),
+            rotation_error_bound_deg=_field(msg, "rotation_error_bound_deg"),
+            translation_error_lower_mm=_field(msg, "translation_error_lower_mm"),
+            rotation_error_lower_deg=_field(msg, "rotation_error_lower_deg"),
+            confidence=_confidence(msg),
             measure_time_s=_finite(getattr(msg, "measure_time", None)),
             move_time_s=_finite(getattr(msg, "move_time", None)) if msg.iteration else None,
             interval_s=None if previous_t is None else t - previous_t))
@@ -324,6 +366,13 @@ def _goal(index, goal_id, its, result, calibrations, ground_truth, scene, start_
     if duration is None and history:
         duration = history[-1].time_s - history[0].time_s
     calibration = _calibration_before(calibrations, start_s, scene)
+    tol_mm = _field(result_msg, "translation_tolerance_mm")
+    tol_deg = _field(result_msg, "rotation_tolerance_deg")
+    true_mm = last.true_translation_error_mm if last else None
+    true_deg = last.true_rotation_error_deg if last else None
+    counts = [h.samples for h in history]
+    frames = _count(result_msg, "frames") if result_msg is not None else (
+        sum(counts) if counts and None not in counts else None)
     return GoalRecord(
         index=index, goal_id=goal_id, status=status,
         message=result_msg.message if result_msg is not None else "",
@@ -334,10 +383,16 @@ def _goal(index, goal_id, its, result, calibrations, ground_truth, scene, start_
         else (last.translation_error_mm if last else None),
         rotation_error_deg=_finite(result_msg.rotation_error_deg) if result_msg is not None
         else (last.rotation_error_deg if last else None),
-        true_translation_error_mm=last.true_translation_error_mm if last else None,
-        true_rotation_error_deg=last.true_rotation_error_deg if last else None,
-        translation_tolerance_mm=_finite(result_msg.translation_tolerance_mm) if result_msg is not None else None,
-        rotation_tolerance_deg=_finite(result_msg.rotation_tolerance_deg) if result_msg is not None else None,
+        true_translation_error_mm=true_mm, true_rotation_error_deg=true_deg,
+        translation_tolerance_mm=tol_mm, rotation_tolerance_deg=tol_deg,
+        translation_error_bound_mm=_field(result_msg, "translation_error_bound_mm") if result_msg is not None
+        else (last.translation_error_bound_mm if last else None),
+        rotation_error_bound_deg=_field(result_msg, "rotation_error_bound_deg") if result_msg is not None
+        else (last.rotation_error_bound_deg if last else None),
+        confidence=_confidence(result_msg) if result_msg is not None else (last.confidence if last else None),
+        samples=_count(result_msg, "samples") if result_msg is not None else (last.samples if last else None),
+        frames=frames,
+        truly_within=truly_within(true_mm, true_deg, tol_mm, tol_deg),
         gain=float(result_msg.gain) if result_msg is not None else (
             float(first_msg.gain) if first_msg is not None else None),
         injected_calibration_error_deg=float(result_msg.injected_calibration_error_deg)
@@ -371,30 +426,97 @@ def _calibration_before(calibrations, start_s: float, scene: SceneTruth | None) 
         x_error_mm=x_mm, x_error_deg=x_deg, y_error_mm=y_mm, y_error_deg=y_deg)
 
 
+# --------------------------------------------------------------------------- truth check
+
+def truly_within(true_mm: float | None, true_deg: float | None, tol_mm: float | None,
+                 tol_deg: float | None) -> bool | None:
+    """Both true errors strictly within their tolerances (the loop's own test); None when
+    any of the four is unknown."""
+    if None in (true_mm, true_deg, tol_mm, tol_deg):
+        return None
+    return bool(true_mm < tol_mm and true_deg < tol_deg)
+
+
+@dataclasses.dataclass
+class TruthCheck:
+    """CONVERGED goals against the ground truth: CONVERGED claims the true error is within
+    tolerance, and this counts how often that held."""
+
+    converged: int                     # CONVERGED goals
+    checked: int                       # of them with a known true error
+    outside: list[str]                 # the ones truly outside, one description each
+    note: str = ""                     # why some were not checked
+
+    @property
+    def within(self) -> int:
+        return self.checked - len(self.outside)
+
+    @property
+    def ok(self) -> bool:
+        """No checked CONVERGED goal is truly outside its tolerance."""
+        return not self.outside
+
+    def summary(self) -> str:
+        """``truth check: 9/10 CONVERGED goals truly within tolerance`` and what was left out."""
+        if not self.converged:
+            return "truth check: no CONVERGED goals"
+        line = f"truth check: {self.within}/{self.checked} CONVERGED goals truly within tolerance"
+        if self.checked < self.converged:
+            line += f" ({self.converged - self.checked} without a true error"
+            line += f": {self.note})" if self.note else ")"
+        return line
+
+    def lines(self) -> list[str]:
+        return [self.summary()] + [f"  truly outside: {o}" for o in self.outside]
+
+
+def describe_outside(label: str, true_mm: float, true_deg: float, tol_mm: float, tol_deg: float) -> str:
+    """One goal truly outside its tolerance, for :attr:`TruthCheck.outside`."""
+    return f"{label}: true {true_mm:.3f} mm, {true_deg:.4f} deg (tolerance {tol_mm:g} mm, {tol_deg:g} deg)"
+
+
+def truth_check(goals: list[GoalRecord], note: str = "") -> TruthCheck:
+    """The truth check of a bag's goals (``note``: why true errors may be missing)."""
+    converged = [g for g in goals if g.status == CONVERGED]
+    checked = [g for g in converged if g.truly_within is not None]
+    outside = [describe_outside(f"G{g.index + 1} ({g.goal_id[:8]})", g.true_translation_error_mm,
+                                g.true_rotation_error_deg, g.translation_tolerance_mm, g.rotation_tolerance_deg)
+               for g in checked if not g.truly_within]
+    missing = len(converged) - len(checked)
+    return TruthCheck(len(converged), len(checked), outside,
+                      (note or "no ground truth at the final measurement") if missing else "")
+
+
 # --------------------------------------------------------------------------- output
 
 def _fmt(value: float | None, digits: int) -> str:
     return "-" if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
 
 
-SUMMARY_COLUMNS = ("#", "goal", "N [deg]", "status", "iter", "tracker mm", "tracker deg",
-                   "true mm", "true deg", "time s", "s/iter")
+SUMMARY_COLUMNS = ("#", "goal", "N [deg]", "status", "iter", "tracker mm", "bound mm", "tracker deg",
+                   "bound deg", "true mm", "true deg", "frames", "time s", "s/iter")
+
+
+def _count_text(value: int | None) -> str:
+    return "-" if value is None else str(value)
 
 
 def summary_rows(analysis: Analysis) -> list[list[str]]:
-    """The summary table's rows (strings), one per goal."""
+    """The summary table's rows (strings), one per goal; ``-`` where the bag does not say."""
     return [[str(g.index + 1), g.goal_id[:8], _fmt(g.injected_calibration_error_deg, 1), g.status,
-             str(g.iterations), _fmt(g.translation_error_mm, 3), _fmt(g.rotation_error_deg, 4),
+             str(g.iterations), _fmt(g.translation_error_mm, 3), _fmt(g.translation_error_bound_mm, 3),
+             _fmt(g.rotation_error_deg, 4), _fmt(g.rotation_error_bound_deg, 4),
              _fmt(g.true_translation_error_mm, 3), _fmt(g.true_rotation_error_deg, 4),
-             _fmt(g.duration_s, 2), _fmt(g.mean_iteration_time_s, 3)] for g in analysis.goals]
+             _count_text(g.frames), _fmt(g.duration_s, 2), _fmt(g.mean_iteration_time_s, 3)]
+            for g in analysis.goals]
 
 
 def text_table(columns, rows) -> str:
     widths = [max(len(str(c)), *(len(r[i]) for r in rows)) if rows else len(str(c))
               for i, c in enumerate(columns)]
-    lines = ["  ".join(str(c).rjust(w) for c, w in zip(columns, widths)),
+    lines = ["  ".join(str(c).rjust(w) for c, w in zip(columns, widths, strict=True)),
              "  ".join("-" * w for w in widths)]
-    lines += ["  ".join(v.rjust(w) for v, w in zip(row, widths)) for row in rows]
+    lines += ["  ".join(v.rjust(w) for v, w in zip(row, widths, strict=True)) for row in rows]
     return "\n".join(lines)
 
 
@@ -411,6 +533,11 @@ def summary_table(analysis: Analysis) -> str:
         lines.append(f"true errors not computed: {analysis.true_error_note}")
     if analysis.goals:
         lines.append(text_table(SUMMARY_COLUMNS, summary_rows(analysis)))
+        confidences = sorted({g.confidence for g in analysis.goals if g.confidence is not None})
+        if confidences:
+            lines.append("bounds: upper confidence bounds at " + ", ".join(f"{c:.2%}" for c in confidences)
+                         + "; frames: tracker frames over the goal")
+        lines += analysis.truth_check.lines()
     else:
         lines.append(f"no targeting goals in the bag (no {ITERATION_TOPIC} or {RESULT_TOPIC} messages)")
     return "\n".join(lines)

@@ -31,18 +31,28 @@ def _colors(count: int):
 
 def plot_errors(result: an.Analysis, path: pathlib.Path) -> pathlib.Path:
     """Translation and rotation error vs iteration, log scale, one line per goal (solid: as the
-    tracker saw it; dashed: true), tolerances drawn."""
+    tracker saw it; dashed: true; bars up to the upper confidence bound where the bag has
+    it), tolerances drawn."""
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), constrained_layout=True)
     goals = [g for g in result.goals if g.history]
     colors = _colors(len(goals))
     tolerances = [set(), set()]
-    for goal, color in zip(goals, colors):
+    bounded = False
+    for goal, color in zip(goals, colors, strict=True):
         j = [h.iteration for h in goal.history]
-        for ax, key, true_key, tol, k in (
-                (axes[0], "translation_error_mm", "true_translation_error_mm", goal.translation_tolerance_mm, 0),
-                (axes[1], "rotation_error_deg", "true_rotation_error_deg", goal.rotation_tolerance_deg, 1)):
+        for ax, key, bound_key, true_key, tol, k in (
+                (axes[0], "translation_error_mm", "translation_error_bound_mm", "true_translation_error_mm",
+                 goal.translation_tolerance_mm, 0),
+                (axes[1], "rotation_error_deg", "rotation_error_bound_deg", "true_rotation_error_deg",
+                 goal.rotation_tolerance_deg, 1)):
             seen = [max(getattr(h, key), _FLOOR) for h in goal.history]
             ax.plot(j, seen, "-o", color=color, ms=3.5, lw=1.4, label=_label(goal))
+            bars = [(i, s, getattr(h, bound_key)) for i, s, h in zip(j, seen, goal.history, strict=True)
+                    if getattr(h, bound_key) is not None]
+            if bars:
+                bounded = True
+                ax.vlines([b[0] for b in bars], [b[1] for b in bars], [max(b[2], _FLOOR) for b in bars],
+                          color=color, lw=2.5, alpha=0.35)
             true = [getattr(h, true_key) for h in goal.history]
             if any(v is not None for v in true):
                 ax.plot(j, [max(v, _FLOOR) if v is not None else np.nan for v in true], "--",
@@ -64,8 +74,11 @@ def plot_errors(result: an.Analysis, path: pathlib.Path) -> pathlib.Path:
         handles, labels = axes[0].get_legend_handles_labels()
         handles += [plt.Line2D([], [], color="gray", ls="-"), plt.Line2D([], [], color="gray", ls="--")]
         labels += ["as the tracker saw it", "true (ground truth)"]
-        axes[0].legend(handles[-12:] if len(handles) > 12 else handles,
-                       labels[-12:] if len(labels) > 12 else labels, fontsize=7, loc="upper right")
+        if bounded:
+            handles.append(plt.Line2D([], [], color="gray", lw=2.5, alpha=0.35))
+            labels.append("up to the upper confidence bound")
+        axes[0].legend(handles[-13:] if len(handles) > 13 else handles,
+                       labels[-13:] if len(labels) > 13 else labels, fontsize=7, loc="upper right")
     fig.suptitle("Residual error per iteration")
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -79,7 +92,7 @@ def plot_paths(result: an.Analysis, path: pathlib.Path) -> pathlib.Path:
     ax3 = fig.add_subplot(1, 2, 1, projection="3d")
     ax2 = fig.add_subplot(1, 2, 2)
     goals = [g for g in result.goals if g.history]
-    for goal, color in zip(goals, _colors(len(goals))):
+    for goal, color in zip(goals, _colors(len(goals)), strict=True):
         xyz = np.array([h.tool_in_target_mm for h in goal.history], dtype=float)
         ax3.plot(xyz[:, 0], xyz[:, 1], xyz[:, 2], "-o", color=color, ms=3, lw=1.2, label=_label(goal))
         ax3.scatter(*xyz[0], color=color, marker="s", s=25)
@@ -131,6 +144,13 @@ img { max-width: 100%; }
 """
 
 
+def _interval(lower: float | None, upper: float | None, digits: int) -> str:
+    """``lower .. upper`` of a confidence interval, ``-`` when the bag has neither."""
+    if lower is None and upper is None:
+        return "-"
+    return f"{an._fmt(lower, digits)} .. {an._fmt(upper, digits)}"
+
+
 def write_html(result: an.Analysis, images: list[pathlib.Path], path: pathlib.Path) -> pathlib.Path:
     """A self-contained HTML report: the bag's metadata, the summary and per-goal tables and
     the plots (embedded)."""
@@ -150,6 +170,13 @@ def write_html(result: an.Analysis, images: list[pathlib.Path], path: pathlib.Pa
                      f"{html.escape(result.scene)}</code>.</p>")
     parts.append("<h2>Summary</h2>")
     parts.append(_html_table(an.SUMMARY_COLUMNS, an.summary_rows(result)))
+    check = result.truth_check
+    parts.append("<h2>Truth check</h2>")
+    style = "" if check.ok else " class='warn'"
+    parts.append(f"<p{style}>{html.escape(check.summary())}. For every CONVERGED goal: is its true "
+                 "error (the ground truth through the scene's true frames) within its tolerances?</p>")
+    if check.outside:
+        parts.append("<ul>" + "".join(f"<li>{html.escape(o)}</li>" for o in check.outside) + "</ul>")
     for image in images:
         parts.append(f"<p><img alt='{html.escape(image.stem)}' "
                      f"src='data:image/png;base64,{_png_base64(image)}'></p>")
@@ -165,6 +192,16 @@ def write_html(result: an.Analysis, images: list[pathlib.Path], path: pathlib.Pa
                  ("gain", f(goal.gain, 3)),
                  ("tolerances", f"{f(goal.translation_tolerance_mm, 3)} mm, "
                                 f"{f(goal.rotation_tolerance_deg, 4)} deg"),
+                 ("final error, upper bound", f"{f(goal.translation_error_mm, 3)} mm (<= "
+                                              f"{f(goal.translation_error_bound_mm, 3)}), "
+                                              f"{f(goal.rotation_error_deg, 4)} deg (<= "
+                                              f"{f(goal.rotation_error_bound_deg, 4)})"),
+                 ("confidence", f"{goal.confidence:.2%}" if goal.confidence is not None else "-"),
+                 ("true error", f"{f(goal.true_translation_error_mm, 3)} mm, {f(goal.true_rotation_error_deg, 4)} deg"
+                                + ("" if goal.truly_within is None else
+                                   " (within tolerance)" if goal.truly_within else " (OUTSIDE tolerance)")),
+                 ("tracker frames", "-" if goal.frames is None else
+                  f"{goal.frames} ({goal.samples if goal.samples is not None else '-'} in the final measurement)"),
                  ("duration [s]", f(goal.duration_s, 2))]
         cal = goal.calibration
         if cal is not None:
@@ -175,13 +212,16 @@ def write_html(result: an.Analysis, images: list[pathlib.Path], path: pathlib.Pa
         else:
             facts.append(("calibration in force", "not on /calibration/hand_eye before the goal"))
         parts.append(_html_table(("", ""), facts))
-        rows = [[str(h.iteration), f(h.time_s, 2), f(h.translation_error_mm, 4), f(h.rotation_error_deg, 5),
+        rows = [[str(h.iteration), f(h.time_s, 2), f(h.translation_error_mm, 4),
+                 _interval(h.translation_error_lower_mm, h.translation_error_bound_mm, 4),
+                 f(h.rotation_error_deg, 5), _interval(h.rotation_error_lower_deg, h.rotation_error_bound_deg, 5),
                  f(h.true_translation_error_mm, 4), f(h.true_rotation_error_deg, 5),
+                 "-" if h.samples is None else str(h.samples),
                  "yes" if h.clamped else "", f(h.tool_samples_spread_mm, 4), f(h.interval_s, 3),
                  f(h.measure_time_s, 3), f(h.move_time_s, 3)] for h in goal.history]
         parts.append("<details><summary>iterations</summary>" + _html_table(
-            ("j", "t [s]", "tracker mm", "tracker deg", "true mm", "true deg", "clamped",
-             "spread mm", "since prev. [s]", "measure [s]", "move [s]"), rows) + "</details>")
+            ("j", "t [s]", "tracker mm", "bounds mm", "tracker deg", "bounds deg", "true mm", "true deg",
+             "frames", "clamped", "spread mm", "since prev. [s]", "measure [s]", "move [s]"), rows) + "</details>")
     meta = {k: v for k, v in result.metadata.items() if v}
     if meta:
         parts.append("<h2>Recording</h2>")

@@ -2,10 +2,13 @@
 
 :func:`simulate_run` plays the paper's loop against a scene: the tracker sees the true tool
 pose with a small known perturbation, the robot reaches what it is commanded but its true
-flange pose differs from the reported one by a fixed error, and ``X_hat = X @ N``. It returns
-the messages the graph would publish, with their times; :func:`write_bag` records them the
-way ``/recorder`` does (same topics, QoS, writer), and :func:`message` builds any message of
-the typestore with defaults for the fields not given.
+flange pose differs from the reported one by a fixed error, and ``X_hat = X @ N``; a goal
+stops when the upper bounds of both errors (the error plus a fixed margin) are within
+tolerance. It returns the messages the graph would publish, with their times;
+:func:`write_bag` records them the way ``/recorder`` does (same topics, QoS, writer), and
+:func:`message` builds any message of the typestore with defaults for the fields not given.
+:func:`legacy_typestore` has the message definitions of before the confidence bounds, to
+build bags as older recordings are.
 """
 
 from __future__ import annotations
@@ -19,6 +22,21 @@ from targeting_bag import bagfile, topics
 from targeting_core import contract, se3
 
 STATUS = {"CONVERGED": 0, "MAX_ITERATIONS": 1}
+
+BOUND_MARGIN_MM = 0.05
+BOUND_MARGIN_DEG = 0.006
+"""Upper (lower) confidence bound = error plus (minus) this: about three standard deviations
+of the synthetic tracker's error."""
+CONFIDENCE = 0.95
+
+BOUND_FIELDS = {
+    "targeting_interfaces/msg/TargetingIteration": (
+        "samples", "translation_error_bound_mm", "rotation_error_bound_deg", "translation_error_lower_mm",
+        "rotation_error_lower_deg", "confidence"),
+    "targeting_interfaces/msg/TargetingResult": (
+        "translation_error_bound_mm", "rotation_error_bound_deg", "confidence", "samples", "frames"),
+}
+"""The fields the messages gained with confidence bounds; a bag recorded before lacks them."""
 
 
 def message(typestore, msgtype: str, **fields):
@@ -103,6 +121,11 @@ class GoalSpec:
     start_offset_mm: tuple[float, float, float] = (4.0, -3.0, 2.0)
     start_tilt_deg: float = 1.5
     max_iterations: int = 30
+    samples: int = 20
+    """Tracker frames per measurement."""
+    tracker_bias_deg: float = 0.0
+    """A constant rotation of the tool pose the tracker reports (a wrong tool model): the loop
+    converges on what it sees, so the true rotation error ends about this far out."""
 
 
 @dataclasses.dataclass
@@ -116,6 +139,9 @@ class GoalTruth:
     tracker_deg: list[float]
     true_mm: list[float]
     true_deg: list[float]
+    bound_mm: list[float]
+    bound_deg: list[float]
+    frames: int = 0
 
 
 def simulate_run(goals: list[GoalSpec], truth: Truth | None = None, seed: int = 7,
@@ -152,7 +178,8 @@ def simulate_run(goals: list[GoalSpec], truth: Truth | None = None, seed: int = 
         base_T_tcp = base_T_tcp_ready @ se3.make_pose(
             se3.axis_angle_rotation(rng.normal(size=3), np.radians(spec.start_tilt_deg)),
             np.asarray(spec.start_offset_mm) * 1e-3)
-        record = GoalTruth(goal_id, "MAX_ITERATIONS", 0, [], [], [], [])
+        record = GoalTruth(goal_id, "MAX_ITERATIONS", 0, [], [], [], [], [], [])
+        bias = se3.make_pose(se3.axis_angle_rotation([0.0, 1.0, 0.0], np.radians(spec.tracker_bias_deg)))
         t_goal = t
         for j in range(spec.max_iterations + 1):
             base_T_tcp_true = base_T_tcp @ reported_T_true
@@ -160,7 +187,7 @@ def simulate_run(goals: list[GoalSpec], truth: Truth | None = None, seed: int = 
             loc_T_tool_true = truth.loc_T_tool(base_T_tcp_true)
             tracker_noise = se3.make_pose(se3.axis_angle_rotation(rng.normal(size=3), np.radians(0.002)),
                                           rng.normal(scale=0.02e-3, size=3))
-            loc_T_tool = loc_T_tool_true @ tracker_noise
+            loc_T_tool = loc_T_tool_true @ tracker_noise @ bias
             if tracker_rate_hz > 0:
                 for i in range(int(tracker_rate_hz * 0.2)):
                     ti = t + 0.05 + i / tracker_rate_hz
@@ -173,7 +200,10 @@ def simulate_run(goals: list[GoalSpec], truth: Truth | None = None, seed: int = 
             record.tracker_deg.append(float(deg))
             record.true_mm.append(float(true_mm))
             record.true_deg.append(float(true_deg))
-            done = record.tracker_mm[-1] < tol_mm and record.tracker_deg[-1] < tol_deg
+            record.bound_mm.append(float(mm) + BOUND_MARGIN_MM)
+            record.bound_deg.append(float(deg) + BOUND_MARGIN_DEG)
+            record.frames += spec.samples
+            done = record.bound_mm[-1] < tol_mm and record.bound_deg[-1] < tol_deg
             base_T_tcp_next = base_T_tcp if done else se3.normalize_pose(
                 base_T_tcp @ tcp_T_tool_hat @ tool_T_target @ se3.inverse(tcp_T_tool_hat))
             t_it = t + 0.3
@@ -187,7 +217,10 @@ def simulate_run(goals: list[GoalSpec], truth: Truth | None = None, seed: int = 
                 reported_tcp_pose=pose_stamped(ts, base_T_tcp, "lwr_base", t_it),
                 commanded_tcp_pose=pose_stamped(ts, base_T_tcp_next, "lwr_base", t_it),
                 injected_calibration_error_deg=float(spec.injected_deg), gain=1.0,
-                tool_samples_spread_mm=0.02)
+                tool_samples_spread_mm=0.02, samples=spec.samples,
+                translation_error_bound_mm=record.bound_mm[-1], rotation_error_bound_deg=record.bound_deg[-1],
+                translation_error_lower_mm=max(float(mm) - BOUND_MARGIN_MM, 0.0),
+                rotation_error_lower_deg=max(float(deg) - BOUND_MARGIN_DEG, 0.0), confidence=CONFIDENCE)
             out.append(("/targeting/iteration", t_it, it))
             record.iterations = j
             if done:
@@ -205,12 +238,33 @@ def simulate_run(goals: list[GoalSpec], truth: Truth | None = None, seed: int = 
             translation_tolerance_mm=tol_mm, rotation_tolerance_deg=tol_deg, gain=1.0,
             injected_calibration_error_deg=float(spec.injected_deg),
             injected_calibration_error_axis=np.array([1.0, 1.0, 1.0]),
-            target=pose_stamped(ts, loc_T_target, "localizer", t_end), duration=t_end - t_goal)
+            target=pose_stamped(ts, loc_T_target, "localizer", t_end), duration=t_end - t_goal,
+            translation_error_bound_mm=record.bound_mm[-1], rotation_error_bound_deg=record.bound_deg[-1],
+            confidence=CONFIDENCE, samples=spec.samples, frames=record.frames)
         out.append(("/targeting/result", t_end, result))
         records.append(record)
         t += 2.0
     out.sort(key=lambda item: item[1])
     return out, records, truth
+
+
+def legacy_typestore():
+    """A typestore whose targeting messages lack :data:`BOUND_FIELDS`, as before the
+    confidence bounds: messages built with it (fields it lacks are dropped) and bags written
+    with it are as older recordings are."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    types: dict = {}
+    for package, msg_dir in bagfile.interface_msg_dirs().items():
+        for path in sorted(msg_dir.glob("*.msg")):
+            msgtype = f"{package}/msg/{path.stem}"
+            dropped = BOUND_FIELDS.get(msgtype, ())
+            lines = [line for line in path.read_text().splitlines()
+                     if len(line.split("#")[0].split()) < 2 or line.split()[1] not in dropped]
+            types.update(get_types_from_msg("\n".join(lines), msgtype))
+    typestore.register(types)
+    return typestore
 
 
 def write_bag(path: pathlib.Path, messages: list[tuple[str, float, object]], typestore=None,

@@ -32,7 +32,7 @@ def test_goals_iterations_and_errors_match_the_run(run):
     assert not result.cut_short and result.true_error_note == ""
     assert [g.goal_id for g in result.goals] == [g.goal_id for g in goals]
     published = {m.goal_id: m for topic, _, m in messages if topic == "/targeting/result"}
-    for found, true in zip(result.goals, goals):
+    for found, true in zip(result.goals, goals, strict=True):
         sent = published[true.goal_id]
         assert found.status == sent.status_name == true.status == "CONVERGED"
         assert found.iterations == sent.iterations == true.iterations
@@ -67,7 +67,8 @@ def test_cli_writes_table_plots_html_and_json(run, tmp_path, capsys):
     assert analyse_cli.main([str(bag), "--out", str(out), "--scene", str(scene)]) == 0
     printed = capsys.readouterr().out
     assert "CONVERGED" in printed and "v0-test" in printed and str(out / "report.html") in printed
-    assert len([line for line in printed.splitlines() if "CONVERGED" in line]) == 3
+    rows = [line for line in printed.splitlines() if any(g.goal_id[:8] in line for g in goals)]
+    assert len(rows) == 3 and all("CONVERGED" in line for line in rows)
     for name in ("errors.png", "path.png", "report.html", "analysis.json"):
         assert (out / name).stat().st_size > 1000, name
     page = (out / "report.html").read_text()
@@ -157,3 +158,114 @@ def test_scripts_analyse_runs_as_a_command(run, tmp_path):
 def test_default_scene_loads():
     truth = analysis.load_scene_truth(None)
     assert truth.loc_T_tool(np.eye(4)).shape == (4, 4)
+
+
+def test_bounds_and_frames_per_goal_are_read(run, capsys):
+    bag, scene, goals, messages = run
+    result = analysis.analyse_bag(bag, analysis.load_scene_truth(scene))
+    published = {m.goal_id: m for topic, _, m in messages if topic == "/targeting/result"}
+    for found, true in zip(result.goals, goals, strict=True):
+        assert found.translation_error_bound_mm == pytest.approx(true.bound_mm[-1])
+        assert found.rotation_error_bound_deg == pytest.approx(true.bound_deg[-1])
+        assert found.translation_error_bound_mm > found.translation_error_mm
+        assert found.confidence == pytest.approx(synthetic.CONFIDENCE)
+        assert found.frames == true.frames == published[true.goal_id].frames == 20 * (true.iterations + 1)
+        assert found.samples == 20
+        assert [h.rotation_error_bound_deg for h in found.history] == pytest.approx(true.bound_deg)
+        assert all(h.rotation_error_lower_deg <= h.rotation_error_deg < h.rotation_error_bound_deg
+                   for h in found.history)
+        assert found.truly_within is True
+    assert result.truth_check.summary() == "truth check: 3/3 CONVERGED goals truly within tolerance"
+    table = analysis.summary_table(result)
+    header = next(line for line in table.splitlines() if line.lstrip().startswith("#"))
+    assert "bound mm" in header and "bound deg" in header and "frames" in header
+    row = next(line for line in table.splitlines() if goals[2].goal_id[:8] in line)
+    assert f"{goals[2].bound_deg[-1]:.4f}" in row and f" {goals[2].frames} " in row
+    assert table.splitlines()[-1] == "truth check: 3/3 CONVERGED goals truly within tolerance"
+
+
+@pytest.fixture(scope="module")
+def biased_run(tmp_path_factory):
+    """Three goals; the second's tracker reports the tool turned by 0.2 deg, so the loop
+    stops CONVERGED on what it sees while the tool is truly outside the 0.05 deg tolerance."""
+    folder = tmp_path_factory.mktemp("biased")
+    messages, goals, truth = synthetic.simulate_run(
+        [synthetic.GoalSpec(0.0), synthetic.GoalSpec(40.0, tracker_bias_deg=0.2), synthetic.GoalSpec(20.0)])
+    bag = folder / "bag"
+    synthetic.write_bag(bag, messages)
+    scene = folder / "scene.yaml"
+    scene.write_text(truth.scene_yaml())
+    return bag, scene, goals
+
+
+def test_converged_goal_truly_outside_tolerance_is_reported(biased_run, tmp_path, capsys):
+    bag, scene, goals = biased_run
+    assert [g.status for g in goals] == ["CONVERGED"] * 3
+    assert goals[1].tracker_deg[-1] < 0.05 < goals[1].true_deg[-1]  # the claim fails for real
+    assert goals[0].true_deg[-1] < 0.05 and goals[2].true_deg[-1] < 0.05
+    result = analysis.analyse_bag(bag, analysis.load_scene_truth(scene))
+    assert [g.truly_within for g in result.goals] == [True, False, True]
+    check = result.truth_check
+    assert (check.converged, check.checked, check.within, check.ok) == (3, 3, 2, False)
+    assert check.summary() == "truth check: 2/3 CONVERGED goals truly within tolerance"
+    assert len(check.outside) == 1 and check.outside[0].startswith(f"G2 ({goals[1].goal_id[:8]}): ")
+    assert f"{goals[1].true_deg[-1]:.4f} deg" in check.outside[0]
+
+    out = tmp_path / "report"
+    assert analyse_cli.main([str(bag), "--out", str(out), "--scene", str(scene)]) == 0
+    printed = capsys.readouterr().out
+    assert "truth check: 2/3 CONVERGED goals truly within tolerance" in printed
+    assert f"  truly outside: G2 ({goals[1].goal_id[:8]})" in printed
+    page = (out / "report.html").read_text()
+    assert "<h2>Truth check</h2><p class='warn'>truth check: 2/3" in page.replace("\n", "")
+    assert f"<li>G2 ({goals[1].goal_id[:8]})" in page and "(OUTSIDE tolerance)" in page
+    data = json.loads((out / "analysis.json").read_text())
+    assert data["truth_check"]["checked"] == 3 and len(data["truth_check"]["outside"]) == 1
+    assert [g["truly_within"] for g in data["goals"]] == [True, False, True]
+
+
+def test_old_bag_without_bounds_still_analyses(tmp_path, capsys):
+    legacy = synthetic.legacy_typestore()
+    messages, goals, truth = synthetic.simulate_run(
+        [synthetic.GoalSpec(0.0), synthetic.GoalSpec(40.0, tracker_bias_deg=0.2)], typestore=legacy)
+    bag = tmp_path / "old"
+    synthetic.write_bag(bag, messages, typestore=legacy)
+    with bagfile.open_bag(bag) as opened:  # the bag carries the old definitions
+        recorded = {r.topic: r.msg for r in opened.messages(["/targeting/result", "/targeting/iteration"])}
+    assert not hasattr(recorded["/targeting/result"], "frames")
+    assert not hasattr(recorded["/targeting/iteration"], "translation_error_bound_mm")
+    scene = tmp_path / "scene.yaml"
+    scene.write_text(truth.scene_yaml())
+
+    result = analysis.analyse_bag(bag, analysis.load_scene_truth(scene))
+    assert [g.status for g in result.goals] == ["CONVERGED", "CONVERGED"]
+    assert [g.iterations for g in result.goals] == [g.iterations for g in goals]
+    for found in result.goals:
+        assert (found.translation_error_bound_mm, found.rotation_error_bound_deg, found.confidence,
+                found.samples, found.frames) == (None, None, None, None, None)
+        assert all(h.samples is None and h.rotation_error_bound_deg is None for h in found.history)
+    assert result.goals[1].true_rotation_error_deg == pytest.approx(goals[1].true_deg[-1], abs=1e-6)
+    assert result.truth_check.summary() == "truth check: 1/2 CONVERGED goals truly within tolerance"
+
+    assert analyse_cli.main([str(bag), "--out", str(tmp_path / "report"), "--scene", str(scene)]) == 0
+    printed = capsys.readouterr().out
+    row = next(line for line in printed.splitlines() if goals[0].goal_id[:8] in line)
+    assert row.split()[6] == "-" and row.split()[8] == "-" and row.split()[11] == "-"  # bounds, frames
+    assert "truly outside: G2" in printed and "bounds: upper confidence bounds" not in printed
+    assert (tmp_path / "report" / "report.html").stat().st_size > 1000
+
+
+def test_truth_check_without_ground_truth_says_so(run):
+    bag, _, _, _ = run
+    check = analysis.analyse_bag(bag, scene=None, scene_note="no scene file").truth_check
+    assert (check.converged, check.checked, check.outside) == (3, 0, [])
+    assert check.summary() == ("truth check: 0/0 CONVERGED goals truly within tolerance "
+                               "(3 without a true error: no scene file)")
+
+
+def test_truly_within_is_strict_and_needs_every_value():
+    assert analysis.truly_within(0.79, 0.049, 0.8, 0.05) is True
+    assert analysis.truly_within(0.8, 0.01, 0.8, 0.05) is False
+    assert analysis.truly_within(0.1, 0.05, 0.8, 0.05) is False
+    assert analysis.truly_within(None, 0.01, 0.8, 0.05) is None
+    assert analysis.truly_within(0.1, 0.01, None, 0.05) is None
