@@ -28,9 +28,11 @@ calibration:
     default_method: refined
     pose_count: 20
 
+# settle_samples, max_samples and confidence are left to the node's defaults: a measurement
+# takes tracker frames from settle_samples (the minimum) up to max_samples until its confidence
+# bounds decide the goal (CONVERGED, or correct now).
 targeting:
   ros__parameters:
-    settle_samples: 50             # per-frame rotation noise of the tool DRF is ~0.1 deg: average it well below 0.05 deg
     tool_pose_timeout: 2.0
     max_correction_mm: 50.0
     max_correction_deg: 20.0

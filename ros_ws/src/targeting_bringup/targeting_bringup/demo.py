@@ -2,14 +2,17 @@
 
 Bring up the graph with recording, calibrate automatically, run a small SEEG-like plan
 (several entry poses on a phantom head) once with the calibration as computed and once
-with an injected calibration error N^theta = 40 deg, print the table of results with the
-*true* final errors from the ground truth, stop everything and point at the bag.
-Exits non-zero if any goal does not converge.
+with an injected calibration error N^theta = 40 deg, print the table of results — the final
+errors as the tracker saw them with their upper confidence bounds, the *true* final errors
+from the ground truth and the tracker frames each goal took — and the truth check (is every
+CONVERGED goal truly within tolerance?), stop everything and point at the bag.
+Exits non-zero if any goal does not converge or a CONVERGED goal is truly outside tolerance.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import pathlib
 import sys
@@ -17,6 +20,7 @@ import time
 
 import numpy as np
 
+from targeting_bag import analysis
 from targeting_core import contract, se3
 
 HEAD_CENTRE_IN_BASE = np.array([0.55, 0.0, 0.20])
@@ -47,6 +51,48 @@ def true_tool_error(loc_T_target, base_T_tcp_true, scene) -> tuple[float, float]
     loc_T_tool_true = scene.loc_T_drf @ scene.drf_T_base @ base_T_tcp_true @ scene.tcp_T_tool
     error_mm, error_deg = se3.distance_mm_deg(loc_T_tool_true, loc_T_target)
     return float(error_mm), float(error_deg)
+
+
+@dataclasses.dataclass
+class Row:
+    """One goal of the demo: the result as the tracker saw it and the truth."""
+
+    target: int
+    injected_deg: float
+    status: str
+    iterations: int
+    tracker_mm: float
+    bound_mm: float
+    tracker_deg: float
+    bound_deg: float
+    true_mm: float
+    true_deg: float
+    frames: int
+    confidence: float
+
+
+TABLE_HEADER = ("target | N^theta deg | status    | iterations | tracker mm | bound mm | tracker deg | bound deg "
+                "| true mm | true deg | frames")
+
+
+def table(rows: list[Row]) -> list[str]:
+    """The demo's table: a header, a rule and one line per goal."""
+    lines = [TABLE_HEADER, "".join("+" if c == "|" else "-" for c in TABLE_HEADER)]
+    for r in rows:
+        lines.append(f"{r.target:6d} | {r.injected_deg:11.1f} | {r.status:9s} | {r.iterations:10d} | "
+                     f"{r.tracker_mm:10.3f} | {r.bound_mm:8.3f} | {r.tracker_deg:11.4f} | {r.bound_deg:9.4f} | "
+                     f"{r.true_mm:7.3f} | {r.true_deg:8.4f} | {r.frames:6d}")
+    return lines
+
+
+def truth_check(rows: list[Row], tol_mm: float = contract.TOLERANCE_MM,
+                tol_deg: float = contract.TOLERANCE_DEG) -> analysis.TruthCheck:
+    """Every CONVERGED goal's true error against the tolerances it was sent with."""
+    converged = [r for r in rows if r.status == contract.Status.CONVERGED.name]
+    outside = [analysis.describe_outside(f"target {r.target} at N = {r.injected_deg:g} deg", r.true_mm,
+                                         r.true_deg, tol_mm, tol_deg)
+               for r in converged if not analysis.truly_within(r.true_mm, r.true_deg, tol_mm, tol_deg)]
+    return analysis.TruthCheck(len(converged), len(converged), outside)
 
 
 def calibrate(client, timeout: float = 300.0):
@@ -111,8 +157,10 @@ def main(argv: list[str] | None = None) -> int:
                     print(f"target {index} with N = {injected:g} deg ...", flush=True)
                     status, result = send_goal(client, loc_T_target, timeout=300.0)
                     true_mm, true_deg = true_tool_error(loc_T_target, ground_truth(client), scene)
-                    rows.append((index, injected, contract.status_name(status), result.iterations,
-                                 result.translation_error_mm, result.rotation_error_deg, true_mm, true_deg))
+                    rows.append(Row(index, injected, contract.status_name(status), result.iterations,
+                                    result.translation_error_mm, result.translation_error_bound_mm,
+                                    result.rotation_error_deg, result.rotation_error_bound_deg,
+                                    true_mm, true_deg, result.frames, result.confidence))
     except (NodeDied, TimeoutError, RuntimeError) as exc:
         print(f"demo: {exc}", file=sys.stderr)
         graph.stop()
@@ -121,16 +169,18 @@ def main(argv: list[str] | None = None) -> int:
         graph.stop()
 
     print()
-    print("target | N^theta deg | status    | iterations | tracker mm | tracker deg | true mm | true deg")
-    print("-------+-------------+-----------+------------+------------+-------------+---------+---------")
-    for index, injected, status, iterations, mm, deg, true_mm, true_deg in rows:
-        print(f"{index:6d} | {injected:11.1f} | {status:9s} | {iterations:10d} | {mm:10.3f} | "
-              f"{deg:11.4f} | {true_mm:7.3f} | {true_deg:8.4f}")
-    converged = sum(r[2] == contract.Status.CONVERGED.name for r in rows)
-    print(f"\n{converged}/{len(rows)} goals converged in {time.monotonic() - started:.0f} s")
+    print("\n".join(table(rows)))
+    confidences = sorted({r.confidence for r in rows if r.confidence > 0})
+    if confidences:
+        print("bound: upper confidence bound of the error at " + ", ".join(f"{c:.0%}" for c in confidences)
+              + " confidence; frames: tracker frames the goal measured")
+    check = truth_check(rows)
+    print(f"\n{check.converged}/{len(rows)} goals converged in {time.monotonic() - started:.0f} s, "
+          f"{sum(r.frames for r in rows)} tracker frames")
+    print("\n".join(check.lines()))
     if graph.bag_path is not None:
         print(f"bag: {graph.bag_path}\nanalyse it with: scripts/analyse {graph.bag_path}")
-    return 0 if rows and converged == len(rows) else 1
+    return 0 if rows and check.converged == len(rows) and check.ok else 1
 
 
 if __name__ == "__main__":
