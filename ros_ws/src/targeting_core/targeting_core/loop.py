@@ -19,7 +19,8 @@ clear — CONVERGED when the upper confidence bounds of both errors are within t
 (:mod:`targeting_core.measurement`), correct now when a lower bound is beyond it, and correct
 with what there is when the cap is reached. The claim "both errors within tolerance" holds
 with probability at least ``confidence``: ``1 - confidence`` is split over the two errors and
-over the looks at which CONVERGED could be declared (Bonferroni).
+over the looks at which CONVERGED could be declared at all given the tracker's stated noise
+(Bonferroni).
 """
 
 from __future__ import annotations
@@ -205,7 +206,8 @@ def _decide(loc_T_target, config: LoopConfig, measure) -> tuple[Measurement, np.
     frames, base_T_tcp, noise = np.asarray(taken.loc_T_tool), taken.base_T_tcp, taken.noise
     alpha_t, alpha_r = config.alphas(noise)
     # Bonferroni over the looks that may declare CONVERGED; "surely out" only costs a move.
-    converge_t, converge_r = alpha_t / len(looks), alpha_r / len(looks)
+    eligible = _eligible_looks(looks, noise, config, alpha_t, alpha_r)
+    converge_t, converge_r = alpha_t / len(eligible), alpha_r / len(eligible)
     while True:
         try:
             measurement = average_frames(frames, noise)
@@ -216,7 +218,7 @@ def _decide(loc_T_target, config: LoopConfig, measure) -> tuple[Measurement, np.
         if config.point_estimate:
             converged = law.within_tolerance(tool_T_target, config.tolerance_mm, config.tolerance_deg)
             return measurement, tool_T_target, converge, base_T_tcp, bool(converged), len(frames)
-        if converge.within(config.tolerance_mm, config.tolerance_deg):
+        if len(frames) in eligible and converge.within(config.tolerance_mm, config.tolerance_deg):
             return measurement, tool_T_target, converge, base_T_tcp, True, len(frames)
         outside = error_bounds(tool_T_target, measurement.covariance, alpha_t, alpha_r)
         next_look = None
@@ -232,7 +234,7 @@ def _decide(loc_T_target, config: LoopConfig, measure) -> tuple[Measurement, np.
 
 
 PRECISION_OF_TOLERANCE = 0.5
-PRECISION_OF_ERROR = 0.25
+PRECISION_OF_ERROR = 0.5
 """A correction is made from a measurement whose noise (the norm's typical size √3 σ) is at
 most ``max(PRECISION_OF_TOLERANCE × tolerance, PRECISION_OF_ERROR × error)`` for each error:
 far from the target a few frames steer as well as many; near it, a noisy correction would
@@ -261,6 +263,26 @@ def _precise_look(bounds: ErrorBounds, samples: int, looks: list[int], noise: Fr
         return None
     later = [n for n in looks if n > samples]
     return next((n for n in later if precise(n)), later[-1] if later else None)
+
+
+def _eligible_looks(looks: list[int], noise: FrameNoise | None, config: LoopConfig, alpha_t: float,
+                    alpha_r: float) -> set[int]:
+    """The looks at which CONVERGED may be declared: those where a measured error of 0 would
+    be confirmed, at the share a split over every look would give, under the tracker's stated
+    noise for that many frames. Fixed before any frame is seen, so splitting the confidence
+    over these alone is a valid Bonferroni split; a look too small to ever confirm spends none
+    of it. Every look without a noise figure."""
+    if noise is None:
+        return set(looks)
+    cov = noise.frame_covariance
+    sigma_t = math.sqrt(float(np.linalg.eigvalsh(cov[:3, :3])[-1])) * 1e3
+    sigma_r = math.degrees(math.sqrt(float(np.linalg.eigvalsh(cov[3:, 3:])[-1])))
+    share = len(looks)
+    eligible = {n for n in looks
+                if norm_bound(0.0, sigma_t * math.sqrt(noise.variance_factor(n)), alpha_t / share) < config.tolerance_mm
+                and norm_bound(0.0, sigma_r * math.sqrt(noise.variance_factor(n)), alpha_r / share)
+                < config.tolerance_deg}
+    return eligible or {looks[-1]}
 
 
 def _confirmable_look(bounds: ErrorBounds, samples: int, looks: list[int], noise: FrameNoise | None,
