@@ -26,10 +26,10 @@ an estimate keeps their configured shares.
 :func:`estimate_block_variances` finds the four variances by REML (restricted maximum
 likelihood: the likelihood of the residuals once the 12 parameters of X and Y are fitted, so
 that those 12 degrees of freedom are not taken for noise) with Fisher scoring, a line search
-and every variance >= 0. The configured model is a prior worth ``PRIOR_DOF`` degrees of
-freedom on each block it gives noise to (inverse-gamma: one block alone is estimated as
-``(SS + PRIOR_DOF * configured) / (dof + PRIOR_DOF)``), so a few samples leave the model
-near the configured one and many follow the data; blocks it leaves at zero are free.
+and every variance >= 0. :func:`estimate` keeps the configured model where the data cannot
+tell: it counts as ``PRIOR_DOF`` degrees of freedom of residuals (inverse-Wishart-like: a few
+samples stay near it, many follow the data), and a block it leaves at zero enters only when a
+likelihood-ratio test (``ZERO_BLOCK_LR``) says the data demand it.
 """
 
 from __future__ import annotations
