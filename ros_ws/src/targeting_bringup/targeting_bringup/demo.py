@@ -71,7 +71,7 @@ class Row:
     confidence: float
 
 
-TABLE_HEADER = ("target | N^theta deg | status    | iterations | tracker mm | bound mm | tracker deg | bound deg "
+TABLE_HEADER = ("target | N^theta deg | status           | iterations | tracker mm | bound mm | tracker deg | bound deg "
                 "| true mm | true deg | frames")
 
 
@@ -79,7 +79,7 @@ def table(rows: list[Row]) -> list[str]:
     """The demo's table: a header, a rule and one line per goal."""
     lines = [TABLE_HEADER, "".join("+" if c == "|" else "-" for c in TABLE_HEADER)]
     for r in rows:
-        lines.append(f"{r.target:6d} | {r.injected_deg:11.1f} | {r.status:9s} | {r.iterations:10d} | "
+        lines.append(f"{r.target:6d} | {r.injected_deg:11.1f} | {r.status:16s} | {r.iterations:10d} | "
                      f"{r.tracker_mm:10.3f} | {r.bound_mm:8.3f} | {r.tracker_deg:11.4f} | {r.bound_deg:9.4f} | "
                      f"{r.true_mm:7.3f} | {r.true_deg:8.4f} | {r.frames:6d}")
     return lines

@@ -9,7 +9,7 @@ def _row(target, status="CONVERGED", true_mm=0.1, true_deg=0.02, frames=160):
 
 
 def test_table_has_bound_and_frame_columns_aligned():
-    lines = demo.table([_row(1), _row(2, frames=12345)])
+    lines = demo.table([_row(1), _row(2, frames=12345), _row(3, status="TOOL_NOT_VISIBLE")])
     header = [c.strip() for c in lines[0].split("|")]
     assert header == ["target", "N^theta deg", "status", "iterations", "tracker mm", "bound mm",
                       "tracker deg", "bound deg", "true mm", "true deg", "frames"]
@@ -21,7 +21,7 @@ def test_table_has_bound_and_frame_columns_aligned():
 
 
 def test_truth_check_counts_converged_goals_truly_within_tolerance():
-    rows = [_row(1), _row(2, true_deg=0.0555), _row(3, true_mm=0.8), _row(4, status="MAX_ITERATIONS", true_deg=1.0)]
+    rows = [_row(1), _row(2, true_deg=0.0555), _row(3, true_mm=0.8), _row(4, status="TOOL_NOT_VISIBLE", true_deg=1.0)]
     check = demo.truth_check(rows)
     assert check.summary() == "truth check: 1/3 CONVERGED goals truly within tolerance"
     assert not check.ok
