@@ -12,12 +12,14 @@ on the pose directly, fast enough for 10,000 goals.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 import scipy.signal
 
 from targeting_core import se3
-from targeting_core.loop import ToolFrames
+from targeting_core.contract import Status
+from targeting_core.loop import LoopConfig, TargetingAborted, ToolFrames, run_targeting
 from targeting_core.measurement import FrameNoise
 
 CERTUS_TOOL_FRAME_SIGMA = (0.05e-3, 0.05e-3, 0.075e-3, math.radians(0.13), math.radians(0.134), math.radians(0.0625))
@@ -91,4 +93,50 @@ class SimulatedCell:
         return float(error_mm), float(error_deg)
 
 
-__all__ = ["CERTUS_TOOL_FRAME_SIGMA", "SimulatedCell"]
+class StopTrials(NamedTuple):
+    """What :func:`stop_trials` counted."""
+
+    stops: int
+    """Trials that ended CONVERGED."""
+    false: int
+    """Stops whose true error was outside a tolerance."""
+    frames: list[int]
+    """Frames of each stop's measurement."""
+
+
+def _stop_once(_base_T_tcp) -> None:
+    raise TargetingAborted(Status.CANCELED, "one measurement per trial")
+
+
+def stop_trials(count: int, config: LoopConfig, seed: int, **cell_options) -> StopTrials:
+    """The stopping rule's decisions against the truth, one measurement per trial.
+
+    Each trial places the tool of one cell (``cell_options`` for :class:`SimulatedCell`) at a
+    random true error from a target — rotation up to 1.2x the tolerance, translation up to
+    0.5x, random axes: mostly near the tolerance, where a false claim is likeliest — and lets
+    the loop take one measurement. A CONVERGED is a stop; it is false when the true error is
+    outside a tolerance. The rule claims at most ``1 - confidence`` of its stops are false.
+    """
+    rng = np.random.default_rng(seed)
+    cell = SimulatedCell(seed=seed, **cell_options)
+    start = cell.base_T_tcp.copy()
+    stops = false = 0
+    frames = []
+    for _ in range(count):
+        cell.base_T_tcp = start  # the drift of a correlated tracker runs on from trial to trial
+        angle = math.radians(config.tolerance_deg) * 1.2 * rng.uniform()
+        offset = se3.make_pose(se3.axis_angle_rotation(rng.normal(size=3), angle),
+                               rng.normal(size=3) / math.sqrt(3) * 0.5 * config.tolerance_mm * 1e-3)
+        target = cell.loc_T_tool_true() @ offset
+        outcome = run_targeting(target, cell.tcp_T_tool, config, cell.measure, _stop_once)
+        if outcome.status == Status.CONVERGED:
+            stops += 1
+            frames.append(outcome.samples)
+            error_mm, error_deg = cell.true_error(target)
+            false += error_mm >= config.tolerance_mm or error_deg >= config.tolerance_deg
+        elif outcome.status != Status.CANCELED:
+            raise RuntimeError(f"trial ended {outcome.status.name}: {outcome.message}")
+    return StopTrials(stops, false, frames)
+
+
+__all__ = ["CERTUS_TOOL_FRAME_SIGMA", "SimulatedCell", "StopTrials", "stop_trials"]
