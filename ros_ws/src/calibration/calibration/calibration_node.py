@@ -230,7 +230,9 @@ class CalibrationNode(Node):
             goal_callback=lambda _goal: GoalResponse.ACCEPT,   # malformed goals get a message in the result
             cancel_callback=lambda _handle: CancelResponse.ACCEPT,
             handle_accepted_callback=lambda handle: handle.execute(), callback_group=serve_group,
-            result_timeout=10)
+            result_timeout=10,
+            failure_result=lambda message: AutoCalibrate.Result(
+                success=False, message=f"automatic calibration failed: {message}"))
 
         if p["calibration_file"]:
             try:

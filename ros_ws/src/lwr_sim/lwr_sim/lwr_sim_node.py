@@ -22,7 +22,14 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from lwr_sim.kinematics import JOINT_NAMES, READY, IkStatus, LwrKinematics, sample_kinematic_errors
-from lwr_sim.trajectory import QuinticTrajectory, motion_duration
+from lwr_sim.trajectory import (
+    MAX_MOTION_DURATION_S,
+    MIN_TIME_SCALE,
+    QuinticTrajectory,
+    duration_scale_problem,
+    motion_duration,
+    scaled_duration_problem,
+)
 from targeting_core import contract, se3
 from targeting_core.ros_actions import PromptActionServer
 from targeting_core.ros_conversions import matrix_to_pose_stamped, pose_stamped_to_matrix
@@ -33,7 +40,8 @@ Result = MoveToPose.Result
 
 PARAMETERS = (
     Param("time_scale", 1.0,
-          "Motion time multiplier: 1.0 = real time (a correction takes about 3 s), tests use ~0.01", 1e-4, 100.0),
+          "Motion time multiplier: 1.0 = real time (a correction takes about 3 s), tests use ~0.01",
+          MIN_TIME_SCALE, 100.0),
     Param("joint_state_rate", 100.0, f"Rate of {contract.JOINT_STATES} [Hz]", 1.0, 1000.0, read_only=True),
     Param("tcp_pose_rate", 100.0,
           f"Rate of {contract.LWR_TCP_POSE} and {contract.LWR_GROUND_TRUTH_TCP_POSE} [Hz]", 1.0, 1000.0,
@@ -44,6 +52,9 @@ PARAMETERS = (
           "at (0.550, 0, 0.451) m pointing down)", read_only=True),
     Param("velocity_scaling", 0.2, "Fraction of the joint speed limits a motion may use", 0.01, 1.0),
     Param("min_motion_duration", 3.0, "Shortest motion [s] in real time, before time_scale", 0.0, 60.0),
+    Param("max_motion_duration", MAX_MOTION_DURATION_S,
+          "Longest motion a goal may ask for, after duration_scale or time_scale [s]; longer ones are "
+          "INVALID_GOAL", 1.0, 86400.0),
     Param("ik_limit_margin_deg", 1.0, "IK solutions stay this far inside the joint limits [deg]", 0.0, 20.0),
     Param("kinematic_error.seed", 7, "Seed of the true robot's kinematic errors", 0, 2**31 - 1, read_only=True),
     Param("kinematic_error.position_mm", 1.18,
@@ -86,13 +97,16 @@ class LwrSimNode(Node):
 
         # Motion state, guarded by _lock. The joints are a function of time while a trajectory
         # runs; _scatter_* are the repeatability joint offsets of the true arm, blended along
-        # the trajectory from the previous motion's to this motion's.
+        # the trajectory from the previous motion's to this motion's. _last_good is the last
+        # state computed, where a motion whose state cannot be computed stops (_fault says why).
         self._lock = threading.Lock()
         self._q_hold = q0.copy()
         self._trajectory: QuinticTrajectory | None = None
         self._t0 = 0.0
         self._scatter_from = self._scatter_to = self._true.repeatability_offset(
             q0, float(param("repeatability_mm")), self._rng)
+        self._last_good = (self._q_hold.copy(), self._scatter_to)
+        self._fault: str | None = None
         self._busy = False
 
         self._joint_pub = self.create_publisher(JointState, contract.JOINT_STATES,
@@ -110,7 +124,7 @@ class LwrSimNode(Node):
             self, MoveToPose, contract.MOVE_TO_POSE, execute_callback=self._execute,
             goal_callback=self._on_goal, cancel_callback=self._on_cancel,
             handle_accepted_callback=self._on_accepted, callback_group=ReentrantCallbackGroup(),
-            result_timeout=10)
+            result_timeout=10, failure_result=self._failure_result)
         self._publisher_thread.start()
         ready = self._nominal.forward(q0)
         self.get_logger().info(
@@ -129,9 +143,30 @@ class LwrSimNode(Node):
         if self._trajectory is None:
             return self._q_hold.copy(), np.zeros(7), self._scatter_to
         t = now - self._t0
-        q, qd, _ = self._trajectory.sample(t)
-        s, _, _ = self._trajectory.phase(t)
-        return q, qd, self._scatter_from + s * (self._scatter_to - self._scatter_from)
+        try:
+            q, qd, _ = self._trajectory.sample(t)
+            s, _, _ = self._trajectory.phase(t)
+            scatter = self._scatter_from + s * (self._scatter_to - self._scatter_from)
+            if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd)) and np.all(np.isfinite(scatter))):
+                raise FloatingPointError("joint state not finite")
+        except Exception as exc:  # noqa: BLE001 - whatever broke, the arm stops and the state stays published
+            self._halt_locked(f"the motion's state at t = {t:.3f} s failed: {type(exc).__name__}: {exc}")
+            return self._q_hold.copy(), np.zeros(7), self._scatter_to
+        self._last_good = (q, scatter)
+        return q, qd, scatter
+
+    def _halt_locked(self, reason: str) -> bool:
+        """Stop a running motion at the last state computed, recording ``reason`` for its goal;
+        returns whether a motion was stopped (caller holds the lock)."""
+        if self._trajectory is None:
+            return False
+        q, scatter = self._last_good
+        self._trajectory = None
+        self._q_hold = q.copy()
+        self._scatter_from = self._scatter_to = scatter
+        self._fault = reason
+        self.get_logger().error(f"{reason}; the arm stopped where it was")
+        return True
 
     def _stop(self) -> np.ndarray:
         """Stop where the arm is now (cancel, shutdown); returns the joints."""
@@ -144,7 +179,8 @@ class LwrSimNode(Node):
 
     def _publish_loop(self) -> None:
         """Publish joints and poses at their rates until :meth:`destroy_node`. A deadline
-        missed by more than a period is dropped, not caught up."""
+        missed by more than a period is dropped, not caught up. A publication that fails
+        stops the arm (it would move unobserved) and the loop goes on."""
         publishers = (self._publish_joints, self._publish_poses)
         deadlines = [time.monotonic()] * 2
         while not self._stopping.is_set():
@@ -153,10 +189,14 @@ class LwrSimNode(Node):
                 if now >= deadlines[i]:
                     try:
                         publish()
-                    except Exception as exc:  # noqa: BLE001 - shutdown races: stop quietly
-                        if not self._stopping.is_set() and self.context.ok():
-                            self.get_logger().error(f"publishing failed: {exc!r}")
-                        return
+                    except Exception as exc:  # noqa: BLE001 - the state must keep flowing
+                        if self._stopping.is_set() or not self.context.ok():
+                            return  # shutdown races: stop quietly
+                        reason = f"publishing the state failed: {type(exc).__name__}: {exc}"
+                        with self._lock:
+                            halted = self._halt_locked(reason)
+                        if not halted:
+                            self.get_logger().error(reason, throttle_duration_sec=5.0)
                     deadlines[i] += self._periods[i]
                     if deadlines[i] < now - self._periods[i]:
                         deadlines[i] = now + self._periods[i]
@@ -209,12 +249,19 @@ class LwrSimNode(Node):
         goal_handle.abort()
         return self._result(status, message, self._state()[0] if q is None else q, ik)
 
+    def _failure_result(self, message: str):
+        """The result of a goal that raised (PromptActionServer's guard): its motion was stopped."""
+        return Result(status=Result.CANCELED, message=f"{message}; the arm holds where it is",
+                      final_joint_positions=[float(v) for v in self._state()[0]])
+
     def _execute(self, goal_handle):
         goal = goal_handle.request
         try:
             base_T_tcp_target = pose_stamped_to_matrix(goal.target, expected_frame=contract.LWR_BASE, name="target")
-            if not (math.isfinite(goal.duration_scale) and goal.duration_scale >= 0.0):
-                raise se3.PoseError(f"duration_scale must be finite and >= 0, got {goal.duration_scale}")
+            problem = duration_scale_problem(goal.duration_scale, float(self.get_parameter("min_motion_duration").value),
+                                             float(self.get_parameter("max_motion_duration").value))
+            if problem:
+                raise se3.PoseError(problem)
         except se3.PoseError as exc:
             return self._fail(goal_handle, Result.INVALID_GOAL, f"invalid goal: {exc}")
         with self._lock:
@@ -226,6 +273,9 @@ class LwrSimNode(Node):
             return self._fail(goal_handle, Result.BUSY, "busy: another motion is running; goal rejected")
         try:
             return self._move(goal_handle, base_T_tcp_target, goal.duration_scale)
+        except BaseException:
+            self._stop()  # the goal failed: its motion must not run on unattended
+            raise
         finally:
             with self._lock:
                 self._busy = False
@@ -240,15 +290,21 @@ class LwrSimNode(Node):
             return self._fail(goal_handle, status, f"{ik.status}: {ik.reason}", q_start, ik)
 
         scale = duration_scale if duration_scale > 0.0 else float(param("time_scale"))
-        duration = scale * motion_duration(q_start, ik.q, self._nominal.velocity_limits,
-                                           float(param("velocity_scaling")),
-                                           float(param("min_motion_duration")))
+        real_duration = motion_duration(q_start, ik.q, self._nominal.velocity_limits,
+                                        float(param("velocity_scaling")), float(param("min_motion_duration")))
+        too_long = scaled_duration_problem(scale, real_duration, float(param("max_motion_duration")),
+                                           "duration_scale" if duration_scale > 0.0 else "time_scale")
+        if too_long:
+            return self._fail(goal_handle, Result.INVALID_GOAL, f"invalid goal: {too_long}", q_start, ik)
+        duration = scale * real_duration
         scatter = self._true.repeatability_offset(ik.q, float(param("repeatability_mm")), self._rng)
         trajectory = QuinticTrajectory(q_start, ik.q, duration)
         with self._lock:
-            self._scatter_from = self._state_locked(time.monotonic())[2]
+            q_now, _, self._scatter_from = self._state_locked(time.monotonic())
+            self._last_good = (q_now, self._scatter_from)
             self._scatter_to = scatter
             self._trajectory = trajectory
+            self._fault = None
             self._t0 = time.monotonic()
             t0 = self._t0
         self.get_logger().info(f"moving: {duration:.3f} s, max joint change "
@@ -270,7 +326,13 @@ class LwrSimNode(Node):
                 q = self._stop()
                 goal_handle.abort()
                 return self._result(Result.CANCELED, "node shutting down; the arm stopped", q, ik)
+            with self._lock:
+                fault = self._fault if self._trajectory is None else None
             elapsed = time.monotonic() - t0
+            if fault is not None:
+                goal_handle.abort()
+                return self._result(Result.CANCELED, f"motion stopped after {elapsed:.3f} s of {duration:.3f} s: "
+                                    f"{fault}; the arm stopped where it was", self._state()[0], ik, elapsed)
             if elapsed >= duration:
                 break
             if elapsed >= next_feedback:
@@ -285,9 +347,10 @@ class LwrSimNode(Node):
             self._trajectory = None
             self._q_hold = ik.q.copy()
             self._scatter_from = self._scatter_to
+        result = self._result(Result.REACHED, f"reached (IK residual {ik.translation_residual_mm:.2e} mm / "
+                              f"{ik.rotation_residual_deg:.2e} deg)", ik.q, ik, duration)
         goal_handle.succeed()
-        return self._result(Result.REACHED, f"reached (IK residual {ik.translation_residual_mm:.2e} mm / "
-                            f"{ik.rotation_residual_deg:.2e} deg)", ik.q, ik, duration)
+        return result
 
 
 def main(args=None) -> None:

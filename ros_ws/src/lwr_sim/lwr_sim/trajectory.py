@@ -13,10 +13,43 @@ import math
 
 import numpy as np
 
-__all__ = ["QuinticTrajectory", "motion_duration", "PEAK_VELOCITY_FACTOR"]
+__all__ = ["QuinticTrajectory", "motion_duration", "duration_scale_problem", "scaled_duration_problem",
+           "PEAK_VELOCITY_FACTOR", "MIN_TIME_SCALE", "MAX_MOTION_DURATION_S"]
 
 PEAK_VELOCITY_FACTOR = 15.0 / 8.0
 """Peak of ds/dtau: a quintic of duration T over dq peaks at 1.875 |dq| / T."""
+
+MIN_TIME_SCALE = 1e-4
+"""The smallest motion time multiplier (10,000 times faster than real time)."""
+
+MAX_MOTION_DURATION_S = 3600.0
+"""The longest motion a goal may ask for once scaled [s]: an hour; the longest real motion
+of the arm at its slowest velocity scaling takes a few minutes."""
+
+
+def scaled_duration_problem(scale: float, motion_s: float, max_duration_s: float, name: str,
+                            what: str = "this motion") -> str:
+    """Why ``scale`` times a motion of ``motion_s`` seconds is too long ('' if it is not);
+    ``name`` is the scale's name in the message."""
+    duration = scale * motion_s
+    if duration <= max_duration_s:
+        return ""
+    return (f"{name} {scale:g} makes {what} last {duration:.3g} s, longer than the limit of "
+            f"{max_duration_s:g} s (max_motion_duration)")
+
+
+def duration_scale_problem(duration_scale: float, shortest_motion_s: float = 0.0,
+                           max_duration_s: float = MAX_MOTION_DURATION_S) -> str:
+    """Why a MoveToPose goal's ``duration_scale`` is refused ('' if it is not): it must be 0
+    (the node's time scale) or at least :data:`MIN_TIME_SCALE`, and must not stretch the
+    shortest motion the node makes (``shortest_motion_s``) beyond ``max_duration_s``."""
+    if not (math.isfinite(duration_scale) and duration_scale >= 0.0):
+        return f"duration_scale must be finite and >= 0, got {duration_scale}"
+    if 0.0 < duration_scale < MIN_TIME_SCALE:
+        return (f"duration_scale {duration_scale:g} is below the smallest time scale {MIN_TIME_SCALE:g} "
+                "(0 means the node's time_scale)")
+    return scaled_duration_problem(duration_scale, shortest_motion_s, max_duration_s, "duration_scale",
+                                   f"even the shortest motion ({shortest_motion_s:g} s)")
 
 
 def motion_duration(q_start: np.ndarray, q_goal: np.ndarray, velocity_limits: np.ndarray,
@@ -57,7 +90,7 @@ class QuinticTrajectory:
         tau2 = tau * tau
         s = tau2 * tau * (10.0 - 15.0 * tau + 6.0 * tau2)
         ds = 30.0 * tau2 * (1.0 - tau) ** 2 / self.duration
-        dds = 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) / self.duration ** 2
+        dds = 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) / self.duration / self.duration
         return s, ds, dds
 
     def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

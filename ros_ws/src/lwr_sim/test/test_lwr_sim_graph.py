@@ -142,3 +142,73 @@ def test_bad_goals_are_rejected_with_messages_and_the_node_keeps_serving(robot):
     _, result = _send(ros, client, _goal(target))
     assert result.status == Result.REACHED, result.message
     assert "invalid goal" in process.log()
+
+
+def _rate_hz(buffer, seconds=1.0):
+    """Messages per second arriving in ``buffer`` over the next ``seconds``."""
+    before = len(buffer)
+    time.sleep(seconds)
+    return (len(buffer) - before) / seconds
+
+
+def test_absurd_durations_are_refused_and_the_node_keeps_publishing(robot):
+    """duration_scale 1e300 once wedged the node (the trajectory overflowed in the publisher
+    thread, every later goal read REACHED); a motion longer than an hour, or a time scale
+    below the node's own lower bound, is an INVALID_GOAL naming the field and its limit."""
+    ros, client, joints, _, _, _ = robot
+    target = kin.READY_BASE_T_TCP.copy()
+    target[:3, 3] += [0.03, -0.02, 0.01]
+    for scale, limit in ((1e300, "3600"), (1e6, "3600"), (1e-300, "0.0001")):
+        _, result = _send(ros, client, _goal(target, duration_scale=scale))
+        assert result.status == Result.INVALID_GOAL, (scale, result.status, result.message)
+        assert "duration_scale" in result.message and limit in result.message, result.message
+        np.testing.assert_allclose(result.final_joint_positions, kin.READY, atol=1e-12)  # did not move
+    assert _rate_hz(joints) > 40.0  # 100 Hz nominal; a wedged publisher sends nothing
+    _, result = _send(ros, client, _goal(target))
+    assert result.status == Result.REACHED, result.message
+
+
+def test_a_failing_state_computation_stops_the_motion_and_publishing_goes_on(ros, monkeypatch):
+    """The node in this process, its trajectory made to raise mid-motion: the state thread
+    logs it, stops the arm where it was and keeps publishing; the goal ends with a failure
+    status and a message; once the fault is gone the next goal is REACHED."""
+    from rclpy.parameter import Parameter
+
+    from lwr_sim import trajectory
+    from lwr_sim.lwr_sim_node import LwrSimNode
+
+    overrides = [Parameter(name, value=value) for name, value in PARAMS.items()]
+    node = LwrSimNode(context=ros.context, parameter_overrides=overrides)
+    ros.add(node)
+    probe = ros.node("lwr_sim_fault_probe")
+    client = SafeActionClient(probe, MoveToPose, "/lwr/move_to_pose")
+    joints = ros.collect(probe, JointState, "/joint_states")
+    assert client.wait_for_server(timeout_sec=20.0)
+    ros.wait_until(lambda: joints, timeout=20.0, what="joint states")
+
+    target = kin.READY_BASE_T_TCP.copy()
+    target[:3, 3] += [0.0, 0.1, -0.05]
+    handle = ros.wait(client.send_goal_async(_goal(target, duration_scale=3.0)))  # about 9 s
+    assert handle.accepted
+    ros.wait_until(lambda: np.max(np.abs(np.array(joints[-1].position) - kin.READY)) > 1e-3, timeout=5.0,
+                   what="motion")
+
+    def overflow(self, t):
+        raise OverflowError(34, "Numerical result out of range")
+
+    monkeypatch.setattr(trajectory.QuinticTrajectory, "phase", overflow)
+    result = ros.wait(handle.get_result_async(), timeout=10.0).result
+    assert result.status not in (Result.REACHED, Result.INVALID_GOAL), (result.status, result.message)
+    assert "OverflowError" in result.message and "stopped" in result.message, result.message
+    assert _rate_hz(joints) > 40.0
+    held = np.array(joints[-1].position)
+    assert np.max(np.abs(joints[-1].velocity)) == 0.0
+    assert np.max(np.abs(held - kin.READY)) > 1e-3  # it stopped on the way, not at the start
+    np.testing.assert_allclose(result.final_joint_positions, held, atol=1e-12)
+
+    monkeypatch.undo()
+    _, result = _send(ros, client, _goal(kin.READY_BASE_T_TCP))
+    assert result.status == Result.REACHED, result.message
+    final = np.array(result.final_joint_positions)
+    ros.wait_until(lambda: np.max(np.abs(np.array(joints[-1].position) - final)) < 1e-12, timeout=5.0,
+                   what="the arm at the goal's joints")

@@ -1,9 +1,20 @@
-"""Unit tests of the quintic joint trajectory and its velocity-limited duration."""
+"""Unit tests of the quintic joint trajectory, its velocity-limited duration and the limits of
+a goal's duration_scale."""
+
+import math
 
 import numpy as np
 import pytest
 
-from lwr_sim.trajectory import PEAK_VELOCITY_FACTOR, QuinticTrajectory, motion_duration
+from lwr_sim.trajectory import (
+    MAX_MOTION_DURATION_S,
+    MIN_TIME_SCALE,
+    PEAK_VELOCITY_FACTOR,
+    QuinticTrajectory,
+    duration_scale_problem,
+    motion_duration,
+    scaled_duration_problem,
+)
 
 
 def test_quintic_is_rest_to_rest_and_synchronised():
@@ -52,3 +63,30 @@ def test_duration_follows_the_velocity_limits():
         QuinticTrajectory(np.zeros(7), q1, -1.0)
     zero = QuinticTrajectory(np.zeros(7), q1, 0.0)
     np.testing.assert_allclose(zero.sample(0.0)[0], q1)
+
+
+def test_phase_of_a_very_long_motion_does_not_overflow():
+    """``duration ** 2`` raised OverflowError for durations above ~1e154 s (it wedged the
+    node's state thread); the phase of any finite duration is finite."""
+    traj = QuinticTrajectory(np.zeros(7), np.ones(7), 3e300)
+    s, ds, dds = traj.phase(1.0)
+    assert s == 0.0 and ds == 0.0 and dds == 0.0
+    q, qd, qdd = traj.sample(1.0)
+    assert np.all(np.isfinite(q)) and np.all(np.isfinite(qd)) and np.all(np.isfinite(qdd))
+
+
+def test_duration_scale_limits():
+    assert duration_scale_problem(0.0, 3.0) == ""  # the node's own time_scale
+    assert duration_scale_problem(MIN_TIME_SCALE, 3.0) == ""
+    assert duration_scale_problem(1200.0, 3.0) == ""  # 3 s stretched to exactly an hour
+    for bad in (-1.0, math.nan, math.inf):
+        assert "finite and >= 0" in duration_scale_problem(bad, 3.0)
+    assert "below the smallest time scale 0.0001" in duration_scale_problem(1e-300, 3.0)
+    for huge in (1e300, 1e6, 1201.0):
+        message = duration_scale_problem(huge, 3.0)
+        assert message.startswith(f"duration_scale {huge:g} makes even the shortest motion (3 s) last")
+        assert "limit of 3600 s" in message
+    assert duration_scale_problem(1e300, 0.0) == ""  # nothing to stretch: the motion's own check decides
+    assert "limit of 60 s" in scaled_duration_problem(0.5, 121.0, 60.0, "time_scale")
+    assert scaled_duration_problem(0.5, 120.0, 60.0, "time_scale") == ""
+    assert MAX_MOTION_DURATION_S == 3600.0

@@ -13,11 +13,19 @@ response sent by one, waits for another pass of the Python executor: 2-15 ms per
 node that also takes 100 Hz streams. :meth:`SafeActionClient.wait` wakes the caller as soon
 as the response is handled, and :class:`PromptActionServer` sends the result response as
 soon as the goal finishes.
+
+:class:`PromptActionServer` also guards its execute callback: rclpy answers a callback that
+raised with the Result's default values (for MoveToPose, status 0 = REACHED and an empty
+message), so a crashed goal would read as a success. Every server of the project says what
+its failure result is instead.
 """
 
 from __future__ import annotations
 
+import inspect
 import threading
+import traceback
+from collections.abc import Callable
 
 from rclpy.action import ActionClient, ActionServer
 
@@ -60,7 +68,62 @@ class SafeActionClient(ActionClient):
 
 class PromptActionServer(ActionServer):
     """ActionServer whose result futures run their done callbacks inline: the response to a
-    pending get_result request goes out from the thread that finished the goal."""
+    pending get_result request goes out from the thread that finished the goal.
+
+    ``failure_result(message)`` (required) builds the Result of a goal whose execute callback
+    raised or returned no Result: one with a failure status set explicitly (never the
+    message's default when that means success) and ``message`` saying what happened. The
+    goal is then aborted, unless the callback already ended it."""
+
+    def __init__(self, node, action_type, action_name, execute_callback, *,
+                 failure_result: Callable[[str], object], **kwargs) -> None:
+        if not callable(failure_result):
+            raise TypeError("failure_result must be callable: message -> the action's Result")
+        self._failure_result = failure_result
+        super().__init__(node, action_type, action_name, execute_callback, **kwargs)
+
+    def notify_execute(self, goal_handle, execute_callback) -> None:
+        callback = execute_callback if execute_callback is not None else self._execute_callback
+        super().notify_execute(goal_handle, None if callback is None else self._guarded(callback))
+
+    def _guarded(self, execute_callback):
+        if inspect.iscoroutinefunction(execute_callback):
+            async def run_async(goal_handle):
+                try:
+                    return self._checked(goal_handle, await execute_callback(goal_handle))
+                except Exception as exc:  # noqa: BLE001 - any error must still end the goal as failed
+                    return self._failed(goal_handle, exc)
+            return run_async
+
+        def run(goal_handle):
+            try:
+                return self._checked(goal_handle, execute_callback(goal_handle))
+            except Exception as exc:  # noqa: BLE001 - any error must still end the goal as failed
+                return self._failed(goal_handle, exc)
+        return run
+
+    def _checked(self, goal_handle, result):
+        if isinstance(result, self._action_type.Result):
+            return result
+        return self._fail(goal_handle, f"internal error: the execute callback returned {type(result).__name__}, "
+                                       "not a Result")
+
+    def _failed(self, goal_handle, exc: Exception):
+        message = f"internal error: {type(exc).__name__}: {exc}"
+        self._logger.error(f"goal failed: {message}\n{traceback.format_exc()}")
+        return self._fail(goal_handle, message)
+
+    def _fail(self, goal_handle, message: str):
+        if goal_handle.is_active:
+            goal_handle.abort()
+        try:
+            return self._failure_result(message)
+        except Exception as exc:  # noqa: BLE001 - the goal has ended; say so in the log at least
+            self._logger.error(f"failure_result raised {exc!r}; the result holds only the message")
+            result = self._action_type.Result()
+            if hasattr(result, "message"):
+                result.message = message
+            return result
 
     def add_future(self, future) -> None:
         pass  # a future with no executor invokes its callbacks directly (rclpy.task.Future)

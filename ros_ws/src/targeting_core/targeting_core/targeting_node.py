@@ -105,7 +105,8 @@ class TargetingNode(Node):
             self, IterativeTargeting, contract.ITERATIVE_TARGETING,
             execute_callback=self._execute, goal_callback=self._on_goal,
             cancel_callback=self._on_cancel, handle_accepted_callback=self._on_accepted,
-            callback_group=self._actions, result_timeout=30)
+            callback_group=self._actions, result_timeout=30,
+            failure_result=lambda message: IterativeTargeting.Result(status=Status.ROBOT_FAILED, message=message))
 
         calibration_file = self.get_parameter("calibration_file").value
         if calibration_file:
