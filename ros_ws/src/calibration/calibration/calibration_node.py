@@ -319,7 +319,13 @@ class CalibrationNode(Node):
         if taken is None:
             with self._data:
                 _, _, statuses, paired, _ = window()
-            hint = "" if statuses else f"; no {contract.TRACKER_STATUS} received either: is the tracker running?"
+                last_status = self._status[-1][0] if self._status else None
+            if statuses:
+                hint = ""
+            elif last_status is not None:
+                hint = f"; the last {contract.TRACKER_STATUS} came {time.monotonic() - last_status:.2f} s ago"
+            else:
+                hint = f"; no {contract.TRACKER_STATUS} received either: is the tracker running?"
             raise sampling.SamplingError(f"timed out after {timeout:g} s with {paired} of {frames} tracker "
                                          f"frames seeing both DRFs{hint}")
         drf, tool, _, _, problem = taken
@@ -332,12 +338,28 @@ class CalibrationNode(Node):
             raise sampling.SamplingError("the robot moved while the sample was taken")
         return sampling.average_sample(drf, tool, tcp, frames)
 
+    def _frames_take_s(self, frames: int) -> tuple[float, float] | None:
+        """(shortest time ``frames`` tracker frames take [s], the tracker's rate [Hz]) from the
+        latest tracker status, None before one came."""
+        with self._data:
+            rate = self._status[-1][1].frame_rate_hz if self._status else 0.0
+        return (frames / rate, rate) if rate > 0 and math.isfinite(rate) else None
+
     def _on_add_sample(self, request: AddSample.Request, response: AddSample.Response):
         frames = int(request.frames) or self.frames_per_sample
-        timeout = float(request.timeout) if request.timeout > 0 else self.sample_timeout
         response.sample_count = len(self.samples)
-        if not math.isfinite(timeout):
-            response.message = f"timeout must be finite, got {request.timeout}"
+        if not (math.isfinite(request.timeout) and request.timeout >= 0.0):
+            response.message = f"timeout must be finite and >= 0 (0: the node's sample_timeout), got {request.timeout}"
+            return response
+        if frames > BUFFER_FRAMES:
+            response.message = f"frames must be at most {BUFFER_FRAMES} (the frames kept per DRF), got {frames}"
+            return response
+        timeout = float(request.timeout) or self.sample_timeout
+        take = self._frames_take_s(frames)
+        if take is not None and timeout < take[0]:
+            response.message = (f"sample refused: timeout {timeout:g} s is too short: {frames} frames take at least "
+                                f"{take[0]:.3g} s at the tracker's {take[1]:g} Hz")
+            self.get_logger().warning(response.message)
             return response
         if not self._busy.acquire(blocking=False):
             response.message = "busy: another sample or an automatic calibration is running"
@@ -443,6 +465,11 @@ class CalibrationNode(Node):
             calibration, samples, msg = self._load(request.path.strip())
         except storage.StorageError as exc:
             response.message = str(exc)
+            self.get_logger().warning(f"load refused: {exc}")
+            return response
+        except Exception as exc:  # noqa: BLE001 - a request must never take the node down
+            response.message = f"cannot load {request.path.strip()}: internal error: {type(exc).__name__}: {exc}"
+            self.get_logger().error(response.message)
             return response
         response.success = True
         if calibration is None:

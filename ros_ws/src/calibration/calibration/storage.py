@@ -2,7 +2,14 @@
 
 A file holds the calibration (X = tcp_T_tool, Y = drf_T_base, method, residuals, uncertainty,
 time) and the raw samples, so that a calibration can be recomputed with another method later.
-Poses are stored as ``{position: [x, y, z] m, orientation: [x, y, z, w]}``.
+Poses are stored as ``{position: [x, y, z] m, orientation: [x, y, z, w]}``. From format 2 on,
+``samples_written`` (the number of samples) is the document's last key: a file cut short
+lacks it or disagrees with it.
+
+:func:`load` checks every field's type and shape before converting it, so a file that is not
+UTF-8, not YAML, nested absurdly deep, truncated or holding a wrong value is refused with a
+one-line :class:`StorageError` naming the file and the field, and never converts more than
+the fields it expects (a small file of nested aliases must not expand).
 """
 
 from __future__ import annotations
@@ -17,9 +24,27 @@ import yaml
 
 from targeting_core import se3
 
-__all__ = ["Sample", "StoredCalibration", "StorageError", "save", "load", "FORMAT_VERSION"]
+__all__ = ["Sample", "StoredCalibration", "StorageError", "save", "load", "FORMAT_VERSION", "MAX_FILE_BYTES"]
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+"""Format 2 adds the closing ``samples_written``; format 1 files (without it) still load."""
+
+MAX_FILE_BYTES = 64 * 2**20
+"""Files larger than this are refused unread (a sample takes about 1 kB)."""
+
+MAX_DEPTH = 32
+"""Deepest nesting of YAML collections accepted (a calibration file nests 4 deep)."""
+
+MAX_TRANSLATION_M = 100.0
+"""Largest translation component of a stored pose [m]: every frame of the cell is in one room."""
+
+MAX_COUNT = 2**32 - 1
+"""Largest count or index in a file (the messages carry them as uint32)."""
+
+MAX_TIME_S = 253402300799.0
+"""Latest UNIX time a file may hold (9999-12-31: the last one ``datetime`` can represent)."""
+
+_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 
 class StorageError(ValueError):
@@ -52,15 +77,14 @@ class Sample:
         return data
 
     @classmethod
-    def from_dict(cls, data: dict) -> Sample:
-        def optional(key):
-            return se3.pose_from_dict(data[key]) if data.get(key) is not None else None
-        return cls(drf_T_tool=se3.pose_from_dict(data["drf_T_tool"]),
-                   base_T_tcp=se3.pose_from_dict(data["base_T_tcp"]),
-                   loc_T_drf=optional("loc_T_drf"), loc_T_tool=optional("loc_T_tool"),
-                   stamp=float(data.get("stamp", 0.0)), frames=int(data.get("frames", 0)),
-                   drf_spread_mm=_nan(data.get("drf_spread_mm")), tool_spread_mm=_nan(data.get("tool_spread_mm")),
-                   tool_rotation_spread_deg=_nan(data.get("tool_rotation_spread_deg")))
+    def from_dict(cls, data, where: str = "sample") -> Sample:
+        """From :meth:`to_dict`'s mapping; :class:`StorageError` names the field that is wrong."""
+        f = _Fields(data, where)
+        return cls(drf_T_tool=f.pose("drf_T_tool"), base_T_tcp=f.pose("base_T_tcp"),
+                   loc_T_drf=f.pose("loc_T_drf", optional=True), loc_T_tool=f.pose("loc_T_tool", optional=True),
+                   stamp=f.number("stamp", 0.0), frames=f.integer("frames", 0),
+                   drf_spread_mm=f.magnitude("drf_spread_mm"), tool_spread_mm=f.magnitude("tool_spread_mm"),
+                   tool_rotation_spread_deg=f.magnitude("tool_rotation_spread_deg"))
 
 
 @dataclasses.dataclass
@@ -103,8 +127,126 @@ def _float(value) -> float | None:
     return None if math.isnan(value) else value
 
 
-def _nan(value) -> float:
-    return float("nan") if value is None else float(value)
+def _describe(value) -> str:
+    """A short description of a value from the file, never expanding a container."""
+    if isinstance(value, list):
+        return f"a list of {len(value)} items"
+    if isinstance(value, dict):
+        return f"a mapping of {len(value)} keys"
+    if isinstance(value, bool):
+        return f"the boolean {value}"
+    text = repr(value)
+    text = text if len(text) <= 40 else text[:37] + "..."
+    return f"the string {text}" if isinstance(value, str) else text
+
+
+_MISSING = object()
+
+
+class _Fields:
+    """Typed reads of one mapping of the file; every error names ``where.key``."""
+
+    def __init__(self, data, where: str) -> None:
+        if not isinstance(data, dict):
+            raise StorageError(f"{where} must be a mapping, got {_describe(data)}")
+        self.data, self.where = data, where
+
+    def _get(self, key: str, default):
+        value = self.data.get(key)
+        if value is None:
+            if default is _MISSING:
+                raise StorageError(f"{self.where}.{key} is missing")
+            return default
+        return value
+
+    def number(self, key: str, default=_MISSING) -> float:
+        return _number(self._get(key, default), f"{self.where}.{key}")
+
+    def magnitude(self, key: str) -> float:
+        """A non-negative number, or NaN where the file has none (null or absent)."""
+        value = self._get(key, math.nan)
+        number = _number(value, f"{self.where}.{key}", allow_nan=True)
+        if number < 0:
+            raise StorageError(f"{self.where}.{key} must be >= 0, got {number}")
+        return number
+
+    def integer(self, key: str, default=_MISSING) -> int:
+        return _integer(self._get(key, default), f"{self.where}.{key}")
+
+    def string(self, key: str, default=_MISSING) -> str:
+        value = self._get(key, default)
+        if not isinstance(value, str):
+            raise StorageError(f"{self.where}.{key} must be a string, got {_describe(value)}")
+        return value
+
+    def items(self, key: str) -> list:
+        value = self._get(key, [])
+        if not isinstance(value, list):
+            raise StorageError(f"{self.where}.{key} must be a list, got {_describe(value)}")
+        return value
+
+    def numbers(self, key: str) -> list[float]:
+        return [_number(v, f"{self.where}.{key}[{i}]") for i, v in enumerate(self.items(key))]
+
+    def integers(self, key: str) -> list[int]:
+        return [_integer(v, f"{self.where}.{key}[{i}]") for i, v in enumerate(self.items(key))]
+
+    def pose(self, key: str, optional: bool = False) -> np.ndarray | None:
+        value = self._get(key, None if optional else _MISSING)
+        if value is None:
+            return None
+        where = f"{self.where}.{key}"
+        if not isinstance(value, dict):
+            raise StorageError(f"{where} must be a pose {{position: [x, y, z], orientation: [x, y, z, w]}}, "
+                               f"got {_describe(value)}")
+        pose = _Fields(value, where)
+        components = {}
+        for name, length in (("position", 3), ("orientation", 4)):
+            items = pose._get(name, _MISSING)
+            if not (isinstance(items, list) and len(items) == length):
+                raise StorageError(f"{where}.{name} must be {length} numbers, got {_describe(items)}")
+            components[name] = [_number(v, f"{where}.{name}[{i}]", allow_nan=True) for i, v in enumerate(items)]
+        try:
+            a_T_b = se3.pose_from_dict(components)
+        except se3.PoseError as exc:
+            raise StorageError(f"{where}: {exc}") from None
+        if np.max(np.abs(a_T_b[:3, 3])) > MAX_TRANSLATION_M:
+            raise StorageError(f"{where}.position {components['position']} m is beyond "
+                               f"{MAX_TRANSLATION_M:g} m: not a pose in the cell")
+        return a_T_b
+
+    def time(self, key: str) -> float:
+        """A UNIX time [s] between 1970 and 9999 (0 when absent)."""
+        value = self.number(key, 0.0)
+        if not 0.0 <= value <= MAX_TIME_S:
+            raise StorageError(f"{self.where}.{key} must be a UNIX time in [0, {MAX_TIME_S:.0f}] s, got {value}")
+        return value
+
+
+def _number(value, where: str, allow_nan: bool = False) -> float:
+    """A finite real number from the file (NaN too if ``allow_nan``: the caller checks it)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise StorageError(f"{where} must be a number, got {_describe(value)}")
+    try:
+        number = float(value)
+    except OverflowError:
+        raise StorageError(f"{where} is out of range ({len(str(value))} digits)") from None
+    if math.isinf(number) or (math.isnan(number) and not allow_nan):
+        raise StorageError(f"{where} must be finite, got {number}")
+    return number
+
+
+def _integer(value, where: str) -> int:
+    if isinstance(value, float) and value.is_integer():
+        value = int(value)
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise StorageError(f"{where} must be a whole number, got {_describe(value)}")
+    if value < 0:
+        raise StorageError(f"{where} must be >= 0, got {value}")
+    if value > MAX_COUNT:
+        text = str(value) if value < 10**20 else f"a number of {len(str(value))} digits"
+        raise StorageError(f"{where} must be at most {MAX_COUNT}, got {text}")
+    return value
 
 
 def save(path: str | pathlib.Path, calibration: StoredCalibration | None, samples: list[Sample]) -> pathlib.Path:
@@ -130,6 +272,7 @@ def save(path: str | pathlib.Path, calibration: StoredCalibration | None, sample
             "computed_at_iso": datetime.datetime.fromtimestamp(c.computed_at, datetime.timezone.utc)
             .isoformat(timespec="seconds")}
     doc["samples"] = [s.to_dict() for s in samples]
+    doc["samples_written"] = len(samples)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(path.suffix + ".tmp")
@@ -140,34 +283,91 @@ def save(path: str | pathlib.Path, calibration: StoredCalibration | None, sample
     return path
 
 
+def _one_line(exc: Exception) -> str:
+    return " ".join(str(exc).split())
+
+
+def _read_document(path: pathlib.Path):
+    """The parsed YAML of ``path``; StorageError (without the file's name) says why not."""
+    if not path.is_file():
+        raise StorageError("cannot read: not a regular file" if path.exists() else "cannot read: no such file")
+    try:
+        with path.open("rb") as handle:
+            data = handle.read(MAX_FILE_BYTES + 1)
+    except OSError as exc:
+        raise StorageError(f"cannot read: {exc.strerror or exc}") from exc
+    if len(data) > MAX_FILE_BYTES:
+        raise StorageError(f"larger than {MAX_FILE_BYTES} bytes: not a calibration file")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise StorageError(f"not UTF-8 text (byte 0x{data[exc.start]:02x} at offset {exc.start})") from None
+    try:
+        depth = 0
+        for event in yaml.parse(text, Loader=_LOADER):  # the parser keeps a stack, the composer recurses
+            if isinstance(event, (yaml.SequenceStartEvent, yaml.MappingStartEvent)):
+                depth += 1
+                if depth > MAX_DEPTH:
+                    raise StorageError(f"not a calibration file: nested too deeply (over {MAX_DEPTH} levels)")
+            elif isinstance(event, (yaml.SequenceEndEvent, yaml.MappingEndEvent)):
+                depth -= 1
+        return yaml.load(text, Loader=_LOADER)  # noqa: S506 - a safe loader
+    except yaml.YAMLError as exc:
+        if "maximum nesting depth" in str(exc):  # libyaml's own limit, met while scanning ahead
+            raise StorageError(f"not a calibration file: nested too deeply ({_one_line(exc)})") from None
+        raise StorageError(f"not valid YAML: {_one_line(exc)}") from None
+    except RecursionError:
+        raise StorageError("not a calibration file: nested too deeply") from None
+
+
+def _check_complete(f: _Fields, samples: list) -> None:
+    """Refuse a version this code does not know, and a format-2 file cut short."""
+    version = f.data.get("format_version", 1)
+    if isinstance(version, bool) or not isinstance(version, int) or not 1 <= version <= FORMAT_VERSION:
+        raise StorageError(f"format_version {_describe(version)} is not one this version reads "
+                           f"(1..{FORMAT_VERSION})")
+    if version < 2:
+        return
+    if "samples_written" not in f.data:
+        raise StorageError(f"truncated: {len(samples)} samples and no closing samples_written")
+    written = f.integer("samples_written")
+    if written != len(samples):
+        raise StorageError(f"truncated or edited: {len(samples)} samples, samples_written says {written}")
+
+
+def _calibration(c: _Fields, sample_total: int) -> StoredCalibration:
+    translation_residuals_mm = c.numbers("translation_residuals_mm")
+    rotation_residuals_deg = c.numbers("rotation_residuals_deg")
+    if len(translation_residuals_mm) != len(rotation_residuals_deg):
+        raise StorageError(f"{c.where} has {len(translation_residuals_mm)} translation and "
+                           f"{len(rotation_residuals_deg)} rotation residuals: one of each per sample")
+    return StoredCalibration(
+        tcp_T_tool=c.pose("tcp_T_tool"), drf_T_base=c.pose("drf_T_base"), method=c.string("method", ""),
+        sample_count=c.integer("sample_count", sample_total), rejected_samples=c.integers("rejected_samples"),
+        translation_rms_mm=c.magnitude("translation_rms_mm"), rotation_rms_deg=c.magnitude("rotation_rms_deg"),
+        translation_residuals_mm=translation_residuals_mm, rotation_residuals_deg=rotation_residuals_deg,
+        tcp_T_tool_translation_std_mm=c.magnitude("tcp_T_tool_translation_std_mm"),
+        tcp_T_tool_rotation_std_deg=c.magnitude("tcp_T_tool_rotation_std_deg"),
+        drf_T_base_translation_std_mm=c.magnitude("drf_T_base_translation_std_mm"),
+        drf_T_base_rotation_std_deg=c.magnitude("drf_T_base_rotation_std_deg"),
+        condition_score=c.magnitude("condition_score"), computed_at=c.time("computed_at"))
+
+
 def load(path: str | pathlib.Path) -> tuple[StoredCalibration | None, list[Sample]]:
-    """Read a file written by :func:`save`; raises :class:`StorageError` saying what is wrong."""
+    """Read a file written by :func:`save`; raises :class:`StorageError` with a one-line reason
+    naming the file and what is wrong."""
     path = pathlib.Path(path).expanduser()
     try:
-        doc = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise StorageError(f"cannot read {path}: {exc}") from exc
-    except yaml.YAMLError as exc:
-        raise StorageError(f"{path} is not valid YAML: {exc}") from exc
-    if not isinstance(doc, dict) or ("calibration" not in doc and "samples" not in doc):
-        raise StorageError(f"{path} is not a calibration file (no 'calibration' or 'samples' section)")
-    try:
-        samples = [Sample.from_dict(s) for s in doc.get("samples") or []]
-        calibration = None
+        doc = _read_document(path)
+        if not isinstance(doc, dict) or ("calibration" not in doc and "samples" not in doc):
+            raise StorageError("not a calibration file (no 'calibration' or 'samples' section)")
+        f = _Fields(doc, "file")
+        samples = [Sample.from_dict(s, f"samples[{i}]") for i, s in enumerate(f.items("samples"))]
+        _check_complete(f, samples)
         c = doc.get("calibration")
-        if c is not None:
-            calibration = StoredCalibration(
-                tcp_T_tool=se3.pose_from_dict(c["tcp_T_tool"]), drf_T_base=se3.pose_from_dict(c["drf_T_base"]),
-                method=str(c.get("method", "")), sample_count=int(c.get("sample_count", len(samples))),
-                rejected_samples=[int(i) for i in c.get("rejected_samples") or []],
-                translation_rms_mm=_nan(c.get("translation_rms_mm")), rotation_rms_deg=_nan(c.get("rotation_rms_deg")),
-                translation_residuals_mm=[float(v) for v in c.get("translation_residuals_mm") or []],
-                rotation_residuals_deg=[float(v) for v in c.get("rotation_residuals_deg") or []],
-                tcp_T_tool_translation_std_mm=_nan(c.get("tcp_T_tool_translation_std_mm")),
-                tcp_T_tool_rotation_std_deg=_nan(c.get("tcp_T_tool_rotation_std_deg")),
-                drf_T_base_translation_std_mm=_nan(c.get("drf_T_base_translation_std_mm")),
-                drf_T_base_rotation_std_deg=_nan(c.get("drf_T_base_rotation_std_deg")),
-                condition_score=_nan(c.get("condition_score")), computed_at=float(c.get("computed_at", 0.0)))
-    except (KeyError, TypeError, ValueError) as exc:
-        raise StorageError(f"{path}: malformed calibration file: {exc}") from exc
+        calibration = None if c is None else _calibration(_Fields(c, "calibration"), len(samples))
+    except StorageError as exc:
+        raise StorageError(f"{path}: {exc}") from exc.__cause__
+    except RecursionError:
+        raise StorageError(f"{path}: not a calibration file: nested too deeply") from None
     return calibration, samples
