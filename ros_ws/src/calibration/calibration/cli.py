@@ -7,11 +7,23 @@ Exit code 0 when the calibration succeeded, 1 when it failed, 2 for bad argument
 from __future__ import annotations
 
 import argparse
+import datetime
+import os
 import pathlib
 import sys
 import time
 
 from calibration import solvers, storage
+
+
+def default_output(now: datetime.datetime | None = None) -> pathlib.Path:
+    """Where a calibration is saved without ``--output``: the user's data folder
+    (``$XDG_DATA_HOME``, else ``~/.local/share``), ``keyhole-targeting/calibrations/<time>.yaml``
+    — outside any clone, one file per run."""
+    data_home = os.environ.get("XDG_DATA_HOME", "")
+    base = pathlib.Path(data_home) if os.path.isabs(data_home) else pathlib.Path.home() / ".local" / "share"
+    stamp = (now or datetime.datetime.now()).strftime("%Y%m%d-%H%M%S")
+    return base / "keyhole-targeting" / "calibrations" / f"{stamp}.yaml"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -29,8 +41,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--method", default="", choices=("",) + solvers.METHODS,
                         help="solver (default: the node's, 'refined')")
     parser.add_argument("--seed", type=int, default=0, help="seed of the pose plan (default: the node's)")
-    parser.add_argument("--output", default="hand_eye_calibration.yaml",
-                        help="where the node saves the calibration YAML (default: ./hand_eye_calibration.yaml)")
+    parser.add_argument("--output", default=None,
+                        help="where the node saves the calibration YAML (default: $XDG_DATA_HOME or "
+                             "~/.local/share, keyhole-targeting/calibrations/<date>-<time>.yaml)")
     parser.add_argument("--timeout", type=float, default=1800.0, help="give up after this many seconds (default 1800)")
     parser.add_argument("--server-timeout", type=float, default=10.0,
                         help="wait this long for the /calibration node (default 10 s)")
@@ -87,7 +100,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.poses and args.poses < 3:
         print("calibrate: --poses must be at least 3", file=sys.stderr)
         return 2
-    output = str(pathlib.Path(args.output).expanduser().resolve())
+    output = str(pathlib.Path(args.output).expanduser().resolve() if args.output else default_output())
+    print(f"saving the calibration to {output}", flush=True)
     start = time.monotonic()
 
     def on_feedback(fb):

@@ -1,5 +1,7 @@
 """Unit tests of scripts/calibrate's output and exit codes, with the action call replaced (no ROS)."""
 
+import pathlib
+import re
 from types import SimpleNamespace
 
 import pytest
@@ -64,3 +66,33 @@ def test_exit_codes(monkeypatch, capsys):
     with pytest.raises(SystemExit) as exited:
         cli.main(["--help"])
     assert exited.value.code == 0 and "Automatic hand-eye" in capsys.readouterr().out
+
+
+def test_the_default_output_is_a_per_user_data_folder_outside_the_clone(monkeypatch, capsys, tmp_path):
+    """It was ./hand_eye_calibration.yaml: an untracked file inside the clone."""
+    sent = []
+
+    def fake_run(*args):
+        sent.append(pathlib.Path(args[5]))
+        return SimpleNamespace(success=False, message="x", poses_planned=0, poses_sampled=0, poses_skipped=0,
+                               saved_path="")
+
+    monkeypatch.setattr(cli, "run_auto_calibrate", fake_run)
+    (tmp_path / "clone").mkdir()
+    monkeypatch.chdir(tmp_path / "clone")
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    monkeypatch.setenv("XDG_DATA_HOME", str(tmp_path / "data"))
+    cli.main([])
+    monkeypatch.setenv("XDG_DATA_HOME", "relative/data")  # not absolute: ignored, as the XDG spec says
+    cli.main([])
+    monkeypatch.delenv("XDG_DATA_HOME")
+    cli.main([])
+    assert [p.parent for p in sent] == [tmp_path / "data" / "keyhole-targeting" / "calibrations",
+                                        *[tmp_path / "home" / ".local" / "share" / "keyhole-targeting" / "calibrations"]
+                                        * 2]
+    assert all(re.fullmatch(r"\d{8}-\d{6}\.yaml", p.name) for p in sent)
+    out = capsys.readouterr().out
+    assert all(f"saving the calibration to {p}" in out for p in sent)
+    assert not list((tmp_path / "clone").iterdir())
+    cli.main(["--output", "here.yaml"])
+    assert sent[-1] == tmp_path / "clone" / "here.yaml"
