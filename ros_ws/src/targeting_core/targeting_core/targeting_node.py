@@ -52,7 +52,8 @@ PARAMETERS = (
     Param("still_velocity", 1e-3, "Joint speed below which the robot counts as still [rad/s]", 0.0, 1.0),
     Param("motion_timeout", 60.0, "A motion not finished within this ends the goal ROBOT_FAILED [s]", 0.1, 3600.0),
     Param("robot_state_timeout", 1.0, f"No {contract.JOINT_STATES} for this long ends the goal ROBOT_FAILED [s]", 0.05, 60.0),
-    Param("robot_server_timeout", 5.0, f"Wait for {contract.MOVE_TO_POSE} to appear [s]", 0.0, 60.0),
+    Param("robot_server_timeout", 5.0, f"Wait for the robot ({contract.JOINT_STATES} at a goal's start, "
+          f"{contract.MOVE_TO_POSE}) to appear [s]", 0.0, 60.0),
     Param("max_correction_mm", 50.0, "Clamp of one correction's translation [mm]", 0.01, 1000.0),
     Param("max_correction_deg", 20.0, "Clamp of one correction's rotation [deg]", 0.001, 180.0),
     Param("divergence_window", 5, "Consecutive error increases that end the goal DIVERGED", 1, 1000),
@@ -268,6 +269,10 @@ class TargetingNode(Node):
             f"frames {config.min_samples}..{config.max_samples}, gain {config.gain}, "
             f"calibration from {source}, injected N {injected_deg} deg")
 
+        try:
+            self._wait_for_robot(handle)
+        except TargetingAborted as exc:
+            return Outcome(exc.status, exc.message), config
         state = {"motion_end": 0.0, "measure_time": 0.0, "move_time": 0.0,
                  "motion_duration": 0.0}
 
@@ -383,6 +388,23 @@ class TargetingNode(Node):
         if silent > limit:
             raise TargetingAborted(Status.ROBOT_FAILED,
                                    f"robot silent: no {contract.JOINT_STATES} for {silent:.1f} s (is /lwr_sim running?)")
+
+    def _wait_for_robot(self, handle) -> None:
+        """A goal that starts while the robot is silent (restarting, say) waits up to
+        robot_server_timeout for its joint states: the silence before the goal is not the robot's
+        failure, and the goal goes on as soon as they flow again."""
+        limit = float(self.get_parameter("robot_state_timeout").value)
+        wait = float(self.get_parameter("robot_server_timeout").value)
+        deadline = time.monotonic() + wait
+        with self._lock:
+            if time.monotonic() - self._joint_received > limit:
+                self.get_logger().info(f"robot silent for {time.monotonic() - self._joint_received:.1f} s: "
+                                       f"waiting up to {wait:g} s for {contract.JOINT_STATES}")
+            while time.monotonic() - self._joint_received > limit:
+                self._check_cancel(handle)
+                if time.monotonic() > deadline:
+                    self._check_robot_alive()
+                self._lock.wait(timeout=0.05)
 
     def _wait_future(self, future, handle, timeout: float, what: str, cancel_robot=None):
         """The result of a robot-client future; checks the robot, the cancel request and the
