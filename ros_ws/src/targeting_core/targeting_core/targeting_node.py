@@ -122,7 +122,8 @@ class TargetingNode(Node):
                 data = yaml.safe_load(handle)
             # The calibration node's file (scripts/calibrate --output) nests it under "calibration".
             tcp_T_tool = se3.pose_from_dict(data.get("calibration", data)["tcp_T_tool"])
-        except (OSError, yaml.YAMLError, KeyError, TypeError, AttributeError, se3.PoseError) as exc:
+        except (OSError, ValueError, RecursionError, yaml.YAMLError, KeyError, TypeError, AttributeError) as exc:
+            # ValueError: se3.PoseError, and UnicodeDecodeError of a file that is not UTF-8
             self.get_logger().error(f"cannot use calibration file {path!r}: {exc}; "
                                     f"waiting for {contract.CALIBRATION_HAND_EYE} instead")
             return
