@@ -13,9 +13,9 @@ the loop measures the tool, not the calibration).
 Expected failures. At confidence c the rule claims each CONVERGED is false with probability
 at most 1 - c. The goals ask for c = 0.999, so two or more of the GOALS = 20 claims are false
 with probability at most P(Bin(20, 0.001) >= 2) = 1.9e-4; each test allows one. (The rule is
-conservative — the ROS-free Monte-Carlo in ``make bench`` measures about 0.1 % false stops at
-c = 0.95 — so even one is unlikely.) A rule with 25 % false claims, as the paper's point
-estimate has at N^theta = 40 deg, fails a test with probability 0.98.
+conservative — ``make bench`` measures 2 false of 10,362 one-measurement stops at c = 0.95 —
+so even one is unlikely.) A rule with 25 % false claims fails a test with probability 0.98:
+the paper's 50-frame point estimate has 28 % at N^theta = 40 deg in the simulated cell.
 
 Fast settings: motions at time scale 0.002, the tracker at 400 Hz (the graph delivers
 150-200 frames/s on two cores), a generous tool_pose_timeout so that a loaded machine
