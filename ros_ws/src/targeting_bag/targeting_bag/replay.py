@@ -75,6 +75,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.delay < 0.0 or args.clock_hz < 0.0:
         print("replay: error: --delay and --clock-hz must be >= 0", file=sys.stderr)
         return 2
+    # Ctrl-C / SIGTERM end the replay between two messages (our own flag, not rclpy's handler,
+    # which would invalidate the context under a publish call), from the start: a signal while
+    # the bag is still being opened is a clean stop too, not a KeyboardInterrupt.
+    stop = _StopFlag()
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGTERM, stop)
     from targeting_bag.bagfile import BagError, open_bag
     from targeting_bag.playback import topic_plans
 
@@ -88,13 +94,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"replay: error: {exc}", file=sys.stderr)
         return 1
     try:
-        return _play(args, plans)
+        return _play(args, plans, stop)
     except BagError as exc:
         print(f"replay: error: {exc}", file=sys.stderr)
         return 1
 
 
-def _play(args, plans) -> int:
+def _play(args, plans, stop: _StopFlag) -> int:
     import rclpy
     from rclpy.duration import Duration
     from rclpy.node import Node
@@ -105,11 +111,6 @@ def _play(args, plans) -> int:
     from targeting_bag.bagfile import open_bag
     from targeting_bag.playback import Pacer
 
-    # Ctrl-C / SIGTERM end the playback between two messages (our own flag, not rclpy's
-    # handler, which would invalidate the context under a publish call).
-    stop = _StopFlag()
-    signal.signal(signal.SIGINT, stop)
-    signal.signal(signal.SIGTERM, stop)
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = Node("replay")
     log = node.get_logger()

@@ -393,7 +393,7 @@ def run_targeting(loc_T_target: np.ndarray, tcp_T_tool_hat: np.ndarray, config: 
 def _describe(it: Iteration, config: LoopConfig) -> str:
     b = it.bounds
     return (f"{b.translation_mm:.3f} mm (bound {b.translation_upper_mm:.3f}), {b.rotation_deg:.4f} deg "
-            f"(bound {b.rotation_upper_deg:.4f}) at {config.confidence:.0%} confidence, {it.samples} frames")
+            f"(bound {b.rotation_upper_deg:.4f}) at {config.confidence * 100:g} % confidence, {it.samples} frames")
 
 
 def _notify(callback, it: Iteration) -> None:
