@@ -33,7 +33,7 @@ def plot_errors(result: an.Analysis, path: pathlib.Path) -> pathlib.Path:
     """Translation and rotation error vs iteration, log scale, one line per goal (solid: as the
     tracker saw it; dashed: true; bars up to the upper confidence bound where the bag has
     it), tolerances drawn."""
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), constrained_layout=True)
+    fig, axes = plt.subplots(1, 2, figsize=(12.5, 4.2), constrained_layout=True)
     goals = [g for g in result.goals if g.history]
     colors = _colors(len(goals))
     tolerances = [set(), set()]
@@ -77,8 +77,8 @@ def plot_errors(result: an.Analysis, path: pathlib.Path) -> pathlib.Path:
         if bounded:
             handles.append(plt.Line2D([], [], color="gray", lw=2.5, alpha=0.35))
             labels.append("up to the upper confidence bound")
-        axes[0].legend(handles[-13:] if len(handles) > 13 else handles,
-                       labels[-13:] if len(labels) > 13 else labels, fontsize=7, loc="upper right")
+        fig.legend(handles[-13:] if len(handles) > 13 else handles,
+                   labels[-13:] if len(labels) > 13 else labels, fontsize=7, loc="outside right upper")
     fig.suptitle("Residual error per iteration")
     fig.savefig(path, dpi=110)
     plt.close(fig)
