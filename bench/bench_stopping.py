@@ -136,27 +136,15 @@ def cell_rows(goals: int) -> list[Row]:
 # --------------------------------------------------------------------------- the graph
 
 def graph_rows(goals: int) -> list[Row]:
-    from geometry_msgs.msg import PoseStamped
 
     from targeting_bringup.graph import Graph
-    from targeting_bringup.graph_runner import private_domain, publish_true_calibration
+    from targeting_bringup.graph_runner import private_domain, publish_true_calibration, true_base_T_tcp
     from targeting_core.ros_client import GraphClient
-    from targeting_core.ros_conversions import matrix_to_pose_stamped, pose_stamped_to_matrix
+    from targeting_core.ros_conversions import matrix_to_pose_stamped, stamp_to_seconds
     from targeting_interfaces.action import IterativeTargeting
     from tracker_sim.scene import load_scene
 
     scene = load_scene()
-
-    def stamp_s(stamp) -> float:
-        return stamp.sec + stamp.nanosec * 1e-9
-
-    def true_flange(client, after_s: float) -> np.ndarray:
-        def newer():
-            msg = client.latest(PoseStamped, contract.LWR_GROUND_TRUTH_TCP_POSE)
-            return msg if stamp_s(msg.header.stamp) > after_s else None
-
-        return pose_stamped_to_matrix(client.wait_until(newer, 5.0, "ground truth after the goal"))
-
     rows = []
     with private_domain() as domain, tempfile.TemporaryDirectory() as run_dir, Graph(
             nodes=("lwr_sim", "tracker_sim", "targeting"), run_dir=run_dir, log=lambda m: None,
@@ -166,7 +154,7 @@ def graph_rows(goals: int) -> list[Row]:
                                         "max_samples": contract.MAX_SAMPLES, "tool_pose_timeout": 5.0}}), \
             GraphClient("bench_stopping", domain_id=domain) as client:
         publish_true_calibration(client, scene, subscribers=1)
-        home = true_flange(client, 0.0)
+        home = true_base_T_tcp(client, 0.0)
         for injected in INJECTED_DEG:
             per_rule = []
             for rule, config in RULES.items():
@@ -185,7 +173,7 @@ def graph_rows(goals: int) -> list[Row]:
                     started = time.perf_counter()
                     result = client.send_goal(IterativeTargeting, contract.ITERATIVE_TARGETING, goal, 600.0).result
                     walls.append(time.perf_counter() - started)
-                    loc_T_tool = scene.loc_T_tool(true_flange(client, stamp_s(client.now())))
+                    loc_T_tool = scene.loc_T_tool(true_base_T_tcp(client, stamp_to_seconds(client.now())))
                     true_mm, true_deg = se3.distance_mm_deg(loc_T_tool, loc_T_target)
                     outcomes.append((result.status, result.iterations, result.frames, float(true_mm), float(true_deg)))
                 per_rule.append(goal_rows(outcomes, config, rule, injected, "graph", walls))

@@ -28,13 +28,12 @@ import math
 
 import numpy as np
 import pytest
-from geometry_msgs.msg import PoseStamped
 
 from targeting_bringup.graph import Graph
-from targeting_bringup.graph_runner import publish_true_calibration
+from targeting_bringup.graph_runner import publish_true_calibration, true_base_T_tcp
 from targeting_core import contract, se3, testing
 from targeting_core.contract import Status
-from targeting_core.ros_conversions import matrix_to_pose_stamped, pose_stamped_to_matrix
+from targeting_core.ros_conversions import matrix_to_pose_stamped, stamp_to_seconds
 from targeting_interfaces.action import IterativeTargeting
 from tracker_sim.scene import load_scene
 
@@ -54,25 +53,12 @@ FAST = {"lwr_sim": {"time_scale": 0.002},
                       "tool_pose_timeout": 30.0}}
 
 
-def stamp_s(stamp) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
-
-
-def true_flange(client, after_s: float) -> np.ndarray:
-    """The simulator's true ``base_T_tcp`` from a message stamped after ``after_s``."""
-    def newer():
-        msg = client.latest(PoseStamped, contract.LWR_GROUND_TRUTH_TCP_POSE)
-        return msg if stamp_s(msg.header.stamp) > after_s else None
-
-    return pose_stamped_to_matrix(client.wait_until(newer, 10.0, "ground truth after the goal"))
-
-
 def run_goals(client, seed: int, rotation_tolerance_deg: float) -> list[tuple]:
     """GOALS targets near the robot's start pose, each with a fresh random axis of N; per
     goal the result and the tool's true (mm, deg) error when it ended."""
     scene = load_scene()
     publish_true_calibration(client, scene, subscribers=1)
-    home = true_flange(client, 0.0)
+    home = true_base_T_tcp(client, 0.0)
     rng = np.random.default_rng(seed)
     outcomes = []
     for _ in range(GOALS):
@@ -83,7 +69,7 @@ def run_goals(client, seed: int, rotation_tolerance_deg: float) -> list[tuple]:
         goal = IterativeTargeting.Goal(target=matrix_to_pose_stamped(loc_T_target, contract.LOCALIZER),
                                        rotation_tolerance_deg=rotation_tolerance_deg, confidence=CONFIDENCE)
         result = client.send_goal(IterativeTargeting, contract.ITERATIVE_TARGETING, goal, timeout=300.0).result
-        loc_T_tool = scene.loc_T_tool(true_flange(client, stamp_s(client.now())))
+        loc_T_tool = scene.loc_T_tool(true_base_T_tcp(client, stamp_to_seconds(client.now())))
         true_mm, true_deg = se3.distance_mm_deg(loc_T_tool, loc_T_target)
         outcomes.append((result, float(true_mm), float(true_deg)))
     return outcomes

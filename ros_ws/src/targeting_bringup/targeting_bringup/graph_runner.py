@@ -29,6 +29,7 @@ import time
 from collections.abc import Iterator, Sequence
 
 import numpy as np
+from geometry_msgs.msg import PoseStamped
 
 from targeting_bringup import graph_report
 from targeting_bringup.graph import Graph
@@ -44,7 +45,12 @@ from targeting_bringup.graph_protocol import (
 from targeting_core import contract
 from targeting_core import perturbations as pert
 from targeting_core.ros_client import GoalRejected, GraphClient, GraphError
-from targeting_core.ros_conversions import matrix_to_pose_msg, matrix_to_pose_stamped
+from targeting_core.ros_conversions import (
+    matrix_to_pose_msg,
+    matrix_to_pose_stamped,
+    pose_stamped_to_matrix,
+    stamp_to_seconds,
+)
 from targeting_core.testing import DomainLease
 from targeting_interfaces.action import AutoCalibrate, IterativeTargeting, MoveToPose
 from targeting_interfaces.msg import HandEyeCalibration
@@ -120,6 +126,17 @@ def private_domain() -> Iterator[int]:
 
 
 # --------------------------------------------------------------------------- one graph's requests
+
+def true_base_T_tcp(client: GraphClient, after_s: float, timeout: float = 10.0) -> np.ndarray:
+    """The simulator's true flange pose from a ground-truth message stamped after ``after_s``
+    (seconds of the ROS clock): evaluation only, never for control."""
+    def newer():
+        msg = client.latest(PoseStamped, contract.LWR_GROUND_TRUTH_TCP_POSE)
+        return msg if stamp_to_seconds(msg.header.stamp) > after_s else None
+
+    return pose_stamped_to_matrix(client.wait_until(newer, timeout, "ground truth after the goal"),
+                                  contract.LWR_BASE, contract.LWR_GROUND_TRUTH_TCP_POSE)
+
 
 def publish_true_calibration(client: GraphClient, scene, subscribers: int, timeout: float = 20.0) -> None:
     """The scene's true X, Y on /calibration/hand_eye (transient-local), once ``subscribers``

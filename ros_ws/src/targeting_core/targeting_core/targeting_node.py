@@ -336,7 +336,10 @@ class TargetingNode(Node):
             base_T_tcp = self._base_T_tcp[1]
             noise = self._tool_noise
             period = noise.frame_period_s if noise is not None else 0.01
-            deadline = time.monotonic() + timeout + settle + count * period
+            # tool_pose_timeout bounds the wait for the *next* fresh frame, not for the whole
+            # batch: a starved tracker that delivers slowly but steadily is still seen.
+            deadline = time.monotonic() + timeout + settle + period
+            seen = self._tool_count
             while True:
                 if self._next_frame is None and fresh:
                     self._next_frame = self._first_frame_after(start)
@@ -346,11 +349,14 @@ class TargetingNode(Node):
                     break
                 self._check_cancel(handle)
                 self._lock.wait(timeout=0.05)
+                if self._tool_count != seen and available > 0:
+                    seen = self._tool_count
+                    deadline = time.monotonic() + timeout + period
                 if time.monotonic() > deadline:
                     raise TargetingAborted(
                         Status.TOOL_NOT_VISIBLE,
-                        f"only {max(available, 0)} of {count} fresh tool frames within "
-                        f"{timeout + count * period:.1f} s; {self._tracker_says()}; the robot holds its pose")
+                        f"only {max(available, 0)} of {count} fresh tool frames: none for {timeout:.1f} s; "
+                        f"{self._tracker_says()}; the robot holds its pose")
             offset = self._tool_count - len(self._tool_frames)
             if first < offset:
                 raise TargetingAborted(Status.TOOL_NOT_VISIBLE, "tool frames arrived faster than they were taken")
