@@ -33,6 +33,7 @@ import project_imports as pi
 
 LAYERS = {
     "targeting_interfaces": 0,
+    "tf2_msgs": 0,
     "targeting_core": 1,
     "tracker_sim": 2,
     "lwr_sim": 2,

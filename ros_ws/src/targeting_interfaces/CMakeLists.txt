@@ -16,10 +16,12 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "action/IterativeTargeting.action"
   "action/MoveToPose.action"
   "action/AutoCalibrate.action"
+  "action/AlignTrajectory.action"
   "srv/AddSample.srv"
   "srv/ComputeCalibration.srv"
   "srv/SaveCalibration.srv"
   "srv/LoadCalibration.srv"
+  "srv/CheckReach.srv"
   DEPENDENCIES builtin_interfaces geometry_msgs std_msgs
 )
 

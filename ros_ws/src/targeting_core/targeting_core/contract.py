@@ -44,6 +44,13 @@ LWR_GROUND_TRUTH_TCP_POSE = "/lwr/ground_truth/tcp_pose"
 CALIBRATION_HAND_EYE = "/calibration/hand_eye"
 TARGETING_ITERATION = "/targeting/iteration"
 TARGETING_RESULT = "/targeting/result"
+TRACKER_PATIENT_DRF_POSE = "/tracker/patient_drf/pose"
+TF = "/tf"
+TF_STATIC = "/tf_static"
+ROBOT_DESCRIPTION = "/robot_description"
+"""The URDF (std_msgs/String), from lwr_sim."""
+MARKERS = "/targeting/markers"
+"""visualization_msgs/MarkerArray: the plan, the head phantom, the tracker's volume, the guide axis."""
 
 # -------------------------------------------------------------------- actions and services
 
@@ -54,9 +61,12 @@ CALIBRATION_ADD_SAMPLE = "/calibration/add_sample"
 CALIBRATION_COMPUTE = "/calibration/compute"
 CALIBRATION_SAVE = "/calibration/save"
 CALIBRATION_LOAD = "/calibration/load"
+ALIGN_TRAJECTORY = "/targeting/align_trajectory"
+CHECK_REACH = "/lwr/check_reach"
+"""Inverse kinematics on the nominal model for candidate flange poses, no motion."""
 
-ACTIONS = (MOVE_TO_POSE, ITERATIVE_TARGETING, AUTO_CALIBRATE)
-SERVICES = (CALIBRATION_ADD_SAMPLE, CALIBRATION_COMPUTE, CALIBRATION_SAVE, CALIBRATION_LOAD)
+ACTIONS = (MOVE_TO_POSE, ITERATIVE_TARGETING, AUTO_CALIBRATE, ALIGN_TRAJECTORY)
+SERVICES = (CALIBRATION_ADD_SAMPLE, CALIBRATION_COMPUTE, CALIBRATION_SAVE, CALIBRATION_LOAD, CHECK_REACH)
 
 
 def action_status_topic(action: str) -> str:
@@ -101,6 +111,7 @@ class TopicSpec:
 
 
 POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
+TF_MESSAGE = "tf2_msgs/msg/TFMessage"
 
 TOPICS: tuple[TopicSpec, ...] = (
     TopicSpec(TRACKER_BASE_DRF_POSE, POSE_STAMPED, SENSOR_DATA),
@@ -112,8 +123,13 @@ TOPICS: tuple[TopicSpec, ...] = (
     TopicSpec(CALIBRATION_HAND_EYE, "targeting_interfaces/msg/HandEyeCalibration", TRANSIENT_LOCAL),
     TopicSpec(TARGETING_ITERATION, "targeting_interfaces/msg/TargetingIteration", RELIABLE),
     TopicSpec(TARGETING_RESULT, "targeting_interfaces/msg/TargetingResult", RELIABLE),
+    TopicSpec(TRACKER_PATIENT_DRF_POSE, POSE_STAMPED, SENSOR_DATA),
+    TopicSpec(TF, TF_MESSAGE, RELIABLE),
+    TopicSpec(TF_STATIC, TF_MESSAGE, TRANSIENT_LOCAL),
+    TopicSpec(ROBOT_DESCRIPTION, "std_msgs/msg/String", TRANSIENT_LOCAL),
+    TopicSpec(MARKERS, "visualization_msgs/msg/MarkerArray", TRANSIENT_LOCAL),
     *(TopicSpec(action_status_topic(action), "action_msgs/msg/GoalStatusArray", ACTION_STATUS)
-      for action in (ITERATIVE_TARGETING, MOVE_TO_POSE, AUTO_CALIBRATE)),
+      for action in ACTIONS),
 )
 """Every topic of the graph, as published; the recorder records these by default."""
 TOPICS_BY_NAME = {spec.name: spec for spec in TOPICS}
@@ -133,6 +149,17 @@ class Status(enum.IntEnum):
     INVALID_GOAL = 5
     NO_CALIBRATION = 6
     CANCELED = 7
+    REFERENCE_MOVED = 8
+
+
+class Law(enum.IntEnum):
+    """The correction law of a goal; values equal the IterativeTargeting.Goal ``LAW_``
+    constants (a test checks them)."""
+
+    DEFAULT = 0
+    """The /targeting parameter ``default_law``."""
+    PAPER = 1
+    ADAPTIVE = 2
 
 
 def status_name(code: int) -> str:
@@ -172,4 +199,4 @@ SAMPLES_LIMIT = 10000
 
 
 __all__ = [name for name in dir() if name.isupper() or name in (
-    "TopicSpec", "Status", "DrfVisibility", "status_name", "action_status_topic", "set_parameters_service")]
+    "TopicSpec", "Status", "Law", "DrfVisibility", "status_name", "action_status_topic", "set_parameters_service")]

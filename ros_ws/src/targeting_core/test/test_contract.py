@@ -17,6 +17,11 @@ def test_status_codes_are_the_action_result_constants():
     assert contract.status_name(2) == "DIVERGED" and contract.status_name(99) == "99"
 
 
+def test_law_codes_are_the_goal_constants():
+    for law in contract.Law:
+        assert getattr(IterativeTargeting.Goal, f"LAW_{law.name}") == law.value
+
+
 def test_drf_visibility_codes_are_the_drf_status_constants():
     for visibility in contract.DrfVisibility:
         assert getattr(DrfStatus, visibility.name) == visibility.value

@@ -23,3 +23,12 @@ float64 confidence                          # the goal's confidence
 float64 measure_time                        # wall time of measurement j: waiting for the robot to settle and for fresh tool poses [s]
 float64 move_time                           # wall time of the move that preceded measurement j, request to result [s]; 0 for j = 0
 float64 motion_duration                     # motion time the robot reported for that move [s]
+uint8 law                                   # IterativeTargeting.Goal LAW_PAPER or LAW_ADAPTIVE
+float64 calibration_correction_deg          # rotation of the current X_hat from the goal's first [deg]
+geometry_msgs/Pose hand_eye_estimate        # tcp_T_tool_hat: the X_hat this iteration's correction used [m]
+string action                               # "iterative_targeting" or "align_trajectory"
+float64 entry_error_mm                      # AlignTrajectory: the line errors of measurement j
+float64 target_error_mm
+float64 angle_error_deg
+float64 depth_error_mm
+float64 roll_deg                            # AlignTrajectory: the roll chosen for this iteration [deg]
