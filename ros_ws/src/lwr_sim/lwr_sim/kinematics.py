@@ -30,7 +30,7 @@ from targeting_core.contract import LWR_TCP
 
 __all__ = [
     "JOINT_NAMES", "READY_DEG", "READY", "READY_BASE_T_TCP",
-    "IkStatus", "IkResult", "KinematicErrors", "LwrKinematics", "default_urdf_path",
+    "IkStatus", "IkResult", "Reach", "KinematicErrors", "LwrKinematics", "default_urdf_path",
     "sample_workspace_poses", "sample_kinematic_errors", "pose_difference",
 ]
 
@@ -104,6 +104,19 @@ class IkResult:
     iterations: int
     status: str
     reason: str
+
+
+@dataclasses.dataclass(frozen=True)
+class Reach:
+    """Whether the arm can reach one flange pose (:meth:`LwrKinematics.reach`)."""
+
+    reachable: bool
+    joint_margin_deg: float
+    """Smallest distance of a joint of the solution from its limit [deg]; NaN if unreachable."""
+    residual_mm: float
+    """IK translation residual on this model [mm]; NaN when the solver did not run."""
+    message: str
+    """Why not reachable; empty when reachable."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -371,6 +384,16 @@ class LwrKinematics:
                             f"no solution within the joint limits ({names} at its limit), {residual}")
         return IkResult(False, q, err_t * 1e3, math.degrees(err_r), total_iterations,
                         IkStatus.UNREACHABLE, f"no convergence from {starts} starts, {residual}")
+
+    def reach(self, base_T_tcp: np.ndarray, q_seed: np.ndarray | None = None, *,
+              limit_margin_deg: float = 0.0) -> Reach:
+        """Can the flange be put at ``base_T_tcp`` (IK from ``q_seed``, no motion)? The same
+        solve a motion from ``q_seed`` would do, so ``reachable`` predicts its outcome."""
+        ik = self.inverse(base_T_tcp, q_seed, limit_margin_deg=limit_margin_deg)
+        if not ik.success:
+            return Reach(False, math.nan, ik.translation_residual_mm, f"{ik.status}: {ik.reason}")
+        margin = math.degrees(float(np.min(self.limit_margin(ik.q))))
+        return Reach(True, margin, ik.translation_residual_mm, "")
 
     def _solve(self, target: pin.SE3, q0: np.ndarray, q_rest: np.ndarray, lower: np.ndarray,
                upper: np.ndarray, tol_m: float, tol_rad: float, max_iterations: int,

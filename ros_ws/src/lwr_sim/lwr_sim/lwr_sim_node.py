@@ -32,11 +32,15 @@ from lwr_sim.trajectory import (
 )
 from targeting_core import contract, se3
 from targeting_core.ros_actions import PromptActionServer
-from targeting_core.ros_conversions import matrix_to_pose_stamped, pose_stamped_to_matrix
+from targeting_core.ros_conversions import matrix_to_pose_stamped, pose_msg_to_matrix, pose_stamped_to_matrix
 from targeting_core.ros_node import Param, declare_parameters, run_node, topic_qos
 from targeting_interfaces.action import MoveToPose
+from targeting_interfaces.srv import CheckReach
 
 Result = MoveToPose.Result
+
+MAX_REACH_POSES = 1000
+"""Most poses one /lwr/check_reach request may ask about (about 1 ms of IK each)."""
 
 PARAMETERS = (
     Param("time_scale", 1.0,
@@ -125,10 +129,12 @@ class LwrSimNode(Node):
             goal_callback=self._on_goal, cancel_callback=self._on_cancel,
             handle_accepted_callback=self._on_accepted, callback_group=ReentrantCallbackGroup(),
             result_timeout=10, failure_result=self._failure_result)
+        self.create_service(CheckReach, contract.CHECK_REACH, self._check_reach,
+                            callback_group=ReentrantCallbackGroup())
         self._publisher_thread.start()
         ready = self._nominal.forward(q0)
         self.get_logger().info(
-            f"ready: action {contract.MOVE_TO_POSE}; flange at "
+            f"ready: action {contract.MOVE_TO_POSE}, service {contract.CHECK_REACH}; flange at "
             f"{np.round(ready[:3, 3] * 1e3, 2).tolist()} mm (nominal), "
             f"{np.round(self._true.forward(q0)[:3, 3] * 1e3, 2).tolist()} mm (true)")
 
@@ -219,6 +225,44 @@ class LwrSimNode(Node):
         stamp = self.get_clock().now().to_msg()
         self._tcp_pub.publish(matrix_to_pose_stamped(self._nominal.forward(q), contract.LWR_BASE, stamp))
         self._truth_pub.publish(matrix_to_pose_stamped(self._true.forward(q + scatter), contract.LWR_BASE, stamp))
+
+    # ------------------------------------------------------------------ reach
+
+    def _check_reach(self, request, response):
+        """IK on the nominal model from the current joints for every pose, no motion; a pose
+        that is not a rigid transform is unreachable with the reason."""
+        poses = list(request.poses)
+        response.reachable, response.joint_margin_deg, response.residual_mm, response.messages = [], [], [], []
+        if len(poses) > MAX_REACH_POSES:
+            message = f"invalid request: {len(poses)} poses, at most {MAX_REACH_POSES} per request"
+            self.get_logger().warning(f"check_reach: {message}")
+            response.reachable = [False] * len(poses)
+            response.joint_margin_deg = response.residual_mm = [math.nan] * len(poses)
+            response.messages = [message] * len(poses)
+            return response
+        q_seed = self._state()[0]
+        margin = float(self.get_parameter("ik_limit_margin_deg").value)
+        for i, pose in enumerate(poses):
+            try:
+                reach = self._nominal.reach(pose_msg_to_matrix(pose, f"poses[{i}]"), q_seed, limit_margin_deg=margin)
+            except se3.PoseError as exc:
+                reach = None
+                message = f"invalid pose: {exc}"
+            except Exception as exc:  # noqa: BLE001 - one pose's failure is its answer, never the node's
+                reach = None
+                message = f"internal error: {type(exc).__name__}: {exc}"
+                self.get_logger().error(f"check_reach poses[{i}]: {message}")
+            if reach is None:
+                response.reachable.append(False)
+                response.joint_margin_deg.append(math.nan)
+                response.residual_mm.append(math.nan)
+                response.messages.append(message)
+                continue
+            response.reachable.append(reach.reachable)
+            response.joint_margin_deg.append(float(reach.joint_margin_deg))
+            response.residual_mm.append(float(reach.residual_mm))
+            response.messages.append(reach.message)
+        return response
 
     # ------------------------------------------------------------------ action
 

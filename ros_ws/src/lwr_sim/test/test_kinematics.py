@@ -155,6 +155,25 @@ def test_ik_reports_unreachable_joint_limit_and_invalid_targets(nominal):
         nominal.inverse(kin.READY_BASE_T_TCP, np.zeros(6))
 
 
+def test_reach_reports_margin_residual_and_reason(nominal):
+    ready = nominal.reach(kin.READY_BASE_T_TCP, kin.READY, limit_margin_deg=1.0)
+    assert ready.reachable and ready.message == "" and ready.residual_mm < 1e-3
+    # READY is documented as at least 37 deg from every limit.
+    expected = math.degrees(np.min(nominal.limit_margin(kin.READY)))
+    assert ready.joint_margin_deg == pytest.approx(expected, abs=0.5) and ready.joint_margin_deg > 36.99
+
+    far = kin.READY_BASE_T_TCP.copy()
+    far[:3, 3] = [1e300, 0.0, 0.5]
+    result = nominal.reach(far, kin.READY)
+    assert not result.reachable and math.isnan(result.joint_margin_deg) and "out of reach" in result.message
+    strict = nominal.reach(kin.READY_BASE_T_TCP, kin.READY, limit_margin_deg=100.0)
+    assert not strict.reachable and "joint_limits" in strict.message and strict.residual_mm > 1.0
+    nan_target = kin.READY_BASE_T_TCP.copy()
+    nan_target[1, 3] = np.nan
+    result = nominal.reach(nan_target, kin.READY)
+    assert not result.reachable and "invalid" in result.message and "NaN" in result.message
+
+
 def test_true_robot_errors_match_the_configured_magnitudes(nominal, true_robot):
     """Medians over an independent workspace sample (not the one the errors were sized on)."""
     errors = true_robot.errors

@@ -11,8 +11,9 @@ from sensor_msgs.msg import JointState
 from lwr_sim import kinematics as kin
 from targeting_core import se3
 from targeting_core.ros_actions import SafeActionClient
-from targeting_core.ros_conversions import matrix_to_pose_stamped, pose_stamped_to_matrix
+from targeting_core.ros_conversions import matrix_to_pose_msg, matrix_to_pose_stamped, pose_stamped_to_matrix
 from targeting_interfaces.action import MoveToPose
+from targeting_interfaces.srv import CheckReach
 
 pytestmark = pytest.mark.graph
 
@@ -142,6 +143,36 @@ def test_bad_goals_are_rejected_with_messages_and_the_node_keeps_serving(robot):
     _, result = _send(ros, client, _goal(target))
     assert result.status == Result.REACHED, result.message
     assert "invalid goal" in process.log()
+
+
+def test_check_reach_answers_every_pose_without_moving(robot):
+    """A batch of good, far, NaN and non-unit poses: one answer each, the bad ones unreachable
+    with the reason, the arm still at READY, and the node serves a motion afterwards."""
+    ros, client, joints, _, _, _ = robot
+    node = ros.node("check_reach_probe")
+    service = node.create_client(CheckReach, "/lwr/check_reach")
+    assert service.wait_for_service(timeout_sec=10.0)
+    near = kin.READY_BASE_T_TCP.copy()
+    near[:3, 3] += [0.02, -0.03, 0.01]
+    far = kin.READY_BASE_T_TCP.copy()
+    far[:3, 3] = [1e300, 0.0, 0.4]
+    poses = [matrix_to_pose_msg(m) for m in (kin.READY_BASE_T_TCP, near, far, near)]
+    poses.append(matrix_to_pose_msg(near))
+    poses[3].position.y = math.nan
+    poses[4].orientation.w = 3.0
+    response = ros.wait(service.call_async(CheckReach.Request(poses=poses)), timeout=10.0)
+    assert list(response.reachable) == [True, True, False, False, False]
+    assert len(response.joint_margin_deg) == len(response.residual_mm) == len(response.messages) == 5
+    assert response.joint_margin_deg[0] > 36.0 and response.residual_mm[1] < 1e-3
+    assert response.messages[0] == response.messages[1] == ""
+    assert "out of reach" in response.messages[2] and math.isnan(response.joint_margin_deg[2])
+    assert "not finite" in response.messages[3] and "unit quaternion" in response.messages[4]
+    np.testing.assert_allclose(joints[-1].position, kin.READY, atol=1e-12)
+
+    too_many = ros.wait(service.call_async(CheckReach.Request(poses=[poses[0]] * 1001)), timeout=10.0)
+    assert not any(too_many.reachable) and "at most 1000" in too_many.messages[0]
+    _, result = _send(ros, client, _goal(near))
+    assert result.status == Result.REACHED, result.message
 
 
 def _rate_hz(buffer, seconds=1.0):
