@@ -43,6 +43,7 @@ from targeting_core.measurement import (
     error_bounds,
     norm_bound,
 )
+from targeting_core.reference import relative_frames, relative_noise
 
 
 class TargetingAborted(Exception):
@@ -139,11 +140,32 @@ def config_from_goal(translation_tolerance_mm: float, rotation_tolerance_deg: fl
 class ToolFrames:
     """What ``measure`` returns: consecutive frames of the tool, the flange pose the robot
     reports meanwhile, and the tracker's noise figure for the tool's frames (None: unknown,
-    the frames' own scatter is all there is)."""
+    the frames' own scatter is all there is).
+
+    With ``loc_T_reference`` (the reference DRF in the same tracker frames, paired one to one)
+    the target is held in the reference's frame: the loop measures ``ref_T_tool`` frame by
+    frame and the reference's noise joins the tool's (:mod:`targeting_core.reference`)."""
 
     loc_T_tool: np.ndarray
     base_T_tcp: np.ndarray
     noise: FrameNoise | None = None
+    loc_T_reference: np.ndarray | None = None
+    reference_noise: FrameNoise | None = None
+
+    def in_target_frame(self) -> tuple[np.ndarray, FrameNoise | None]:
+        """The tool frames in the target's frame (localizer, or the reference DRF) and their
+        noise figure."""
+        if self.loc_T_reference is None:
+            return np.asarray(self.loc_T_tool), self.noise
+        frames = relative_frames(self.loc_T_reference, self.loc_T_tool)
+        tool_T_reference = se3.inverse(frames[0])
+        return frames, relative_noise(self.noise, self.reference_noise, tool_T_reference)
+
+
+TargetHook = Callable[[np.ndarray, bool], np.ndarray]
+"""A target chosen per measurement: ``(frame_T_tool, first_look) -> frame_T_target``, given the
+mean tool pose of the look in the target's frame; ``first_look`` starts a measurement (e.g. a
+line target chooses the guide's roll there). It may raise :class:`TargetingAborted`."""
 
 
 @dataclasses.dataclass
@@ -190,10 +212,19 @@ def _normalised(translation_mm: float, rotation_deg: float, config: LoopConfig) 
     return max(translation_mm / config.tolerance_mm, rotation_deg / config.tolerance_deg)
 
 
-def _decide(loc_T_target, config: LoopConfig, measure) -> tuple[Measurement, np.ndarray, ErrorBounds, np.ndarray, bool, int]:
+def _target_of(target: np.ndarray | TargetHook, frame_T_tool: np.ndarray, first_look: bool) -> np.ndarray:
+    if not callable(target):
+        return target
+    frame_T_target = np.asarray(target(frame_T_tool, first_look), dtype=float)
+    se3.validate_pose(frame_T_target, "target")
+    return frame_T_target
+
+
+def _decide(target, config: LoopConfig, measure) -> tuple[Measurement, np.ndarray, ErrorBounds, np.ndarray, bool, int]:
     """Take frames look by look until the decision is clear; returns the measurement, the
     residual, its bounds, the reported flange pose, whether CONVERGED may be claimed, and
-    the frames taken.
+    the frames taken. ``target`` is a pose in the frames' frame or a :data:`TargetHook`,
+    asked at every look.
 
     After an undecided look the next one is the first of the ladder at which the errors, if
     they were as small as their lower bounds say they may be, could be confirmed. When none
@@ -203,7 +234,7 @@ def _decide(loc_T_target, config: LoopConfig, measure) -> tuple[Measurement, np.
     """
     looks = config.looks()
     taken = measure(looks[0], True)
-    frames, base_T_tcp, noise = np.asarray(taken.loc_T_tool), taken.base_T_tcp, taken.noise
+    (frames, noise), base_T_tcp = taken.in_target_frame(), taken.base_T_tcp
     alpha_t, alpha_r = config.alphas(noise)
     # Bonferroni over the looks that may declare CONVERGED; "surely out" only costs a move.
     eligible = _eligible_looks(looks, noise, config, alpha_t, alpha_r)
@@ -213,6 +244,7 @@ def _decide(loc_T_target, config: LoopConfig, measure) -> tuple[Measurement, np.
             measurement = average_frames(frames, noise)
         except MeasurementError as exc:
             raise TargetingAborted(Status.TOOL_NOT_VISIBLE, f"no usable measurement: {exc}") from None
+        loc_T_target = _target_of(target, measurement.loc_T_tool, len(frames) == looks[0])
         tool_T_target = se3.inverse(measurement.loc_T_tool) @ loc_T_target
         converge = error_bounds(tool_T_target, measurement.covariance, converge_t, converge_r)
         if config.point_estimate:
@@ -229,8 +261,9 @@ def _decide(loc_T_target, config: LoopConfig, measure) -> tuple[Measurement, np.
             if next_look is None:
                 return measurement, tool_T_target, converge, base_T_tcp, False, len(frames)
         more = measure(next_look - len(frames), False)
-        frames = np.concatenate([frames, np.asarray(more.loc_T_tool)])
-        base_T_tcp, noise = more.base_T_tcp, more.noise if more.noise is not None else noise
+        more_frames, more_noise = more.in_target_frame()
+        frames = np.concatenate([frames, more_frames])
+        base_T_tcp, noise = more.base_T_tcp, more_noise if more_noise is not None else noise
 
 
 PRECISION_OF_TOLERANCE = 0.5
@@ -303,7 +336,7 @@ def _confirmable_look(bounds: ErrorBounds, samples: int, looks: list[int], noise
     return None
 
 
-def run_targeting(loc_T_target: np.ndarray, tcp_T_tool_hat: np.ndarray, config: LoopConfig,
+def run_targeting(loc_T_target: np.ndarray | TargetHook, tcp_T_tool_hat: np.ndarray, config: LoopConfig,
                   measure: Callable[[int, bool], ToolFrames],
                   move: Callable[[np.ndarray], None],
                   on_iteration: Callable[[Iteration], None] | None = None,
@@ -312,7 +345,9 @@ def run_targeting(loc_T_target: np.ndarray, tcp_T_tool_hat: np.ndarray, config: 
     """Measure, correct, repeat until the errors are within tolerance at the configured
     confidence; never raises for a goal's failure.
 
-    ``on_iteration`` sees every measurement once its correction is decided (feedback).
+    ``loc_T_target`` is the target in the frame of the frames ``measure`` returns (the
+    localizer, or their reference DRF's frame), or a :data:`TargetHook`; ``Iteration.loc_T_tool``
+    is then in that frame too. ``on_iteration`` sees every measurement once its correction is decided (feedback).
     Divergence is judged on the bounds, not on noisy point estimates: the normalised error
     ``max(t / tol_mm, r / tol_deg)`` grew *surely* (this lower bound above the previous upper
     bound) for ``divergence_window`` consecutive measurements, and surely exceeds its value at
@@ -337,7 +372,8 @@ def run_targeting(loc_T_target: np.ndarray, tcp_T_tool_hat: np.ndarray, config: 
 
     try:
         config.validate()
-        se3.validate_pose(loc_T_target, "target")
+        if not callable(loc_T_target):
+            se3.validate_pose(loc_T_target, "target")
         se3.validate_pose(tcp_T_tool_hat, "calibration tcp_T_tool")
         lower: list[float] = []
         upper: list[float] = []
