@@ -51,7 +51,8 @@ RCLPY_ALLOWED = {
 """Modules that may import rclpy although their name does not say so, each with its reason."""
 
 ROS_FREE = {
-    "targeting_core": ("contract", "se3", "law", "loop", "sweep", "perturbations", "study", "study_figures"),
+    "targeting_core": ("contract", "se3", "law", "loop", "sweep", "perturbations", "study", "study_figures",
+                       "line", "reference"),
     "tracker_sim": ("optotrak", "scene"),
     "lwr_sim": ("kinematics", "trajectory"),
     "calibration": ("solvers", "planning", "sampling", "storage", "synthetic", "procedure"),
