@@ -53,7 +53,7 @@ RCLPY_ALLOWED = {
 ROS_FREE = {
     "targeting_core": ("contract", "se3", "law", "loop", "sweep", "perturbations", "study", "study_figures",
                        "line", "reference"),
-    "tracker_sim": ("optotrak", "scene"),
+    "tracker_sim": ("optotrak", "scene", "camera"),
     "lwr_sim": ("kinematics", "trajectory"),
     "calibration": ("solvers", "planning", "sampling", "storage", "synthetic", "procedure"),
     "targeting_bag": ("analysis", "bagfile", "playback", "report", "synthetic", "topics"),

@@ -35,7 +35,16 @@ from targeting_core import contract, se3
 from targeting_core.contract import BASE_DRF, LOCALIZER, LWR_BASE, TOOL, DrfVisibility
 from targeting_core.ros_conversions import pose_stamped_to_matrix
 from targeting_core.ros_node import Param, declare_parameters, run_node, topic_qos
+from targeting_core.ros_tf import (
+    LatchedMarkers,
+    TransformBroadcaster,
+    color,
+    fill_transform,
+    line_list,
+    transform_stamped,
+)
 from targeting_interfaces.msg import DrfStatus, TrackerStatus
+from tracker_sim.camera import CameraMove
 from tracker_sim.optotrak import (
     BodyMeasurement,
     FaultConfig,
@@ -96,7 +105,20 @@ def tracker_parameters(tracker: TrackerConfig) -> tuple[Param, ...]:
               "after the first frame (fault injection; 0: off) [s]", 0.0, 1e6, read_only=True),
         Param("fault_freeze_duration_s", 0.0, "how long the freeze lasts; 0: for good [s]", 0.0, 1e6,
               read_only=True),
+        *CAMERA_MOVE_PARAMETERS,
     )
+
+
+CAMERA_MOVE_PARAMETERS = (
+    Param("fault_camera_move_after_s", 0.0, "bumped camera (fault injection): the localizer jumps once "
+          "relative to the world this long after the fault_camera_move_* parameters were set (at start or "
+          "at run time) [s]", 0.0, 1e6),
+    Param("fault_camera_move_mm", 0.0, "distance of that jump, along a seeded random direction; 0 mm and "
+          "0 deg: off [mm]", 0.0, 1000.0),
+    Param("fault_camera_move_deg", 0.0, "angle of that jump, about a seeded random axis through the "
+          "camera [deg]", 0.0, 180.0),
+)
+"""Settable at run time (tracker_sim.camera.CameraMove)."""
 
 
 def quat_xyzw(rotation_matrix: np.ndarray) -> tuple[float, float, float, float]:
@@ -131,6 +153,16 @@ def fill_pose_stamped(msg: PoseStamped, a_T_b: np.ndarray, stamp: TimeMsg) -> Po
     position.x, position.y, position.z = a_T_b[:3, 3].tolist()
     orientation.x, orientation.y, orientation.z, orientation.w = quat_xyzw(a_T_b)
     return msg
+
+
+def frustum_edges(volume: MeasurementVolume) -> np.ndarray:
+    """The 12 edges ``(12, 2, 3)`` [m] of the measurement volume in ``localizer``."""
+    tan_h = math.tan(math.radians(volume.half_angle_horizontal_deg))
+    tan_v = math.tan(math.radians(volume.half_angle_vertical_deg))
+    signs = ((1, 1), (-1, 1), (-1, -1), (1, -1))
+    near, far = ([[sx * d * tan_h, sy * d * tan_v, d] for sx, sy in signs] for d in (volume.near_m, volume.far_m))
+    rings = [[ring[i], ring[(i + 1) % 4]] for ring in (near, far) for i in range(4)]
+    return np.array(rings + [[near[i], far[i]] for i in range(4)])
 
 
 NO_COVARIANCE = np.zeros(36)
@@ -207,6 +239,10 @@ class TrackerSimNode(Node):
         self._tcp_T_tool = self.scene.tcp_T_tool
         self.optotrak = Optotrak(self.scene.bodies, self.scene.tracker, faults, seed=seed)
         self.stream = TrackerStream(self.optotrak)
+        self.camera = CameraMove(seed)
+        self._camera_lock = threading.Lock()
+        self._arm_camera_move(p["fault_camera_move_after_s"], p["fault_camera_move_mm"], p["fault_camera_move_deg"])
+        self.add_post_set_parameters_callback(self._on_parameters_set)
 
         # Ground truth: (stamp [s], pose) in arrival order, plus the arrival time of the last one.
         self._gt_stamps: collections.deque[float] = collections.deque(maxlen=1024)
@@ -238,6 +274,7 @@ class TrackerSimNode(Node):
         self._stop = threading.Event()
         self.frames_skipped = 0
         self._frame_thread = threading.Thread(target=self._frame_loop, name="tracker_frames", daemon=True)
+        self._start_scene()
 
         self.get_logger().info(
             f"tracker_sim: scene {self.scene.path}, frame rate {self.frame_rate_hz:g} Hz, latency "
@@ -250,6 +287,29 @@ class TrackerSimNode(Node):
             f"outlier threshold {tracker['max_marker_residual_mm']:g} mm, seed {seed}, faults {faults}; "
             f"bodies {[(b.name, b.marker_count) for b in self.scene.bodies]}")
         self._frame_thread.start()
+
+    def _start_scene(self) -> None:
+        """The measured DRFs on /tf (one TransformStamped per DRF, reused) and the measurement
+        volume on :data:`contract.MARKERS` (docs/design.md §9)."""
+        self._tf = TransformBroadcaster(self)
+        self._tf_msgs: dict[str, object] = {}
+        self._markers = LatchedMarkers(self)
+        self._markers.set("measurement_volume", [line_list(
+            "measurement_volume", 0, LOCALIZER, frustum_edges(self.scene.tracker.volume),
+            color(0.3, 0.6, 1.0, 0.6), 0.004)], self.get_clock().now().to_msg())
+
+    def _send_transforms(self, frame: Frame, stamp: TimeMsg) -> None:
+        """``localizer → DRF`` of every DRF measured in this frame, stamped with its time;
+        a DRF not seen is absent."""
+        transforms = []
+        for body in frame.bodies:
+            if body.loc_T_body is None:
+                continue
+            msg = self._tf_msgs.get(body.name)
+            if msg is None:
+                msg = self._tf_msgs[body.name] = transform_stamped(LOCALIZER, body.name, np.eye(4))
+            transforms.append(fill_transform(msg, body.loc_T_body, stamp, quat_xyzw(body.loc_T_body)))
+        self._tf.send(transforms)
 
     def destroy_node(self) -> None:
         self._stop.set()
@@ -282,6 +342,29 @@ class TrackerSimNode(Node):
                 if self._stop.is_set() or not self.context.ok():
                     break  # shutting down: publishers are gone
                 self.get_logger().error(f"frame failed: {exc!r}", throttle_duration_sec=1.0)
+
+    # ------------------------------------------------------------------ the bumped camera
+
+    def _arm_camera_move(self, after_s: float, distance_mm: float, angle_deg: float) -> None:
+        with self._camera_lock:
+            armed = self.camera.arm(time.monotonic(), after_s, distance_mm, angle_deg)
+        if armed:
+            self.get_logger().warning(f"fault: the camera will jump {distance_mm:g} mm / {angle_deg:g} deg "
+                                      f"relative to the world in {after_s:g} s")
+
+    def _on_parameters_set(self, parameters) -> None:
+        if any(param.name in {p.name for p in CAMERA_MOVE_PARAMETERS} for param in parameters):
+            self._arm_camera_move(*(float(self.get_parameter(p.name).value) for p in CAMERA_MOVE_PARAMETERS))
+
+    def _camera_moved(self, loc_T_bodies: np.ndarray | None) -> np.ndarray | None:
+        """The bodies' true poses seen from where the camera now is (it may jump this frame)."""
+        with self._camera_lock:
+            jump = self.camera.update(time.monotonic())
+            loc_now_T_loc_scene = self.camera.loc_now_T_loc_scene
+        if jump is not None:
+            self.get_logger().warning(f"fault: the camera jumped {jump.distance_mm:g} mm / {jump.angle_deg:g} deg "
+                                      "relative to the world")
+        return None if loc_T_bodies is None else loc_now_T_loc_scene @ loc_T_bodies
 
     # ------------------------------------------------------------------ ground truth
 
@@ -343,6 +426,7 @@ class TrackerSimNode(Node):
         loc_T_bodies = None
         if base_T_tcp is not None:
             loc_T_bodies = np.stack([self._loc_T_drf, self._loc_T_base @ base_T_tcp @ self._tcp_T_tool])
+        loc_T_bodies = self._camera_moved(loc_T_bodies)
         frame = self.stream.next_frame(meas_s, loc_T_bodies, reason)
         if frame is None:  # injected dropout: this frame never reaches the bus
             return
@@ -352,6 +436,7 @@ class TrackerSimNode(Node):
                 self._pose_pubs[body.name].publish(
                     fill_pose_stamped(self._pose_msgs[body.name], body.loc_T_body, stamp))
         self._status_pub.publish(fill_status(self._status_msg, frame, stamp, self.covariances))
+        self._send_transforms(frame, stamp)
         for body in frame.bodies:
             if body.status != self._last_status[body.name]:
                 self._log_transition(body.name, body.status, body.message)
