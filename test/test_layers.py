@@ -51,8 +51,8 @@ RCLPY_ALLOWED = {
 """Modules that may import rclpy although their name does not say so, each with its reason."""
 
 ROS_FREE = {
-    "targeting_core": ("contract", "se3", "law", "loop", "sweep", "perturbations", "study", "study_figures",
-                       "line", "reference"),
+    "targeting_core": ("contract", "se3", "law", "loop", "adaptive", "sweep", "perturbations", "study", "study_figures",
+                       "line", "reference", "safety"),
     "tracker_sim": ("optotrak", "scene", "camera"),
     "lwr_sim": ("kinematics", "trajectory"),
     "calibration": ("solvers", "planning", "sampling", "storage", "synthetic", "procedure"),

@@ -185,6 +185,8 @@ class Iteration:
     clamped: bool = False
     started: float = 0.0
     spread_mm: float = 0.0
+    tcp_T_tool_hat: np.ndarray | None = None
+    """The hand-eye estimate X̂ the correction was computed with (the law's, at this measurement)."""
 
 
 @dataclasses.dataclass
@@ -206,6 +208,32 @@ class Outcome:
     """Tracker frames in the final measurement."""
     frames: int = 0
     """Tracker frames over the whole goal."""
+    law: str = "paper"
+    """The correction law's name (:class:`PaperLaw`, ``targeting_core.adaptive.AdaptiveLaw``)."""
+    calibration_correction_deg: float = 0.0
+    """Rotation between the X̂ the goal started with and the one it ended with [deg]."""
+    tcp_T_tool_hat: np.ndarray | None = None
+    """The X̂ the goal ended with."""
+
+
+class PaperLaw:
+    """The paper's law (eq. 5): every correction ``(X̂ R_j X̂⁻¹)^k`` with the calibration in
+    force, which the goal never changes. The interface a law offers :func:`run_targeting`:
+    ``observe`` each measurement (the tool pose, the reported flange pose, the covariance of
+    the measurement, whether the error surely grew since the last one), then ``correction``."""
+
+    name = "paper"
+
+    def __init__(self, tcp_T_tool_hat: np.ndarray) -> None:
+        self.tcp_T_tool_hat = np.asarray(tcp_T_tool_hat, dtype=float)
+
+    calibration_correction_deg = 0.0
+
+    def observe(self, loc_T_tool: np.ndarray, base_T_tcp: np.ndarray, covariance: np.ndarray, grew: bool) -> None:
+        del loc_T_tool, base_T_tcp, covariance, grew
+
+    def correction(self, tool_T_target: np.ndarray, gain: float) -> np.ndarray:
+        return law.correction(self.tcp_T_tool_hat, tool_T_target, gain)
 
 
 def _normalised(translation_mm: float, rotation_deg: float, config: LoopConfig) -> float:
@@ -341,7 +369,7 @@ def run_targeting(loc_T_target: np.ndarray | TargetHook, tcp_T_tool_hat: np.ndar
                   move: Callable[[np.ndarray], None],
                   on_iteration: Callable[[Iteration], None] | None = None,
                   should_cancel: Callable[[], bool] | None = None,
-                  clock: Callable[[], float] = time.monotonic) -> Outcome:
+                  clock: Callable[[], float] = time.monotonic, correction_law=None) -> Outcome:
     """Measure, correct, repeat until the errors are within tolerance at the configured
     confidence; never raises for a goal's failure.
 
@@ -352,6 +380,10 @@ def run_targeting(loc_T_target: np.ndarray | TargetHook, tcp_T_tool_hat: np.ndar
     ``max(t / tol_mm, r / tol_deg)`` grew *surely* (this lower bound above the previous upper
     bound) for ``divergence_window`` consecutive measurements, and surely exceeds its value at
     the start.
+
+    ``correction_law`` supplies each correction and observes each measurement (default
+    :class:`PaperLaw` of ``tcp_T_tool_hat``, the paper's; ``targeting_core.adaptive.AdaptiveLaw``
+    learns X̂ from the goal's moves). The stopping rule is the same for every law.
     """
     started = clock()
     history_mm: list[float] = []
@@ -359,16 +391,21 @@ def run_targeting(loc_T_target: np.ndarray | TargetHook, tcp_T_tool_hat: np.ndar
     moves = 0
     frames_total = 0
     last: list[Iteration] = []
+    if correction_law is None:
+        correction_law = PaperLaw(tcp_T_tool_hat)
 
     def outcome(status: Status, message: str) -> Outcome:
         final = last[-1] if last else None
+        estimate = getattr(correction_law, "tcp_T_tool_hat", None)
         return Outcome(status, message, moves,
                        history_mm[-1] if history_mm else math.nan,
                        history_deg[-1] if history_deg else math.nan,
                        history_mm, history_deg, clock() - started,
                        final.bounds.translation_upper_mm if final else math.nan,
                        final.bounds.rotation_upper_deg if final else math.nan,
-                       config.confidence, final.samples if final else 0, frames_total)
+                       config.confidence, final.samples if final else 0, frames_total, correction_law.name,
+                       float(correction_law.calibration_correction_deg),
+                       None if estimate is None else np.array(estimate))
 
     try:
         config.validate()
@@ -390,6 +427,10 @@ def run_targeting(loc_T_target: np.ndarray | TargetHook, tcp_T_tool_hat: np.ndar
             last[:] = [it]
             history_mm.append(it.translation_error_mm)
             history_deg.append(it.rotation_error_deg)
+            grew = bool(upper) and _normalised(bounds.translation_lower_mm, bounds.rotation_lower_deg,
+                                               config) > upper[-1]
+            correction_law.observe(it.loc_T_tool, base_T_tcp, it.covariance, grew)
+            it.tcp_T_tool_hat = np.array(correction_law.tcp_T_tool_hat)
 
             if converged:
                 _notify(on_iteration, it)
@@ -409,7 +450,7 @@ def run_targeting(loc_T_target: np.ndarray | TargetHook, tcp_T_tool_hat: np.ndar
                 return outcome(Status.MAX_ITERATIONS,
                                f"not within tolerance after {moves} corrective moves ({_describe(it, config)})")
 
-            tcp_T_tcp_next = law.correction(tcp_T_tool_hat, tool_T_target, config.gain)
+            tcp_T_tcp_next = correction_law.correction(tool_T_target, config.gain)
             tcp_T_tcp_next, clamped = law.clamp_correction(
                 tcp_T_tcp_next, config.max_correction_mm, config.max_correction_deg)
             it.clamped = bool(clamped)
