@@ -1,0 +1,279 @@
+"""Surgical plans: the plan file of DESIGN.md §8, its validation, and the moves between
+trajectories (ROS-free).
+
+A plan is a set of named lines (entry on the skull, deep target) on a phantom head — a sphere —
+all in one frame (``localizer``, ``base_drf`` or ``patient_drf``). :func:`plan_from_dict`
+refuses a bad plan before the robot moves, naming the trajectory and the field.
+
+Between two trajectories the guide must never pass through the head: :func:`retreat_point`
+backs the tip out along its own axis until it is ``clearance_m`` outside the head sphere,
+:func:`approach_point` is the place on the next line that far outside the head, and
+:func:`path_around_head` joins the two by waypoints on that safety sphere whose straight chords
+stay outside the head (:func:`segment_clearance_m`). Points are metres in the plan's frame.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import pathlib
+from typing import Any
+
+import numpy as np
+import yaml
+
+from targeting_core import contract, se3
+from targeting_core.line import Line
+
+__all__ = ["PlanError", "Head", "Trajectory", "Plan", "PLAN_FRAMES", "ENTRY_INSIDE_TOLERANCE_MM",
+           "load_plan", "plan_from_dict", "plan_to_dict", "retreat_point", "approach_point",
+           "path_around_head", "segment_clearance_m", "safe_sphere_radius"]
+
+PLAN_FRAMES = (contract.LOCALIZER, contract.BASE_DRF, contract.PATIENT_DRF)
+"""Frames a plan may be expressed in."""
+
+ENTRY_INSIDE_TOLERANCE_MM = 2.0
+"""An entry more than this inside the head sphere is refused (the entry is on the skull)."""
+
+_TOP_KEYS = {"frame", "standoff_mm", "head", "trajectories"}
+_HEAD_KEYS = {"center_mm", "radius_mm"}
+_TRAJECTORY_KEYS = {"name", "entry_mm", "target_mm", "standoff_mm"}
+
+
+class PlanError(ValueError):
+    """A plan that must not be run; the message names the trajectory and the field."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Head:
+    """The phantom head: a sphere ``center_m`` (3,), ``radius_m``, in the plan's frame."""
+
+    center_m: np.ndarray
+    radius_m: float
+
+    def distance_outside_m(self, point: np.ndarray) -> float:
+        """How far ``point`` is outside the sphere (negative: inside)."""
+        return float(np.linalg.norm(np.asarray(point, dtype=float) - self.center_m)) - self.radius_m
+
+
+@dataclasses.dataclass(frozen=True)
+class Trajectory:
+    """One planned line: its ``name`` and the guide's :class:`~targeting_core.line.Line`."""
+
+    name: str
+    line: Line
+
+
+@dataclasses.dataclass(frozen=True)
+class Plan:
+    """A validated plan (:func:`plan_from_dict`)."""
+
+    frame: str
+    head: Head
+    trajectories: tuple[Trajectory, ...]
+    path: pathlib.Path | None = None
+
+    def __len__(self) -> int:
+        return len(self.trajectories)
+
+    @property
+    def names(self) -> list[str]:
+        return [t.name for t in self.trajectories]
+
+
+def _vector(value: Any, where: str) -> np.ndarray:
+    try:
+        vector = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise PlanError(f"{where} must be 3 numbers [mm], got {value!r}") from None
+    if vector.shape != (3,):
+        raise PlanError(f"{where} must be 3 numbers [mm], got {value!r}")
+    if not np.all(np.isfinite(vector)):
+        raise PlanError(f"{where} contains NaN or infinite values: {value!r}")
+    return vector * 1e-3
+
+
+def _number(value: Any, where: str, minimum: float = 0.0, strict: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise PlanError(f"{where} must be a number, got {value!r}")
+    number = float(value)
+    if not math.isfinite(number) or number < minimum or (strict and number == minimum):
+        relation = ">" if strict else ">="
+        raise PlanError(f"{where} must be finite and {relation} {minimum:g}, got {value!r}")
+    return number
+
+
+def _mapping(value: Any, where: str, allowed: set[str], required: tuple[str, ...]) -> dict:
+    if not isinstance(value, dict):
+        raise PlanError(f"{where} must be a mapping, got {type(value).__name__}")
+    unknown = set(value) - allowed
+    if unknown:
+        raise PlanError(f"{where}: unknown field(s) {sorted(map(str, unknown))} (allowed: {sorted(allowed)})")
+    for key in required:
+        if key not in value:
+            raise PlanError(f"{where}: missing field '{key}'")
+    return value
+
+
+def plan_from_dict(data: Any, source: str = "<plan>") -> Plan:
+    """Validate and build a :class:`Plan` from the parsed YAML; :class:`PlanError` names the
+    first problem as ``<source>: trajectory 'NAME': field: what``.
+
+    Refused: missing or unknown fields, an unknown frame, a head radius <= 0, no trajectories,
+    a missing, empty or duplicate name, NaN, a negative standoff, entry = target, an entry more
+    than :data:`ENTRY_INSIDE_TOLERANCE_MM` inside the head, a target outside the head.
+    """
+    top = _mapping(data, source, _TOP_KEYS, ("frame", "head", "trajectories"))
+    frame = top["frame"]
+    if frame not in PLAN_FRAMES:
+        raise PlanError(f"{source}: frame: unknown frame {frame!r} (allowed: {', '.join(PLAN_FRAMES)})")
+    default_standoff_mm = _number(top.get("standoff_mm", 0.0), f"{source}: standoff_mm")
+    head_data = _mapping(top["head"], f"{source}: head", _HEAD_KEYS, ("center_mm", "radius_mm"))
+    head = Head(_vector(head_data["center_mm"], f"{source}: head: center_mm"),
+                _number(head_data["radius_mm"], f"{source}: head: radius_mm", strict=True) * 1e-3)
+    entries = top["trajectories"]
+    if not isinstance(entries, list) or not entries:
+        raise PlanError(f"{source}: trajectories must be a non-empty list")
+    trajectories = []
+    seen: set[str] = set()
+    for index, entry in enumerate(entries):
+        label = f"{source}: trajectory {index + 1}"
+        if isinstance(entry, dict) and isinstance(entry.get("name"), str) and entry["name"].strip():
+            label = f"{source}: trajectory '{entry['name']}'"
+        item = _mapping(entry, label, _TRAJECTORY_KEYS, ("name", "entry_mm", "target_mm"))
+        name = item["name"]
+        if not isinstance(name, str) or not name.strip():
+            raise PlanError(f"{label}: name must be a non-empty string, got {name!r}")
+        if name in seen:
+            raise PlanError(f"{label}: name: duplicate trajectory name {name!r}")
+        seen.add(name)
+        entry_m = _vector(item["entry_mm"], f"{label}: entry_mm")
+        target_m = _vector(item["target_mm"], f"{label}: target_mm")
+        standoff_m = _number(item.get("standoff_mm", default_standoff_mm), f"{label}: standoff_mm") * 1e-3
+        if np.linalg.norm(target_m - entry_m) < 1e-4:
+            raise PlanError(f"{label}: target_mm: entry = target, no line")
+        inside_mm = -head.distance_outside_m(entry_m) * 1e3
+        if inside_mm > ENTRY_INSIDE_TOLERANCE_MM:
+            raise PlanError(f"{label}: entry_mm: entry {inside_mm:.1f} mm inside the head (the entry is on the "
+                            f"skull, within {ENTRY_INSIDE_TOLERANCE_MM:g} mm of the head sphere)")
+        outside_mm = head.distance_outside_m(target_m) * 1e3
+        if outside_mm > 0.0:
+            raise PlanError(f"{label}: target_mm: target {outside_mm:.1f} mm outside the head")
+        trajectories.append(Trajectory(name, Line(entry_m, target_m, standoff_m).validate()))
+    return Plan(frame, head, tuple(trajectories), None if source == "<plan>" else pathlib.Path(source))
+
+
+def load_plan(path: str | os.PathLike) -> Plan:
+    """Read and validate a plan YAML file (:func:`plan_from_dict`)."""
+    try:
+        data = yaml.safe_load(pathlib.Path(path).read_text())
+    except OSError as exc:
+        raise PlanError(f"cannot read plan {path}: {exc}") from exc
+    except yaml.YAMLError as exc:
+        raise PlanError(f"plan {path} is not valid YAML: {exc}") from exc
+    return plan_from_dict(data, str(path))
+
+
+def plan_to_dict(plan: Plan) -> dict:
+    """The plan in its file form (mm), each trajectory with its own standoff."""
+    def mm(vector: np.ndarray) -> list[float]:
+        return [round(float(v) * 1e3, 4) for v in vector]
+
+    return {"frame": plan.frame,
+            "head": {"center_mm": mm(plan.head.center_m), "radius_mm": round(plan.head.radius_m * 1e3, 4)},
+            "trajectories": [{"name": t.name, "entry_mm": mm(t.line.entry), "target_mm": mm(t.line.target),
+                              "standoff_mm": round(t.line.standoff_m * 1e3, 4)} for t in plan.trajectories]}
+
+
+# ----------------------------------------------------------------------- moves between lines
+
+
+def safe_sphere_radius(head: Head, clearance_m: float) -> float:
+    """Radius of the sphere the guide's tip keeps to between trajectories."""
+    if not (math.isfinite(clearance_m) and clearance_m > 0.0):
+        raise PlanError(f"clearance must be > 0 m, got {clearance_m}")
+    return head.radius_m + clearance_m
+
+
+def _exit_distance(start: np.ndarray, direction: np.ndarray, center: np.ndarray, radius: float) -> float:
+    """The smallest s >= 0 with |start + s·direction - center| >= radius (direction unit)."""
+    offset = start - center
+    if float(offset @ offset) >= radius * radius:
+        return 0.0
+    b = float(offset @ direction)
+    c = float(offset @ offset) - radius * radius
+    return -b + math.sqrt(b * b - c)
+
+
+def retreat_point(frame_T_tip: np.ndarray, head: Head, clearance_m: float) -> np.ndarray:
+    """Where the tip gets to by backing out along its own axis (−z of the tip) until it is at
+    least ``clearance_m`` outside the head; the tip itself if it already is."""
+    frame_T_tip = se3.validate_pose(frame_T_tip, "tip pose")
+    radius = safe_sphere_radius(head, clearance_m)
+    return frame_T_tip[:3, 3] - _exit_distance(frame_T_tip[:3, 3], -frame_T_tip[:3, 2], head.center_m,
+                                               radius) * frame_T_tip[:3, 2]
+
+
+def approach_point(line: Line, head: Head, clearance_m: float) -> np.ndarray:
+    """The point on the line, before its tip position, ``clearance_m`` outside the head (the
+    tip position itself if that is farther out): where the guide arrives from outside."""
+    line.validate()
+    radius = safe_sphere_radius(head, clearance_m)
+    return line.tip_position - _exit_distance(line.tip_position, -line.direction, head.center_m,
+                                              radius) * line.direction
+
+
+def segment_clearance_m(a: np.ndarray, b: np.ndarray, head: Head) -> float:
+    """The smallest distance of the straight segment a–b from the head's surface (negative:
+    it passes through the head by that much)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    ab = b - a
+    length2 = float(ab @ ab)
+    s = 0.0 if length2 == 0.0 else min(max(float((head.center_m - a) @ ab) / length2, 0.0), 1.0)
+    return head.distance_outside_m(a + s * ab)
+
+
+def path_around_head(start: np.ndarray, end: np.ndarray, head: Head, clearance_m: float) -> list[np.ndarray]:
+    """Waypoints from ``start`` to ``end`` (both outside the head), ending with ``end``, whose
+    straight segments keep at least half of ``clearance_m`` from the head's surface.
+
+    The direct segment when it is clear; otherwise points along the great circle between the
+    two directions from the centre, at a radius interpolated between the ends' (at least the
+    safety sphere's), as few as keep every chord clear.
+    """
+    start, end = np.asarray(start, dtype=float), np.asarray(end, dtype=float)
+    radius = safe_sphere_radius(head, clearance_m)
+    for name, point in (("start", start), ("end", end)):
+        if head.distance_outside_m(point) < 0.5 * clearance_m - 1e-9:
+            raise PlanError(f"{name} point is {-head.distance_outside_m(point) * 1e3:.1f} mm inside the head's "
+                            f"clearance: retreat first")
+    needed = head.radius_m + 0.5 * clearance_m
+    if segment_clearance_m(start, end, head) >= 0.5 * clearance_m:
+        return [end]
+    u, v = start - head.center_m, end - head.center_m
+    r0, r1 = max(np.linalg.norm(u), radius), max(np.linalg.norm(v), radius)
+    u, v = u / np.linalg.norm(u), v / np.linalg.norm(v)
+    angle = math.acos(min(max(float(u @ v), -1.0), 1.0))
+    if angle > math.pi - 1e-6:
+        helper = np.array([0.0, 0.0, 1.0]) if abs(u[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+        w = np.cross(u, helper)
+    else:
+        w = v - (u @ v) * u
+    w /= np.linalg.norm(w)
+    # A chord of angle Δ between points at radius ≥ radius dips to radius·cos(Δ/2).
+    max_step = 2.0 * math.acos(min(needed / radius, 1.0))
+    steps = max(2, math.ceil(angle / max_step))
+    points = []
+    for k in range(1, steps):
+        theta = angle * k / steps
+        r = r0 + (r1 - r0) * k / steps
+        points.append(head.center_m + r * (math.cos(theta) * u + math.sin(theta) * w))
+    first = head.center_m + r0 * u
+    if np.linalg.norm(first - start) > 1e-9:
+        points.insert(0, first)
+    last = head.center_m + r1 * v
+    if np.linalg.norm(last - end) > 1e-9:
+        points.append(last)
+    points.append(end)
+    return points
