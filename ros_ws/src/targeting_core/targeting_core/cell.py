@@ -5,7 +5,8 @@ a tracker sees it through the true hand-eye transform, one frame at a time, with
 pose noise of covariance ``frame_covariance`` of which ``correlated_fraction`` is an AR(1)
 process of ``correlation_time_s`` (drift that averaging a short window does not remove).
 It knows the truth, so a test judges the loop's claim against it, never against what the
-loop measured. The marker-level tracker model is :mod:`tracker_sim.optotrak`; this one works
+loop measured. :class:`ReferencedCell` adds a patient DRF, the base DRF and a camera that can be
+bumped (targets held in a DRF frame, REFERENCE_MOVED). The marker-level tracker model is :mod:`tracker_sim.optotrak`; this one works
 on the pose directly, fast enough for 10,000 goals.
 """
 
@@ -21,6 +22,7 @@ from targeting_core import se3
 from targeting_core.contract import Status
 from targeting_core.loop import LoopConfig, TargetingAborted, ToolFrames, run_targeting
 from targeting_core.measurement import FrameNoise
+from targeting_core.reference import ReferenceWatch
 
 CERTUS_TOOL_FRAME_SIGMA = (0.05e-3, 0.05e-3, 0.075e-3, math.radians(0.13), math.radians(0.134), math.radians(0.0625))
 """Per-frame 1-σ of the default scene's tool pose, (v [m], ω [rad]) in the tool frame, as
@@ -139,4 +141,60 @@ def stop_trials(count: int, config: LoopConfig, seed: int, **cell_options) -> St
     return StopTrials(stops, false, frames)
 
 
-__all__ = ["CERTUS_TOOL_FRAME_SIGMA", "SimulatedCell", "StopTrials", "stop_trials"]
+BUMP_MM, BUMP_DEG = 3.0, 0.5
+"""A knocked camera: small enough to keep everything in view, far beyond the tolerances."""
+
+
+class ReferencedCell(SimulatedCell):
+    """The shared cell plus a patient DRF and the base DRF, measured in the same tracker frames
+    as the tool (the same noise model), and a camera that :meth:`bump` moves in the world."""
+
+    def __init__(self, seed: int = 0, reference_sigma=CERTUS_TOOL_FRAME_SIGMA, bump_after_moves: int = 0,
+                 **options) -> None:
+        super().__init__(seed=seed, **options)
+        self.loc_T_patient = se3.make_pose(se3.axis_angle_rotation([0.1, -1.0, 0.3], 2.9), [0.15, 0.05, 1.9])
+        self.base_T_drf = se3.make_pose(se3.axis_angle_rotation([0.0, 1.0, 0.0], 0.4), [0.16, -0.12, 0.06])
+        self.reference_noise = FrameNoise(np.diag(np.square(reference_sigma)), self.noise.frame_period_s)
+        self._reference_chol = np.linalg.cholesky(self.reference_noise.frame_covariance + 1e-30 * np.eye(6))
+        self.bump_after_moves = bump_after_moves
+        self.watch = ReferenceWatch("base_drf")
+        self.base_drf_frames: list[np.ndarray] = []
+
+    def noisy(self, loc_T_body: np.ndarray, count: int) -> np.ndarray:
+        return loc_T_body @ se3.se3_exp(self.rng.normal(size=(count, 6)) @ self._reference_chol.T)
+
+    def bump(self, mm: float = BUMP_MM, deg: float = BUMP_DEG) -> None:
+        """The camera moves in the world: every pose in the localizer frame changes alike."""
+        new_loc_T_loc = se3.make_pose(se3.axis_angle_rotation([0.3, 1.0, -0.2], math.radians(deg)),
+                                      np.array([1.0, -0.5, 0.4]) / np.linalg.norm([1.0, -0.5, 0.4]) * mm * 1e-3)
+        self.loc_T_base = new_loc_T_loc @ self.loc_T_base
+        self.loc_T_patient = new_loc_T_loc @ self.loc_T_patient
+
+    def move(self, base_T_tcp_next: np.ndarray) -> None:
+        super().move(base_T_tcp_next)
+        if len(self.moves) == self.bump_after_moves:
+            self.bump()
+
+    def measure_in_patient(self, count: int, fresh: bool) -> ToolFrames:
+        """Tool frames paired with the patient DRF's frames of the same tracker frames."""
+        taken = self.measure(count, fresh)
+        return ToolFrames(taken.loc_T_tool, taken.base_T_tcp, taken.noise,
+                          self.noisy(self.loc_T_patient, count), self.reference_noise)
+
+    def measure_watched(self, count: int, fresh: bool) -> ToolFrames:
+        """Tool frames in the localizer while the base DRF is watched, as ``/targeting`` does."""
+        taken = self.measure(count, fresh)
+        frames = self.noisy(self.loc_T_base @ self.base_T_drf, count)
+        self.base_drf_frames = [frames] if fresh else [*self.base_drf_frames, frames]
+        moved = self.watch.check(np.concatenate(self.base_drf_frames), self.reference_noise) if fresh else None
+        if moved:
+            raise TargetingAborted(Status.REFERENCE_MOVED, moved)
+        return taken
+
+    def true_error_in_patient(self, patient_T_target: np.ndarray) -> tuple[float, float]:
+        error_mm, error_deg = se3.distance_mm_deg(se3.inverse(self.loc_T_patient) @ self.loc_T_tool_true(),
+                                                  patient_T_target)
+        return float(error_mm), float(error_deg)
+
+
+__all__ = ["BUMP_DEG", "BUMP_MM", "CERTUS_TOOL_FRAME_SIGMA", "ReferencedCell", "SimulatedCell", "StopTrials", "stop_trials"]

@@ -186,6 +186,11 @@ class DrfVisibility(enum.IntEnum):
 
 TOLERANCE_MM = 0.8
 TOLERANCE_DEG = 0.05
+DEPTH_TOLERANCE_MM = 2.0
+"""AlignTrajectory: the tip along the guide axis from its planned place [mm] (entry and target
+distances from the axis default to TOLERANCE_MM, the angle to TOLERANCE_DEG)."""
+GOAL_FRAMES = (LOCALIZER, BASE_DRF, PATIENT_DRF)
+"""Frames a goal's target may be expressed in."""
 MAX_ITERATIONS = 100
 GAIN = 1.0
 CONFIDENCE = 0.95

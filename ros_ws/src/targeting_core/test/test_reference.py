@@ -7,65 +7,10 @@ import numpy as np
 import pytest
 
 from targeting_core import se3
-from targeting_core.cell import CERTUS_TOOL_FRAME_SIGMA, SimulatedCell
-from targeting_core.loop import LoopConfig, Status, TargetingAborted, ToolFrames, run_targeting
+from targeting_core.cell import CERTUS_TOOL_FRAME_SIGMA, ReferencedCell
+from targeting_core.loop import LoopConfig, Status, TargetingAborted, run_targeting
 from targeting_core.measurement import FrameNoise, average_frames
 from targeting_core.reference import REFERENCE_MOVED_ALPHA, ReferenceWatch, relative_frames, relative_noise
-
-BUMP_MM, BUMP_DEG = 3.0, 0.5
-"""A knocked camera: small enough to keep everything in view, far beyond the tolerances."""
-
-
-class ReferencedCell(SimulatedCell):
-    """The shared cell plus a patient DRF and the base DRF, measured in the same tracker frames
-    as the tool (the same noise model), and a camera that :meth:`bump` moves in the world."""
-
-    def __init__(self, seed: int = 0, reference_sigma=CERTUS_TOOL_FRAME_SIGMA, bump_after_moves: int = 0,
-                 **options) -> None:
-        super().__init__(seed=seed, **options)
-        self.loc_T_patient = se3.make_pose(se3.axis_angle_rotation([0.1, -1.0, 0.3], 2.9), [0.15, 0.05, 1.9])
-        self.base_T_drf = se3.make_pose(se3.axis_angle_rotation([0.0, 1.0, 0.0], 0.4), [0.16, -0.12, 0.06])
-        self.reference_noise = FrameNoise(np.diag(np.square(reference_sigma)), self.noise.frame_period_s)
-        self._reference_chol = np.linalg.cholesky(self.reference_noise.frame_covariance + 1e-30 * np.eye(6))
-        self.bump_after_moves = bump_after_moves
-        self.watch = ReferenceWatch("base_drf")
-        self.base_drf_frames: list[np.ndarray] = []
-
-    def _noisy(self, loc_T_body: np.ndarray, count: int) -> np.ndarray:
-        return loc_T_body @ se3.se3_exp(self.rng.normal(size=(count, 6)) @ self._reference_chol.T)
-
-    def bump(self, mm: float = BUMP_MM, deg: float = BUMP_DEG) -> None:
-        """The camera moves in the world: every pose in the localizer frame changes alike."""
-        new_loc_T_loc = se3.make_pose(se3.axis_angle_rotation([0.3, 1.0, -0.2], math.radians(deg)),
-                                      np.array([1.0, -0.5, 0.4]) / np.linalg.norm([1.0, -0.5, 0.4]) * mm * 1e-3)
-        self.loc_T_base = new_loc_T_loc @ self.loc_T_base
-        self.loc_T_patient = new_loc_T_loc @ self.loc_T_patient
-
-    def move(self, base_T_tcp_next: np.ndarray) -> None:
-        super().move(base_T_tcp_next)
-        if len(self.moves) == self.bump_after_moves:
-            self.bump()
-
-    def measure_in_patient(self, count: int, fresh: bool) -> ToolFrames:
-        """Tool frames paired with the patient DRF's frames of the same tracker frames."""
-        taken = self.measure(count, fresh)
-        return ToolFrames(taken.loc_T_tool, taken.base_T_tcp, taken.noise,
-                          self._noisy(self.loc_T_patient, count), self.reference_noise)
-
-    def measure_watched(self, count: int, fresh: bool) -> ToolFrames:
-        """Tool frames in the localizer while the base DRF is watched, as ``/targeting`` does."""
-        taken = self.measure(count, fresh)
-        frames = self._noisy(self.loc_T_base @ self.base_T_drf, count)
-        self.base_drf_frames = [frames] if fresh else [*self.base_drf_frames, frames]
-        moved = self.watch.check(np.concatenate(self.base_drf_frames), self.reference_noise) if fresh else None
-        if moved:
-            raise TargetingAborted(Status.REFERENCE_MOVED, moved)
-        return taken
-
-    def true_error_in_patient(self, patient_T_target: np.ndarray) -> tuple[float, float]:
-        error_mm, error_deg = se3.distance_mm_deg(se3.inverse(self.loc_T_patient) @ self.loc_T_tool_true(),
-                                                  patient_T_target)
-        return float(error_mm), float(error_deg)
 
 
 def test_a_patient_frame_target_converges_through_a_camera_bump():
@@ -98,12 +43,12 @@ def test_the_watch_has_its_stated_false_alarm_rate_and_sees_a_small_jump():
     cell = ReferencedCell(seed=6)
     loc_T_drf = cell.loc_T_base @ cell.base_T_drf
     watch = ReferenceWatch("base_drf")
-    assert watch.check(cell._noisy(loc_T_drf, 10), cell.reference_noise) is None
-    alarms = sum(watch.check(cell._noisy(loc_T_drf, 10), cell.reference_noise) is not None for _ in range(2000))
+    assert watch.check(cell.noisy(loc_T_drf, 10), cell.reference_noise) is None
+    alarms = sum(watch.check(cell.noisy(loc_T_drf, 10), cell.reference_noise) is not None for _ in range(2000))
     assert alarms == 0 and REFERENCE_MOVED_ALPHA * 2000 < 0.01
     # A 0.3 mm shift (a tenth of the bump) is 6 sigma of a 10-frame mean of the depth axis.
     shifted = se3.translation_pose([0.0, 0.0, 0.3e-3]) @ loc_T_drf
-    assert "moved 0.30 mm" in watch.check(cell._noisy(shifted, 10), cell.reference_noise)
+    assert "moved 0.30 mm" in watch.check(cell.noisy(shifted, 10), cell.reference_noise)
 
 
 def test_relative_noise_is_the_covariance_of_the_paired_frames():
