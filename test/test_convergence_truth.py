@@ -50,7 +50,9 @@ FAST = {"lwr_sim": {"time_scale": 0.002},
         "tracker_sim": {"frame_rate_hz": 400.0},
         "targeting": {"settle_samples": contract.SETTLE_SAMPLES, "max_samples": contract.MAX_SAMPLES,
                       "stopping_rule": "bound", "injected_calibration_error_deg": INJECTED_DEG,
-                      "tool_pose_timeout": 30.0}}
+                      "tool_pose_timeout": 30.0, "default_law": "paper"}}
+"""default_law 'paper': issue 13's claims are measured on the paper's law (test_adaptive_graph judges the
+adaptive law's CONVERGED against the truth)."""
 
 
 def run_goals(client, seed: int, rotation_tolerance_deg: float) -> list[tuple]:

@@ -29,7 +29,9 @@ from tracker_sim.scene import load_scene
 
 pytestmark = [pytest.mark.graph, pytest.mark.slow]
 Result = IterativeTargeting.Result
-FAST = {"lwr_sim": {"time_scale": 0.02}, "targeting": {"settle_samples": 30, "tool_pose_timeout": 3.0}}
+FAST = {"lwr_sim": {"time_scale": 0.02},
+        "targeting": {"settle_samples": 30, "tool_pose_timeout": 3.0, "default_law": "paper"}}
+"""default_law 'paper': these tests reproduce the paper's law (its iteration counts and divergence)."""
 
 
 class Cell:

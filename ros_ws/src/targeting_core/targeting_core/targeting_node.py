@@ -9,6 +9,8 @@ outcome onto ``/targeting/result`` so that recordings hold the whole history.
 from __future__ import annotations
 
 import collections
+import dataclasses
+import functools
 import math
 import threading
 import time
@@ -23,20 +25,48 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallb
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from targeting_core import contract, law, se3
-from targeting_core.contract import LOCALIZER, LWR_BASE, Status
-from targeting_core.loop import Iteration, Outcome, TargetingAborted, ToolFrames, config_from_goal, run_targeting
-from targeting_core.measurement import FrameNoise, MeasurementError
+from targeting_core import adaptive, contract, law, line, se3
+from targeting_core.alignment import Alignment, LineTarget, RollScore, alignment_from_goal, candidate_flange_poses, tip_noise
+from targeting_core.contract import BASE_DRF, LOCALIZER, LWR_BASE, PATIENT_DRF, Status
+from targeting_core.loop import (
+    Iteration,
+    Outcome,
+    PaperLaw,
+    TargetingAborted,
+    ToolFrames,
+    config_from_goal,
+    run_targeting,
+)
+from targeting_core.measurement import FrameNoise, MeasurementError, average_frames
+from targeting_core.reference import ReferenceWatch
 from targeting_core.ros_actions import PromptActionServer, SafeActionClient
 from targeting_core.ros_conversions import (
+    matrix_to_pose_msg,
     matrix_to_pose_stamped,
     pose_msg_to_matrix,
     pose_stamped_to_matrix,
     stamp_to_seconds,
 )
 from targeting_core.ros_node import Param, declare_parameters, run_node, topic_qos
-from targeting_interfaces.action import IterativeTargeting, MoveToPose
+from targeting_core.ros_tf import (
+    LatchedMarkers,
+    StaticTransforms,
+    TransformBroadcaster,
+    axes,
+    color,
+    line_list,
+    points,
+    transform_stamped,
+)
+from targeting_core.safety import Envelope, target_distance_problem
+from targeting_interfaces.action import AlignTrajectory, IterativeTargeting, MoveToPose
 from targeting_interfaces.msg import DrfStatus, HandEyeCalibration, TargetingIteration, TargetingResult, TrackerStatus
+from targeting_interfaces.srv import CheckReach
+
+DEFAULT_TOOL = line.load_tool_definition()
+"""The default tool (targeting_core/config/default_tool.yaml): the parameters' defaults."""
+REFERENCE_TOPICS = {BASE_DRF: contract.TRACKER_BASE_DRF_POSE, PATIENT_DRF: contract.TRACKER_PATIENT_DRF_POSE}
+"""The DRFs a target may be held in, or whose stillness a localizer target relies on."""
 
 PARAMETERS = (
     Param("calibration_file", "", f"Calibration YAML to use instead of {contract.CALIBRATION_HAND_EYE} ('' = topic)"),
@@ -47,6 +77,8 @@ PARAMETERS = (
     Param("confidence", contract.CONFIDENCE, "Default confidence of the CONVERGED claim", 0.51, 0.9999),
     Param("stopping_rule", "bound", "'bound': CONVERGED when the confidence bounds are within tolerance; 'point': "
           "the paper's rule (settle_samples frames, point estimates), kept for comparison"),
+    Param("default_law", "adaptive", "Correction law of a goal whose law is LAW_DEFAULT: 'adaptive' (X_hat learnt from "
+          "the goal's own moves, targeting_core.adaptive) or 'paper' (the paper's law, the calibration in force)"),
     Param("settle_time", 0.0, "Wait after the robot stopped before sampling [s]", 0.0, 10.0),
     Param("tool_pose_timeout", 2.0, "No fresh tool pose within this ends the goal TOOL_NOT_VISIBLE [s]", 0.01, 60.0),
     Param("still_velocity", 1e-3, "Joint speed below which the robot counts as still [rad/s]", 0.0, 1.0),
@@ -59,9 +91,24 @@ PARAMETERS = (
     Param("divergence_window", 5, "Consecutive error increases that end the goal DIVERGED", 1, 1000),
     Param("injected_calibration_error_deg", 0.0,
           "Paper's experiment knob: N^theta, the X_hat used is X_hat @ N [deg]", -180.0, 180.0),
+    Param("envelope_mm", 30.0, "Safety envelope: every commanded tool pose stays this close to the straight path "
+          "from the goal's start to its target, or the goal ends DIVERGED [mm]", 0.1, 10000.0),
+    Param("envelope_deg", 20.0, "Safety envelope: and this close to the shortest rotation from the start "
+          "orientation to the target's [deg]", 0.1, 180.0),
+    Param("max_target_distance_mm", 2000.0, "A target farther than this from the tool is INVALID_GOAL at the "
+          f"first measurement, before {contract.CHECK_REACH} [mm]", 1.0, 100000.0),
     Param("injected_calibration_error_axis", [1.0, 1.0, 1.0],
           "Axis of N in the tool frame (normalised; default the trisectrix)"),
+    Param("tool_T_tip", DEFAULT_TOOL.tool_T_tip_xyz_quat, "The guide's tip in the tool frame, x y z [m] qx qy qz qw "
+          "(z along the guide; the tool's manufacturer data, default the default tool's)"),
+    Param("tool_drf_normal", [float(v) for v in DEFAULT_TOOL.drf_normal], "The tool DRF's marker normal in the tool "
+          "frame (AlignTrajectory scores a roll by the DRF's visibility margin)"),
 )
+
+TARGET_TF_RATE_HZ = 10.0
+"""Rate at which the running goal's ``target`` is re-sent on /tf (a tf listener needs it fresh)."""
+GUIDE_AXIS_M = (0.08, 0.12)
+"""The guide's axis as drawn: this far behind and ahead of the tip along its z [m]."""
 
 
 class TargetingNode(Node):
@@ -74,6 +121,7 @@ class TargetingNode(Node):
         self._lock = threading.Condition()
         self._busy = False
         self._tcp_T_tool_hat: np.ndarray | None = None
+        self._calibration_std: tuple[float, float] = (adaptive.DEFAULT_PRIOR_DEG, adaptive.DEFAULT_PRIOR_MM)
         self._calibration_source = ""
         # Tool frames as they arrive, and how many arrived in all (an absolute frame index).
         self._tool_frames: collections.deque[tuple[float, np.ndarray]] = collections.deque(
@@ -87,6 +135,12 @@ class TargetingNode(Node):
         self._joint_speed = math.inf
         self._joint_stamp = 0.0
         self._joint_received = time.monotonic()  # silence counts from the start
+        # The reference DRFs' frames by stamp (paired with the tool's frames of the same tracker
+        # frame), their stated noise and status.
+        self._reference_frames: dict[str, collections.OrderedDict[float, np.ndarray]] = {
+            name: collections.OrderedDict() for name in REFERENCE_TOPICS}
+        self._reference_noise: dict[str, FrameNoise | None] = dict.fromkeys(REFERENCE_TOPICS)
+        self._reference_status: dict[str, DrfStatus | None] = dict.fromkeys(REFERENCE_TOPICS)
 
         sensors = MutuallyExclusiveCallbackGroup()
         self._actions = ReentrantCallbackGroup()
@@ -95,6 +149,8 @@ class TargetingNode(Node):
                   (PoseStamped, contract.LWR_TCP_POSE, self._on_tcp_pose),
                   (JointState, contract.JOINT_STATES, self._on_joint_state),
                   (HandEyeCalibration, contract.CALIBRATION_HAND_EYE, self._on_calibration))
+        inputs += tuple((PoseStamped, topic, functools.partial(self._on_reference_pose, name))
+                        for name, topic in REFERENCE_TOPICS.items())
         for msg_type, topic, callback in inputs:
             self.create_subscription(msg_type, topic, callback, topic_qos(topic), callback_group=sensors)
         # A deeper queue than the contract's 10: a burst of iterations must not drop one.
@@ -102,17 +158,32 @@ class TargetingNode(Node):
         self._result_pub = self.create_publisher(TargetingResult, contract.TARGETING_RESULT,
                                                  topic_qos(contract.TARGETING_RESULT))
         self._robot = SafeActionClient(self, MoveToPose, contract.MOVE_TO_POSE, callback_group=self._actions)
+        self._reach = self.create_client(CheckReach, contract.CHECK_REACH, callback_group=self._actions)
         self._server = PromptActionServer(
             self, IterativeTargeting, contract.ITERATIVE_TARGETING,
             execute_callback=self._execute, goal_callback=self._on_goal,
             cancel_callback=self._on_cancel, handle_accepted_callback=self._on_accepted,
             callback_group=self._actions, result_timeout=30,
             failure_result=lambda message: IterativeTargeting.Result(status=Status.ROBOT_FAILED, message=message))
+        self._align_server = PromptActionServer(
+            self, AlignTrajectory, contract.ALIGN_TRAJECTORY,
+            execute_callback=self._execute, goal_callback=self._on_goal,
+            cancel_callback=self._on_cancel, handle_accepted_callback=self._on_accepted,
+            callback_group=self._actions, result_timeout=30,
+            failure_result=lambda message: AlignTrajectory.Result(status=Status.ROBOT_FAILED, message=message))
+
+        # The scene (docs/design.md §9): the running goal's target on /tf, tool -> tip on
+        # /tf_static, the goal's markers.
+        self._tf = TransformBroadcaster(self)
+        self._tf_static = StaticTransforms(self)
+        self._markers = LatchedMarkers(self)
+        self._goal_target: tuple[str, np.ndarray] | None = None
+        self.create_timer(1.0 / TARGET_TF_RATE_HZ, self._send_goal_target)
 
         calibration_file = self.get_parameter("calibration_file").value
         if calibration_file:
             self._load_calibration_file(calibration_file)
-        self.get_logger().info(f"ready: action {contract.ITERATIVE_TARGETING}")
+        self.get_logger().info(f"ready: actions {contract.ITERATIVE_TARGETING}, {contract.ALIGN_TRAJECTORY}")
 
     # ------------------------------------------------------------------ inputs
 
@@ -140,9 +211,13 @@ class TargetingNode(Node):
         except se3.PoseError as exc:
             self.get_logger().error(f"ignoring malformed calibration on {contract.CALIBRATION_HAND_EYE}: {exc}")
             return
+        std = (msg.tcp_t_tool_rotation_std_deg, msg.tcp_t_tool_translation_std_mm)
         with self._lock:
             self._tcp_T_tool_hat = tcp_T_tool
             self._calibration_source = f"{contract.CALIBRATION_HAND_EYE} ({msg.method}, {msg.sample_count} samples)"
+            # The adaptive law's prior: the calibration's own 1-sigma where it states one.
+            self._calibration_std = tuple(v if math.isfinite(v) and v > 0 else default for v, default in
+                                          zip(std, (adaptive.DEFAULT_PRIOR_DEG, adaptive.DEFAULT_PRIOR_MM), strict=True))
         self.get_logger().info(f"calibration received: {self._calibration_source}")
 
     def _on_tool_pose(self, msg: PoseStamped) -> None:
@@ -165,10 +240,40 @@ class TargetingNode(Node):
                                    msg.noise_correlated_fraction)
             except MeasurementError as exc:
                 self.get_logger().warn(f"ignoring the tracker's noise figure: {exc}", throttle_duration_sec=5.0)
+        references = {name: (getattr(msg, name), self._stated_noise(getattr(msg, name), msg)) for name in REFERENCE_TOPICS}
         with self._lock:
             self._tool_status = msg.tool
             if noise is not None:
                 self._tool_noise = noise
+            for name, (status, reference_noise) in references.items():
+                self._reference_status[name] = status
+                if reference_noise is not None:
+                    self._reference_noise[name] = reference_noise
+
+    def _stated_noise(self, drf: DrfStatus, msg: TrackerStatus) -> FrameNoise | None:
+        """A DRF's per-frame noise as the tracker states it, or None where it states none."""
+        covariance = np.asarray(drf.pose_covariance, dtype=float).reshape(6, 6)
+        if not (drf.visible and np.any(covariance) and msg.frame_rate_hz > 0):
+            return None
+        try:
+            return FrameNoise(covariance, 1.0 / msg.frame_rate_hz, msg.noise_correlation_time_s,
+                              msg.noise_correlated_fraction)
+        except MeasurementError as exc:
+            self.get_logger().warn(f"ignoring the tracker's noise figure of {drf.name}: {exc}", throttle_duration_sec=5.0)
+            return None
+
+    def _on_reference_pose(self, name: str, msg: PoseStamped) -> None:
+        try:
+            loc_T_reference = pose_stamped_to_matrix(msg, LOCALIZER, f"{name} pose")
+        except se3.PoseError as exc:
+            self.get_logger().warn(f"ignoring {name} pose: {exc}", throttle_duration_sec=5.0)
+            return
+        with self._lock:
+            frames = self._reference_frames[name]
+            frames[stamp_to_seconds(msg.header.stamp)] = loc_T_reference
+            while len(frames) > 2 * contract.SAMPLES_LIMIT:
+                frames.popitem(last=False)
+            self._lock.notify_all()
 
     def _on_tcp_pose(self, msg: PoseStamped) -> None:
         try:
@@ -224,8 +329,15 @@ class TargetingNode(Node):
             rotation_error_history_deg=[float(v) for v in outcome.rotation_error_history_deg],
             translation_error_bound_mm=outcome.translation_error_bound_mm,
             rotation_error_bound_deg=outcome.rotation_error_bound_deg, confidence=outcome.confidence,
-            samples=outcome.samples, frames=outcome.frames)
+            samples=outcome.samples, frames=outcome.frames,
+            calibration_correction_deg=outcome.calibration_correction_deg)
         self._publish_result(goal_id, goal, outcome, config, injected_deg, axis)
+        if outcome.law != PaperLaw.name and outcome.tcp_T_tool_hat is not None:
+            xyz, quat = se3.xyz_quat_from_pose(outcome.tcp_T_tool_hat)
+            self.get_logger().info(
+                f"goal {goal_id[:8]}: learnt hand-eye tcp_T_tool_hat: xyz {np.round(xyz * 1e3, 3).tolist()} mm, "
+                f"quaternion xyzw {np.round(quat, 6).tolist()}, {outcome.calibration_correction_deg:.2f} deg "
+                "from the calibration the goal started with")
         summary = f"goal {goal_id[:8]}: {outcome.status.name}: {outcome.message}"
         if outcome.status == Status.CONVERGED:
             self.get_logger().info(summary)
@@ -251,11 +363,13 @@ class TargetingNode(Node):
                 divergence_window=self.get_parameter("divergence_window").value,
                 min_samples=min_samples, max_samples=max_samples,
                 point_estimate=self._point_estimate_rule())
+            goal_law = self.goal_law(goal.law)
             loc_T_target = pose_stamped_to_matrix(goal.target, LOCALIZER, "target")
         except TargetingAborted as exc:
             return Outcome(exc.status, exc.message), None
         except se3.PoseError as exc:
             return Outcome(Status.INVALID_GOAL, str(exc)), None
+        self.publish_goal_markers(goal.target.header.frame_id, pose_msg_to_matrix(goal.target.pose, "target"))
         with self._lock:
             tcp_T_tool_hat, source = self._tcp_T_tool_hat, self._calibration_source
         if tcp_T_tool_hat is None:
@@ -286,19 +400,47 @@ class TargetingNode(Node):
             return frames
 
         def move(base_T_tcp_next):
+            if state.get("envelope") is None:
+                first = state["iteration"]
+                state["envelope"] = self._safe_start(first.base_T_tcp, tcp_T_tool_hat, first.tool_T_target)
             started = time.monotonic()
-            state["motion_duration"] = self._move(base_T_tcp_next, handle)
+            state["motion_duration"] = self._move(base_T_tcp_next, handle, state["envelope"])
             state["move_time"] = time.monotonic() - started
             state["motion_end"] = self._now()
 
         def on_iteration(it: Iteration):
+            state["iteration"] = it
             self._publish_iteration(handle, goal_id, goal, it, config, injected_deg, state)
             state["move_time"] = state["motion_duration"] = 0.0
 
+        correction_law = self.correction_law(goal_law, tcp_T_tool_hat)
+        state.update(law=goal_law, x_hat_0=tcp_T_tool_hat)
         state["motion_end"] = self._now()
         outcome = run_targeting(loc_T_target, tcp_T_tool_hat, config, measure, move, on_iteration,
-                                should_cancel=lambda: handle.is_cancel_requested)
+                                should_cancel=lambda: handle.is_cancel_requested, correction_law=correction_law)
         return outcome, config
+
+    def goal_law(self, code: int) -> contract.Law:
+        """The law a goal runs: its ``law`` field, or the parameter ``default_law`` for
+        LAW_DEFAULT; INVALID_GOAL for anything else."""
+        if code not in {v.value for v in contract.Law}:
+            raise TargetingAborted(Status.INVALID_GOAL, f"law {code} is none of LAW_DEFAULT, LAW_PAPER, LAW_ADAPTIVE")
+        if code != contract.Law.DEFAULT:
+            return contract.Law(code)
+        name = self.get_parameter("default_law").value
+        if name not in (PaperLaw.name, adaptive.AdaptiveLaw.name):
+            raise TargetingAborted(Status.INVALID_GOAL, f"parameter default_law is {name!r}: "
+                                   f"{adaptive.AdaptiveLaw.name!r} or {PaperLaw.name!r}")
+        return contract.Law.ADAPTIVE if name == adaptive.AdaptiveLaw.name else contract.Law.PAPER
+
+    def correction_law(self, goal_law: contract.Law, tcp_T_tool_hat: np.ndarray):
+        """The loop's law object of a goal, started from ``tcp_T_tool_hat`` (for the adaptive
+        law with the calibration's stated 1-sigma as its prior)."""
+        if goal_law == contract.Law.PAPER:
+            return PaperLaw(tcp_T_tool_hat)
+        with self._lock:
+            rotation_deg, translation_mm = self._calibration_std
+        return adaptive.AdaptiveLaw(tcp_T_tool_hat, rotation_deg, translation_mm)
 
     def _point_estimate_rule(self) -> bool:
         rule = self.get_parameter("stopping_rule").value
@@ -413,12 +555,17 @@ class TargetingNode(Node):
                     self._check_robot_alive()
                 self._lock.wait(timeout=0.05)
 
-    def _wait_future(self, future, handle, timeout: float, what: str, cancel_robot=None):
-        """The result of a robot-client future; checks the robot, the cancel request and the
-        timeout every 20 ms meanwhile."""
+    def _wait_future(self, future, handle, timeout: float, what: str, cancel_robot=None, watch=None):
+        """The result of a robot-client future; checks the robot, the cancel request, the
+        timeout and ``watch()`` (a reason to stop the robot, or '') every 20 ms meanwhile."""
         deadline = time.monotonic() + timeout
         while not self._robot.wait(future, 0.02):
             self._check_robot_alive()
+            problem = watch() if watch is not None else ""
+            if problem:
+                if cancel_robot is not None:
+                    cancel_robot()
+                raise TargetingAborted(Status.DIVERGED, f"{problem}; the robot was stopped")
             if handle.is_cancel_requested:
                 if cancel_robot is not None:
                     cancel_robot()
@@ -427,8 +574,41 @@ class TargetingNode(Node):
                 raise TargetingAborted(Status.ROBOT_FAILED, f"{what}: no answer within {timeout:.1f} s")
         return future.result()
 
-    def _move(self, base_T_tcp_next: np.ndarray, handle) -> float:
-        """Command one motion and wait for it; returns the motion time the robot reported."""
+    def _safe_start(self, base_T_tcp: np.ndarray, tcp_T_tool_hat: np.ndarray, tool_T_target: np.ndarray) -> Envelope:
+        """Before a goal's first move, from its first measurement (the reported flange pose and
+        the residual ``tool_T_target``): refuse an absurdly far target, then one the arm cannot
+        reach through the calibration (IK on the nominal model via :data:`contract.CHECK_REACH`
+        of ``base_T_tcp @ X̂ @ tool_T_target @ X̂⁻¹``), both INVALID_GOAL with the reason; returns
+        the goal's safety envelope for :meth:`_move`."""
+        problem = target_distance_problem(tool_T_target, float(self.get_parameter("max_target_distance_mm").value))
+        if problem:
+            raise TargetingAborted(Status.INVALID_GOAL, problem)
+        base_T_tcp_target = law.next_base_T_tcp(base_T_tcp, tcp_T_tool_hat, tool_T_target)
+        wait = float(self.get_parameter("robot_server_timeout").value)
+        if not self._reach.wait_for_service(timeout_sec=wait):
+            raise TargetingAborted(Status.ROBOT_FAILED, f"robot reach check {contract.CHECK_REACH} is not available")
+        done = threading.Event()
+        future = self._reach.call_async(CheckReach.Request(poses=[matrix_to_pose_msg(base_T_tcp_target)]))
+        future.add_done_callback(lambda _future: done.set())
+        if not done.wait(wait + 5.0) or future.result() is None or len(future.result().reachable) != 1:
+            raise TargetingAborted(Status.ROBOT_FAILED, f"robot reach check {contract.CHECK_REACH}: no answer")
+        answer = future.result()
+        if not answer.reachable[0]:
+            flange_mm = np.round(base_T_tcp_target[:3, 3] * 1e3, 1).tolist()
+            raise TargetingAborted(Status.INVALID_GOAL, f"target out of the robot's reach through the calibration "
+                                   f"(flange at {flange_mm} mm in {LWR_BASE}): {answer.messages[0]}")
+        return Envelope.around_goal(base_T_tcp, tcp_T_tool_hat, tool_T_target,
+                                    float(self.get_parameter("envelope_mm").value),
+                                    float(self.get_parameter("envelope_deg").value))
+
+    def _move(self, base_T_tcp_next: np.ndarray, handle, envelope: Envelope | None = None) -> float:
+        """Command one motion and wait for it; returns the motion time the robot reported.
+        With an ``envelope`` (:meth:`_safe_start`), a command outside it is never sent and a
+        motion whose reported flange pose leaves it is stopped: DIVERGED."""
+        if envelope is not None:
+            problem = envelope.flange_problem(base_T_tcp_next)
+            if problem:
+                raise TargetingAborted(Status.DIVERGED, f"{problem}; the robot holds its pose")
         if not self._robot.wait_for_server(timeout_sec=float(self.get_parameter("robot_server_timeout").value)):
             raise TargetingAborted(Status.ROBOT_FAILED, f"robot action server {contract.MOVE_TO_POSE} is not available")
         goal = MoveToPose.Goal(target=matrix_to_pose_stamped(base_T_tcp_next, LWR_BASE, self.get_clock().now().to_msg()))
@@ -441,17 +621,61 @@ class TargetingNode(Node):
         def cancel_robot():
             self._robot.wait(robot_handle.cancel_goal_async(), 2.0)
 
+        def watch() -> str:
+            with self._lock:
+                reported = self._base_T_tcp
+            return envelope.flange_problem(reported[1]) if envelope is not None and reported is not None else ""
+
         response = self._wait_future(robot_handle.get_result_async(), handle, motion_timeout,
-                                     "robot motion", cancel_robot)
+                                     "robot motion", cancel_robot, watch)
         result = response.result
         if response.status != GoalStatus.STATUS_SUCCEEDED or result.status != MoveToPose.Result.REACHED:
             raise TargetingAborted(Status.ROBOT_FAILED, f"robot: {result.message or 'motion failed'}")
         return float(result.duration)
 
+    # ------------------------------------------------------------------ the scene
+
+    def publish_tool_tip(self, tool_T_tip: np.ndarray) -> None:
+        """``tool → tip`` on /tf_static (re-sent when it changes) and the guide's axis, drawn
+        in ``tip`` along its z, on :data:`contract.MARKERS`."""
+        self._tf_static.set(contract.TOOL, contract.TIP, tool_T_tip)
+        segment = np.array([[[0.0, 0.0, -GUIDE_AXIS_M[0]], [0.0, 0.0, GUIDE_AXIS_M[1]]]])
+        self._markers.set("guide_axis", [line_list("guide_axis", 0, contract.TIP, segment, color(1.0, 0.85, 0.0))],
+                          self.get_clock().now().to_msg())
+
+    def publish_goal_markers(self, frame_id: str, frame_T_target: np.ndarray, entry: np.ndarray | None = None,
+                             target_point: np.ndarray | None = None, name: str = "") -> None:
+        """Show the goal that is starting: ``frame_id → target`` on /tf while it runs (re-sent
+        at :data:`TARGET_TF_RATE_HZ`) and its markers on :data:`contract.MARKERS` until the next
+        goal: the target's axes and, for a line goal, the ``entry`` and ``target_point`` (3,)
+        and the line through them, all in ``frame_id`` [m]. ``frame_T_target`` is the planned
+        tool pose (IterativeTargeting) or the planned tip pose on the line (AlignTrajectory);
+        ``name`` (a plan's trajectory) labels the markers."""
+        frame_T_target = np.asarray(frame_T_target, dtype=float)
+        with self._lock:
+            self._goal_target = (frame_id, frame_T_target)
+        self._send_goal_target()
+        ns = "goal" if not name else f"goal/{name}"
+        markers = axes(ns, 0, frame_id, frame_T_target)
+        if entry is not None and target_point is not None:
+            line = np.array([entry, target_point], dtype=float)
+            markers.append(points(ns, 3, frame_id, line, color(0.95, 0.2, 0.6)))
+            markers.append(line_list(ns, 4, frame_id, line[None], color(0.95, 0.2, 0.6, 0.8)))
+        for ns_old in [n for n in self._markers.namespaces if n.startswith("goal") and n != ns]:
+            self._markers.clear(ns_old, self.get_clock().now().to_msg())
+        self._markers.set(ns, markers, self.get_clock().now().to_msg())
+
+    def _send_goal_target(self) -> None:
+        with self._lock:
+            target = self._goal_target if self._busy else None
+        if target is not None:
+            self._tf.send([transform_stamped(target[0], contract.TARGET, target[1], self.get_clock().now().to_msg())])
+
     # ------------------------------------------------------------------ outputs
 
     def _publish_iteration(self, handle, goal_id, goal, it: Iteration, config, injected_deg, timing: dict) -> None:
         stamp = self.get_clock().now().to_msg()
+        x_hat = it.tcp_T_tool_hat if it.tcp_T_tool_hat is not None else timing["x_hat_0"]
         measured = matrix_to_pose_stamped(it.loc_T_tool, LOCALIZER, stamp)
         reported = matrix_to_pose_stamped(it.base_T_tcp, LWR_BASE, stamp)
         commanded = (matrix_to_pose_stamped(it.base_T_tcp_next, LWR_BASE, stamp)
@@ -472,6 +696,9 @@ class TargetingNode(Node):
             rotation_error_bound_deg=it.bounds.rotation_upper_deg,
             translation_error_lower_mm=it.bounds.translation_lower_mm,
             rotation_error_lower_deg=it.bounds.rotation_lower_deg, confidence=config.confidence,
+            law=int(timing["law"]),
+            calibration_correction_deg=float(se3.rotation_angle_deg(se3.inverse(timing["x_hat_0"]) @ x_hat)),
+            hand_eye_estimate=matrix_to_pose_msg(x_hat),
             measure_time=timing["measure_time"],
             move_time=timing["move_time"], motion_duration=timing["motion_duration"])
         msg.header.stamp = stamp
@@ -490,7 +717,9 @@ class TargetingNode(Node):
             target=goal.target, duration=outcome.duration,
             translation_error_bound_mm=outcome.translation_error_bound_mm,
             rotation_error_bound_deg=outcome.rotation_error_bound_deg, confidence=outcome.confidence,
-            samples=outcome.samples, frames=outcome.frames)
+            samples=outcome.samples, frames=outcome.frames,
+            law=int(contract.Law.ADAPTIVE if outcome.law == adaptive.AdaptiveLaw.name else contract.Law.PAPER),
+            calibration_correction_deg=outcome.calibration_correction_deg)
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.header.frame_id = LOCALIZER
         self._result_pub.publish(msg)
