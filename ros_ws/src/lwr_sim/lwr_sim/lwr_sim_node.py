@@ -294,7 +294,9 @@ class LwrSimNode(Node):
         return self._result(status, message, self._state()[0] if q is None else q, ik)
 
     def _failure_result(self, message: str):
-        """The result of a goal that raised (PromptActionServer's guard): its motion was stopped."""
+        """The result of a goal that raised (PromptActionServer's guard, ``message`` starts
+        "internal error"): its motion was stopped. MoveToPose has no FAILED status (the
+        interface is frozen): CANCELED with the goal aborted, never REACHED."""
         return Result(status=Result.CANCELED, message=f"{message}; the arm holds where it is",
                       final_joint_positions=[float(v) for v in self._state()[0]])
 
@@ -375,8 +377,9 @@ class LwrSimNode(Node):
             elapsed = time.monotonic() - t0
             if fault is not None:
                 goal_handle.abort()
-                return self._result(Result.CANCELED, f"motion stopped after {elapsed:.3f} s of {duration:.3f} s: "
-                                    f"{fault}; the arm stopped where it was", self._state()[0], ik, elapsed)
+                return self._result(Result.CANCELED, f"internal error: motion stopped after {elapsed:.3f} s of "
+                                    f"{duration:.3f} s: {fault}; the arm stopped where it was", self._state()[0], ik,
+                                    elapsed)
             if elapsed >= duration:
                 break
             if elapsed >= next_feedback:

@@ -5,6 +5,7 @@ import time
 
 import numpy as np
 import pytest
+from action_msgs.msg import GoalStatus
 from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import JointState
 
@@ -231,12 +232,24 @@ def test_a_failing_state_computation_stops_the_motion_and_publishing_goes_on(ros
     result = ros.wait(handle.get_result_async(), timeout=10.0).result
     assert result.status not in (Result.REACHED, Result.INVALID_GOAL), (result.status, result.message)
     assert "OverflowError" in result.message and "stopped" in result.message, result.message
+    assert result.message.startswith("internal error"), result.message
     assert _rate_hz(joints) > 40.0
     held = np.array(joints[-1].position)
     assert np.max(np.abs(joints[-1].velocity)) == 0.0
     assert np.max(np.abs(held - kin.READY)) > 1e-3  # it stopped on the way, not at the start
     np.testing.assert_allclose(result.final_joint_positions, held, atol=1e-12)
 
+    monkeypatch.undo()
+
+    # An exception in the goal itself (here the IK): CANCELED + aborted, "internal error", never REACHED.
+    def broken_inverse(*args, **kwargs):
+        raise RuntimeError("solver exploded")
+
+    monkeypatch.setattr(kin.LwrKinematics, "inverse", broken_inverse)
+    handle, result = _send(ros, client, _goal(target))
+    assert result.status == Result.CANCELED and result.message.startswith("internal error: RuntimeError"), (
+        result.status, result.message)
+    assert ros.wait(handle.get_result_async(), 5.0).status == GoalStatus.STATUS_ABORTED
     monkeypatch.undo()
     _, result = _send(ros, client, _goal(kin.READY_BASE_T_TCP))
     assert result.status == Result.REACHED, result.message
