@@ -14,6 +14,12 @@
 # * the tool DRF is held 0.10 m from the flange at (-0.085, 0.030, 0.045) m in lwr_tcp and
 #   faces the camera exactly at the ready pose below (1.91 m away), twisted -100 deg about
 #   its normal, so the tool's markers vanish once it is tilted about 42 deg away.
+# * the phantom head (a sphere of 90 mm radius) is centred at (0.60, 0.00, 0.10) m, in reach
+#   under the tool; the patient DRF sits on the head clamp at (0.76, -0.06, 0.03) m, on the
+#   camera's side of the head, its marker plane facing the camera (1.97 m away), twisted 35 deg
+#   about its normal; the phantom is given in its frame (where plans are expressed);
+# * the true tool carries the default tool's guide (targeting_core/config/default_tool.yaml,
+#   machined: no error), its tip 0.16 m beyond the flange on the flange axis.
 # X rotates by 123.7 deg and Y by 86.2 deg: generic, far from the identity and from 180 deg.
 
 frames:
@@ -26,6 +32,14 @@ frames:
   tcp_T_tool:
     position: [-0.085, 0.03, 0.045]
     orientation: [-0.579832009976, -0.577042810694, 0.328765032882, 0.471942780417]
+  loc_T_patient:
+    position: [-0.113822132, 0.356786585, 1.938516922]
+    orientation: [0.944846904472, -0.313348089931, 0.056056669203, 0.077038636301]
+
+# The phantom head in the patient DRF's frame: a sphere (plans put entries on it).
+phantom:
+  center_mm: [155.531, 52.982, -84.28]
+  radius_mm: 90.0
 
 # The robot pose the scene was designed around (lwr_sim's nominal FK at its "ready" joints, flange
 # z axis straight down); used by consistency checks only, never to drive the robot.
@@ -51,6 +65,13 @@ rigid_bodies:
       - [-23.0, 40.0, 0.0]
       - [35.0, 24.0, 0.0]
       - [28.0, -39.0, 0.0]
+    normal: [0.0, 0.0, 1.0]
+  patient_drf:
+    markers_mm:
+      - [-45.0, -20.0, 0.0]
+      - [-10.0, 42.0, 0.0]
+      - [38.0, 30.0, 0.0]
+      - [30.0, -36.0, 0.0]
     normal: [0.0, 0.0, 1.0]
 
 # The tracker's measurement model (NDI Optotrak Certus-like). The node's parameters of the

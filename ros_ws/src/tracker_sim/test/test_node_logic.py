@@ -46,19 +46,21 @@ def test_status_carries_the_noise_figures_and_each_fitted_pose_covariance():
     hidden, and few recomputations for a still DRF (one per 0.2 s)."""
     scene = load_scene()
     tracker = dataclasses.replace(scene.tracker, noise_correlation_time_s=0.5, noise_correlated_fraction=0.5)
-    stream = TrackerStream(Optotrak(scene.bodies, tracker, seed=2))
-    covariances = PoseCovarianceCache(scene.bodies, tracker)
+    stream = TrackerStream(Optotrak(scene.tracked_bodies, tracker, seed=2))
+    covariances = PoseCovarianceCache(scene.tracked_bodies, tracker)
     msg = make_status(400.0, tracker)
     assert (msg.frame_rate_hz, msg.noise_correlation_time_s, msg.noise_correlated_fraction) == (400.0, 0.5, 0.5)
     assert not np.any(msg.tool.pose_covariance) and not np.any(msg.base_drf.pose_covariance)
-    ready = scene.true_body_poses(scene.ready_base_T_tcp)
+    ready = scene.true_tracked_poses(scene.ready_base_T_tcp)
     for i in range(400):
         frame = stream.next_frame(10.0 + i / 400.0, ready)
         out = fill_status(msg, frame, seconds_to_stamp(frame.time_s), covariances)
     assert out is msg and msg.frame_number == 400 and msg.header.stamp.sec == 10
     assert msg.header.frame_id == "localizer" and (msg.base_drf.name, msg.tool.name) == ("base_drf", "tool")
-    assert covariances.recomputed == 2 * 5  # two DRFs, 1 s of frames
-    for drf, body, truth in ((msg.base_drf, scene.base_drf, ready[0]), (msg.tool, scene.tool, ready[1])):
+    assert msg.patient_drf.name == "patient_drf"
+    assert covariances.recomputed == 3 * 5  # three DRFs, 1 s of frames
+    for drf, body, truth in ((msg.base_drf, scene.base_drf, ready[0]), (msg.tool, scene.tool, ready[1]),
+                             (msg.patient_drf, scene.patient_drf, ready[2])):
         assert drf.status == DrfVisibility.OK and drf.visible and drf.markers_seen == 4
         expected = predicted_pose_covariance(body, truth, tracker)
         np.testing.assert_allclose(np.reshape(drf.pose_covariance, (6, 6)), expected,
@@ -66,10 +68,11 @@ def test_status_carries_the_noise_figures_and_each_fitted_pose_covariance():
     # 0.06-0.14 deg of rotation per axis and frame (0.2 deg in all); the drift leaves a frame's variance.
     sigma_deg = np.degrees(np.sqrt(np.diag(np.reshape(msg.tool.pose_covariance, (6, 6)))[3:]))
     assert np.all((0.06 < sigma_deg) & (sigma_deg < 0.14))
-    hidden = scene.true_body_poses(scene.tool_tilted(scene.ready_base_T_tcp, 50.0))
+    hidden = scene.true_tracked_poses(scene.tool_tilted(scene.ready_base_T_tcp, 50.0))
     fill_status(msg, stream.next_frame(11.0, hidden), seconds_to_stamp(11.0), covariances)
     assert msg.tool.status == DrfVisibility.NOT_VISIBLE and not msg.tool.visible
     assert not np.any(msg.tool.pose_covariance) and np.any(msg.base_drf.pose_covariance)
+    assert msg.patient_drf.visible and np.any(msg.patient_drf.pose_covariance)
     assert "visibility cone" in msg.tool.message and np.isnan(msg.tool.fit_rms_mm)
     # Without ground truth neither DRF has a covariance; the noise figures stay.
     fill_status(msg, stream.next_frame(11.1, None, "stale"), seconds_to_stamp(11.1), covariances)

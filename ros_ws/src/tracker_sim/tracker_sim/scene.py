@@ -24,10 +24,11 @@ import numpy as np
 import yaml
 
 from targeting_core import se3
-from targeting_core.contract import BASE_DRF, TOOL
+from targeting_core.contract import BASE_DRF, LOCALIZER, PATIENT_DRF, TOOL
+from targeting_core.line import LineError, load_tool_definition
 from tracker_sim.optotrak import MM, MeasurementVolume, RigidBody, TrackerConfig
 
-__all__ = ["Scene", "SceneError", "load_scene", "scene_from_dict", "default_scene_path"]
+__all__ = ["Scene", "SceneError", "Phantom", "load_scene", "scene_from_dict", "default_scene_path"]
 
 _PACKAGE = "tracker_sim"
 _SCENE_RELATIVE = pathlib.Path("config") / "scene.yaml"
@@ -35,6 +36,14 @@ _SCENE_RELATIVE = pathlib.Path("config") / "scene.yaml"
 
 class SceneError(ValueError):
     """The scene file is missing, malformed or physically inconsistent."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Phantom:
+    """The phantom head: a sphere of ``radius_m`` about ``center`` (3,) [m] in ``patient_drf``."""
+
+    center: np.ndarray
+    radius_m: float
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,6 +59,13 @@ class Scene:
     ready_base_T_tcp: np.ndarray | None = None
     """The robot pose the scene was designed around (consistency checks only)."""
     path: pathlib.Path | None = None
+    loc_T_patient: np.ndarray | None = None
+    """The patient DRF on the head clamp in the tracker frame (None: no patient in the scene)."""
+    patient_drf: RigidBody | None = None
+    phantom: Phantom | None = None
+    """The phantom head, in the patient DRF's frame."""
+    tool_T_tip: np.ndarray = dataclasses.field(default_factory=lambda: load_tool_definition().tool_T_tip)
+    """The true tool's guide: the default tool's (machined, no error) unless the file gives one."""
 
     @property
     def loc_T_base(self) -> np.ndarray:
@@ -58,8 +74,34 @@ class Scene:
 
     @property
     def bodies(self) -> tuple[RigidBody, RigidBody]:
-        """``(base_drf, tool)``, the order the tracker model and node use."""
+        """``(base_drf, tool)``, the order the tracker model uses (:attr:`tracked_bodies` adds
+        the patient DRF)."""
         return self.base_drf, self.tool
+
+    @property
+    def tracked_bodies(self) -> tuple[RigidBody, ...]:
+        """:attr:`bodies` and then ``patient_drf`` if the scene has one: what the node tracks."""
+        return self.bodies + ((self.patient_drf,) if self.patient_drf is not None else ())
+
+    def loc_T_tip(self, base_T_tcp: np.ndarray) -> np.ndarray:
+        """True guide tip pose(s) for true flange pose(s): ``loc_T_tool @ tool_T_tip``."""
+        return self.loc_T_tool(base_T_tcp) @ self.tool_T_tip
+
+    def patient_T_tip(self, base_T_tcp: np.ndarray) -> np.ndarray:
+        """True guide tip pose(s) in the patient DRF's frame (where plans are expressed)."""
+        if self.loc_T_patient is None:
+            raise SceneError("the scene has no patient DRF")
+        return se3.inverse(self.loc_T_patient) @ self.loc_T_tip(base_T_tcp)
+
+    def frame_T_loc(self, frame: str) -> np.ndarray:
+        """The true pose of the localizer in ``frame`` (localizer, base_drf or patient_drf)."""
+        if frame == LOCALIZER:
+            return np.eye(4)
+        if frame == BASE_DRF:
+            return se3.inverse(self.loc_T_drf)
+        if frame == PATIENT_DRF and self.loc_T_patient is not None:
+            return se3.inverse(self.loc_T_patient)
+        raise SceneError(f"the scene has no frame {frame!r}")
 
     def loc_T_tool(self, base_T_tcp: np.ndarray) -> np.ndarray:
         """True tool pose(s) for true flange pose(s) ``(..., 4, 4)``:
@@ -74,6 +116,11 @@ class Scene:
         """``(2, 4, 4)``: ``loc_T_drf`` and ``loc_T_tool`` for one true flange pose, in the
         order of :attr:`bodies`."""
         return np.stack([self.loc_T_drf, self.loc_T_tool(base_T_tcp)])
+
+    def true_tracked_poses(self, base_T_tcp: np.ndarray) -> np.ndarray:
+        """:meth:`true_body_poses` and then ``loc_T_patient``, in the order of :attr:`tracked_bodies`."""
+        poses = [self.loc_T_drf, self.loc_T_tool(base_T_tcp)]
+        return np.stack(poses + ([self.loc_T_patient] if self.patient_drf is not None else []))
 
     def tool_tilted(self, base_T_tcp: np.ndarray, angle_deg: float, azimuth_deg: float = 0.0) -> np.ndarray:
         """The flange pose that turns the tool about its own origin by ``angle_deg`` about an
@@ -150,12 +197,31 @@ def scene_from_dict(data: Any, source: str | os.PathLike = "<dict>") -> Scene:
         except (se3.PoseError, AttributeError) as exc:
             raise SceneError(f"{where}: '{context}{key}': {exc}") from exc
 
-    check_keys(data, {"frames", "reference", "rigid_bodies", "tracker"}, "")
+    check_keys(data, {"frames", "reference", "rigid_bodies", "tracker", "phantom"}, "")
     frames = need(data, "frames", "")
-    check_keys(frames, {"loc_T_drf", "drf_T_base", "tcp_T_tool"}, "frames")
+    check_keys(frames, {"loc_T_drf", "drf_T_base", "tcp_T_tool", "loc_T_patient", "tool_T_tip"}, "frames")
     loc_T_drf = pose(frames, "loc_T_drf", "frames.")
     drf_T_base = pose(frames, "drf_T_base", "frames.")
     tcp_T_tool = pose(frames, "tcp_T_tool", "frames.")
+    loc_T_patient = pose(frames, "loc_T_patient", "frames.") if "loc_T_patient" in frames else None
+    try:
+        tool_T_tip = (pose(frames, "tool_T_tip", "frames.") if "tool_T_tip" in frames
+                      else load_tool_definition().tool_T_tip)
+    except LineError as exc:
+        raise SceneError(f"{where}: the true tool's guide: {exc}") from exc
+    phantom = None
+    if data.get("phantom") is not None:
+        check_keys(data["phantom"], {"center_mm", "radius_mm"}, "phantom")
+        try:
+            center = np.asarray(need(data["phantom"], "center_mm", "phantom."), dtype=float) * MM
+            radius = float(need(data["phantom"], "radius_mm", "phantom.")) * MM
+        except (TypeError, ValueError) as exc:
+            raise SceneError(f"{where}: phantom: {exc}") from exc
+        if center.shape != (3,) or not np.all(np.isfinite(center)) or not radius > 0.0:
+            raise SceneError(f"{where}: phantom: need 3 finite center_mm and radius_mm > 0")
+        if loc_T_patient is None:
+            raise SceneError(f"{where}: phantom: needs frames.loc_T_patient (it is given in patient_drf)")
+        phantom = Phantom(center, radius)
 
     ready = None
     if data.get("reference") is not None:
@@ -164,9 +230,11 @@ def scene_from_dict(data: Any, source: str | os.PathLike = "<dict>") -> Scene:
             ready = pose(data["reference"], "ready_base_T_tcp", "reference.")
 
     bodies_data = need(data, "rigid_bodies", "")
-    check_keys(bodies_data, {BASE_DRF, TOOL}, "rigid_bodies")
+    check_keys(bodies_data, {BASE_DRF, TOOL, PATIENT_DRF}, "rigid_bodies")
+    if (PATIENT_DRF in bodies_data) != (loc_T_patient is not None):
+        raise SceneError(f"{where}: rigid_bodies.{PATIENT_DRF} and frames.loc_T_patient go together")
     bodies = {}
-    for name in (BASE_DRF, TOOL):
+    for name in (BASE_DRF, TOOL) + ((PATIENT_DRF,) if loc_T_patient is not None else ()):
         body = need(bodies_data, name, "rigid_bodies.")
         check_keys(body, {"markers_mm", "normal", "normals"}, f"rigid_bodies.{name}")
         try:
@@ -197,5 +265,6 @@ def scene_from_dict(data: Any, source: str | os.PathLike = "<dict>") -> Scene:
 
     return Scene(loc_T_drf=loc_T_drf, drf_T_base=drf_T_base, tcp_T_tool=tcp_T_tool,
                  base_drf=bodies[BASE_DRF], tool=bodies[TOOL], tracker=tracker,
-                 ready_base_T_tcp=ready,
+                 ready_base_T_tcp=ready, loc_T_patient=loc_T_patient, patient_drf=bodies.get(PATIENT_DRF),
+                 phantom=phantom, tool_T_tip=tool_T_tip,
                  path=None if where == "<dict>" else pathlib.Path(source))

@@ -5,8 +5,9 @@ computes the true DRF poses from the scene file (``loc_T_tool = loc_T_drf @ drf_
 base_T_tcp @ tcp_T_tool``), runs the marker-level model of :mod:`tracker_sim.optotrak`
 every frame and publishes
 
-* ``/tracker/base_drf/pose`` and ``/tracker/tool/pose`` (PoseStamped, frame ``localizer``,
-  sensor-data QoS, stamped with the measurement time), only for a DRF whose pose was fitted;
+* ``/tracker/base_drf/pose``, ``/tracker/tool/pose`` and, with a patient in the scene,
+  ``/tracker/patient_drf/pose`` (PoseStamped, frame ``localizer``, sensor-data QoS, stamped with
+  the measurement time), only for a DRF whose pose was fitted;
 * ``/tracker/status`` (TrackerStatus) every frame, whether or not anything was fitted: per
   DRF its visibility and the predicted covariance of one frame's pose, and the tracker's
   noise figures (frame rate, correlation time and share of the drifting marker noise) that
@@ -32,7 +33,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from targeting_core import contract, se3
-from targeting_core.contract import BASE_DRF, LOCALIZER, LWR_BASE, TOOL, DrfVisibility
+from targeting_core.contract import BASE_DRF, LOCALIZER, LWR_BASE, PATIENT_DRF, TOOL, DrfVisibility
 from targeting_core.ros_conversions import pose_stamped_to_matrix
 from targeting_core.ros_node import Param, declare_parameters, run_node, topic_qos
 from targeting_core.ros_tf import (
@@ -57,7 +58,8 @@ from tracker_sim.optotrak import (
 )
 from tracker_sim.scene import load_scene
 
-POSE_TOPICS = {BASE_DRF: contract.TRACKER_BASE_DRF_POSE, TOOL: contract.TRACKER_TOOL_POSE}
+POSE_TOPICS = {BASE_DRF: contract.TRACKER_BASE_DRF_POSE, TOOL: contract.TRACKER_TOOL_POSE,
+               PATIENT_DRF: contract.TRACKER_PATIENT_DRF_POSE}
 
 
 def tracker_parameters(tracker: TrackerConfig) -> tuple[Param, ...]:
@@ -174,11 +176,11 @@ def make_status(frame_rate_hz: float, tracker: TrackerConfig) -> TrackerStatus:
     names and the tracker's noise figures."""
     msg = TrackerStatus()
     msg.header.frame_id = LOCALIZER
-    msg.base_drf.name, msg.tool.name = BASE_DRF, TOOL
+    msg.base_drf.name, msg.tool.name, msg.patient_drf.name = BASE_DRF, TOOL, PATIENT_DRF
     msg.frame_rate_hz = float(frame_rate_hz)
     msg.noise_correlation_time_s = float(tracker.noise_correlation_time_s)
     msg.noise_correlated_fraction = float(tracker.noise_correlated_fraction)
-    for drf in (msg.base_drf, msg.tool):
+    for drf in (msg.base_drf, msg.tool, msg.patient_drf):
         drf.pose_covariance = NO_COVARIANCE
     return msg
 
@@ -202,8 +204,7 @@ def fill_status(msg: TrackerStatus, frame: Frame, stamp: TimeMsg, covariances: P
     msg.header.stamp = stamp
     msg.frame_number = frame.frame_number
     for body in frame.bodies:
-        fill_drf_status(msg.base_drf if body.name == BASE_DRF else msg.tool, body,
-                        covariances.covariance(body, frame.time_s))
+        fill_drf_status(getattr(msg, body.name), body, covariances.covariance(body, frame.time_s))
     return msg
 
 
@@ -237,7 +238,7 @@ class TrackerSimNode(Node):
         self._loc_T_base = self.scene.loc_T_base
         self._loc_T_drf = self.scene.loc_T_drf
         self._tcp_T_tool = self.scene.tcp_T_tool
-        self.optotrak = Optotrak(self.scene.bodies, self.scene.tracker, faults, seed=seed)
+        self.optotrak = Optotrak(self.scene.tracked_bodies, self.scene.tracker, faults, seed=seed)
         self.stream = TrackerStream(self.optotrak)
         self.camera = CameraMove(seed)
         self._camera_lock = threading.Lock()
@@ -249,15 +250,15 @@ class TrackerSimNode(Node):
         self._gt_poses: collections.deque[np.ndarray] = collections.deque(maxlen=1024)
         self._gt_arrival = -math.inf
         self._gt_rejected = ""
-        self._last_status = {BASE_DRF: None, TOOL: None}
-        self._last_logged = {BASE_DRF: -math.inf, TOOL: -math.inf}
+        self._last_status = {body.name: None for body in self.scene.tracked_bodies}
+        self._last_logged = {body.name: -math.inf for body in self.scene.tracked_bodies}
         # Reused messages: publish() serialises synchronously, so filling one object per
         # topic every frame is safe and avoids constructing messages at 400 Hz.
         self._pose_msgs = {name: PoseStamped() for name in POSE_TOPICS}
         for msg in self._pose_msgs.values():
             msg.header.frame_id = LOCALIZER
         self._status_msg = make_status(self.frame_rate_hz, self.scene.tracker)
-        self.covariances = PoseCovarianceCache(self.scene.bodies, self.scene.tracker)
+        self.covariances = PoseCovarianceCache(self.scene.tracked_bodies, self.scene.tracker)
 
         self._pose_pubs = {name: self.create_publisher(PoseStamped, topic, topic_qos(topic))
                            for name, topic in POSE_TOPICS.items()}
@@ -285,7 +286,7 @@ class TrackerSimNode(Node):
             f"{tracker['noise_correlation_time_s']:g} s, resolution {tracker['resolution_mm']:g} mm, "
             f"visibility cone {tracker['visibility_cone_deg']:g} deg, volume {tracker['volume']}, "
             f"outlier threshold {tracker['max_marker_residual_mm']:g} mm, seed {seed}, faults {faults}; "
-            f"bodies {[(b.name, b.marker_count) for b in self.scene.bodies]}")
+            f"bodies {[(b.name, b.marker_count) for b in self.scene.tracked_bodies]}")
         self._frame_thread.start()
 
     def _start_scene(self) -> None:
@@ -425,7 +426,7 @@ class TrackerSimNode(Node):
         base_T_tcp, reason = self._ground_truth_at(meas_s)
         loc_T_bodies = None
         if base_T_tcp is not None:
-            loc_T_bodies = np.stack([self._loc_T_drf, self._loc_T_base @ base_T_tcp @ self._tcp_T_tool])
+            loc_T_bodies = self.scene.true_tracked_poses(base_T_tcp)
         loc_T_bodies = self._camera_moved(loc_T_bodies)
         frame = self.stream.next_frame(meas_s, loc_T_bodies, reason)
         if frame is None:  # injected dropout: this frame never reaches the bus
