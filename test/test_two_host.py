@@ -144,8 +144,9 @@ def test_impaired_link_still_converges_and_a_cut_link_never_yields_a_wrong_pose(
     config["tracker_sim"]["ros__parameters"].update(fault_dropout_probability=0.01)
     config["targeting"]["ros__parameters"].update(calibration_file=str(tmp_path / "truth.yaml"),
                                                   settle_samples=20, tool_pose_timeout=5.0, robot_state_timeout=1.0,
-                                                  # ~15 moves per goal: the link is cut mid-goal
-                                                  injected_calibration_error_deg=40.0)
+                                                  # ~15 moves per goal of the paper's law: the link is
+                                                  # cut mid-goal
+                                                  injected_calibration_error_deg=40.0, default_law="paper")
     (tmp_path / "config.yaml").write_text(yaml.safe_dump(config))
     (tmp_path / "truth.yaml").write_text(yaml.safe_dump(
         {"calibration": {"tcp_T_tool": se3.pose_to_dict(scene.tcp_T_tool), "drf_T_base": se3.pose_to_dict(scene.drf_T_base)}}))

@@ -21,6 +21,12 @@ small random pose (Gaussian rotation vector and translation, per axis, in the to
 so the measured residual is ``E⁻¹ R_j``; the stop test and the correction use the measured
 residual, the robot moves the true one. Seeded: the same seed, chunk size and inputs give
 the same result.
+
+``law="adaptive"`` runs the adaptive law (:mod:`targeting_core.adaptive`) in the same model:
+X̂ is learnt from each move's flange motion and the tool motion the tracker saw. The residual
+recursion no longer closes (X̂ changes), so this engine (:func:`_run_adaptive_chunk`) iterates
+the flange pose B_j itself as batched 4x4 poses, the tool seen through the true X; the stop
+test, the noise model and the chunking are the same.
 """
 
 from __future__ import annotations
@@ -33,9 +39,19 @@ from collections.abc import Callable
 
 import numpy as np
 
-from targeting_core import contract, se3
+from targeting_core import adaptive, contract, se3
 
-__all__ = ["simulate", "SimulationResult", "DEFAULT_CHUNK_SIZE"]
+__all__ = ["simulate", "SimulationResult", "DEFAULT_CHUNK_SIZE", "LAWS"]
+
+LAWS = ("paper", "adaptive")
+"""The correction laws :func:`simulate` runs."""
+NOISE_FREE_SIGMA_MM = 1e-4
+NOISE_FREE_SIGMA_DEG = 1e-4
+"""The 1-σ the adaptive law's estimator is told for a noise-free measurement (its weights
+stay finite; far below any tolerance)."""
+GROWTH_SIGMAS = 3.0
+"""With noise, the adaptive law's fallback counts an error as grown when it rose by more than
+this many σ of the normalised error's noise."""
 
 #: Cases per chunk: the working set (~20 arrays of this length) stays in the CPU cache.
 DEFAULT_CHUNK_SIZE = 8192
@@ -234,6 +250,48 @@ def _run_chunk(tool_T_target0: np.ndarray, n_pose: np.ndarray, gain: np.ndarray,
     return iterations, final_mm, final_deg
 
 
+def _run_adaptive_chunk(base_T_tcp0: np.ndarray, loc_T_target: np.ndarray, tcp_T_tool: np.ndarray,
+                        n_pose: np.ndarray, gain: np.ndarray, tol_mm: float, tol_deg: float, max_iter: int,
+                        noise_mm: float, noise_deg: float, rng: np.random.Generator | None, details: bool,
+                        estimator: str):
+    """The adaptive law on one chunk (module docstring); same returns as :func:`_run_chunk`."""
+    n = base_T_tcp0.shape[0]
+    x_hat = tcp_T_tool @ n_pose
+    sigma_t = max(noise_mm, NOISE_FREE_SIGMA_MM)
+    sigma_r = math.radians(max(noise_deg, NOISE_FREE_SIGMA_DEG))
+    state = adaptive.AdaptiveCorrection(x_hat, math.radians(adaptive.DEFAULT_PRIOR_DEG), adaptive.DEFAULT_PRIOR_MM,
+                                        estimator, robot_fraction=0.0, robot_rotation_sigma_rad=0.0,
+                                        robot_translation_sigma=0.0)
+    noisy = noise_mm > 0.0 or noise_deg > 0.0
+    margin = GROWTH_SIGMAS * math.sqrt(3.0) * max(noise_mm / tol_mm, noise_deg / tol_deg) if noisy else 0.0
+    base = base_T_tcp0.copy()
+    iterations = np.full(n, -1, dtype=np.int64)
+    alive = np.ones(n, bool)
+    previous = np.full(n, np.inf)
+    for j in range(max_iter + 1):
+        tool = base @ tcp_T_tool
+        if noisy:
+            twist = np.concatenate([rng.standard_normal((n, 3)) * noise_mm,
+                                    rng.standard_normal((n, 3)) * math.radians(noise_deg)], axis=-1)
+            tool = tool @ se3.se3_exp(twist)
+        residual = se3.inverse(tool) @ loc_T_target
+        error_mm, error_deg = se3.distance_mm_deg(residual, length_unit_m=False)
+        done = alive & (error_mm < tol_mm) & (error_deg < tol_deg)
+        iterations[done] = j
+        alive &= ~done
+        if j == max_iter or not np.any(alive):
+            break
+        normalised = np.maximum(error_mm / tol_mm, error_deg / tol_deg)
+        state.observe(tool, base, sigma_r, sigma_t, grew=normalised > previous + margin, active=alive)
+        previous = normalised
+        step = se3.normalize_pose(base @ state.correction(residual, gain))
+        base = np.where(alive[:, None, None], step, base)
+    if not details:
+        return iterations, None, None
+    final_mm, final_deg = se3.distance_mm_deg(se3.inverse(base @ tcp_T_tool) @ loc_T_target, length_unit_m=False)
+    return iterations, final_mm, final_deg
+
+
 # --------------------------------------------------------------------------- public API
 
 def _as_batch(name: str, poses) -> np.ndarray:
@@ -264,7 +322,8 @@ def simulate(base_T_tcp0, loc_T_target, N, tol_mm: float = contract.TOLERANCE_MM
              noise_deg: float = 0.0, seed: int | None = None,
              chunk_size: int = DEFAULT_CHUNK_SIZE, workers: int | None = None,
              return_details: bool = False,
-             progress: Callable[[int], None] | None = None):
+             progress: Callable[[int], None] | None = None, law: str = "paper",
+             estimator: str = adaptive.HandEyeEstimator.name):
     """Run the iterative targeting law on a batch of cases (docs/design.md §4, paper eq. 8).
 
     ``base_T_tcp0`` (start flange pose B_0), ``loc_T_target`` (T) and ``N`` (calibration
@@ -282,8 +341,13 @@ def simulate(base_T_tcp0, loc_T_target, N, tol_mm: float = contract.TOLERANCE_MM
     module docstring); ``noise_mm``/``noise_deg`` add seeded Gaussian tracker noise (per-axis
     standard deviations in the tool frame) to every measurement; ``return_details`` returns
     a :class:`SimulationResult` with the true final errors. ``progress(n_cases_done)`` is
-    called as chunks finish.
+    called as chunks finish. ``law`` is one of :data:`LAWS`: ``"adaptive"`` learns X̂ from the
+    moves (module docstring) with the ``estimator`` of :data:`targeting_core.adaptive.ESTIMATORS`.
     """
+    if law not in LAWS:
+        raise ValueError(f"law must be one of {LAWS}, got {law!r}")
+    if estimator not in adaptive.ESTIMATORS:
+        raise ValueError(f"estimator must be one of {sorted(adaptive.ESTIMATORS)}, got {estimator!r}")
     base_T_tcp0 = _as_batch("base_T_tcp0", base_T_tcp0)
     loc_T_target = _as_batch("loc_T_target", loc_T_target)
     N = _as_batch("N", N)
@@ -324,9 +388,15 @@ def simulate(base_T_tcp0, loc_T_target, N, tol_mm: float = contract.TOLERANCE_MM
         xx = _take(tcp_T_tool, flat, batch)
         nn = _take(N, flat, batch)
         gg = _take(gain, flat, batch, trailing=0).reshape(-1)
+        rng = np.random.default_rng(seeds[chunk_no]) if noisy else None
+        if law == "adaptive":
+            def full(pose):
+                return np.broadcast_to(pose, (flat.size, 4, 4)).copy()
+            return flat, _run_adaptive_chunk(full(b0), full(tg), full(xx), full(nn), gg, float(tol_mm),
+                                             float(tol_deg), max_iter, float(noise_mm), float(noise_deg), rng,
+                                             return_details, estimator)
         tool_T_target0 = se3.inverse(b0 @ xx) @ tg
         tool_T_target0 = np.broadcast_to(tool_T_target0, (flat.size, 4, 4))
-        rng = np.random.default_rng(seeds[chunk_no]) if noisy else None
         return flat, _run_chunk(tool_T_target0, nn, gg, float(tol_mm), float(tol_deg), max_iter,
                                 float(noise_mm), float(noise_deg), rng, return_details)
 
