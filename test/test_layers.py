@@ -52,11 +52,11 @@ RCLPY_ALLOWED = {
 
 ROS_FREE = {
     "targeting_core": ("contract", "se3", "law", "loop", "adaptive", "sweep", "perturbations", "study", "study_figures",
-                       "line", "reference", "safety"),
+                       "line", "plan", "reference", "safety", "alignment"),
     "tracker_sim": ("optotrak", "scene", "camera"),
-    "lwr_sim": ("kinematics", "trajectory"),
+    "lwr_sim": ("kinematics", "trajectory", "urdf_tree"),
     "calibration": ("solvers", "planning", "sampling", "storage", "synthetic", "procedure"),
-    "targeting_bag": ("analysis", "bagfile", "playback", "report", "synthetic", "topics"),
+    "targeting_bag": ("analysis", "bagfile", "playback", "report", "synthetic", "topics", "tf_tree"),
     "targeting_bringup": ("graph_protocol", "graph_report", "graph_figures"),
 }
 """Modules that must reach neither rclpy nor a message package, directly or transitively."""

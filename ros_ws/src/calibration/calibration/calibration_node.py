@@ -36,6 +36,7 @@ from targeting_core.ros_conversions import (
     stamp_to_seconds,
 )
 from targeting_core.ros_node import Param, declare_parameters, run_node, topic_qos
+from targeting_core.ros_tf import StaticTransforms, transform_stamped
 from targeting_interfaces.action import AutoCalibrate, MoveToPose
 from targeting_interfaces.msg import HandEyeCalibration, TrackerStatus
 from targeting_interfaces.srv import AddSample, ComputeCalibration, LoadCalibration, SaveCalibration
@@ -218,6 +219,8 @@ class CalibrationNode(Node):
                                  topic_qos(contract.JOINT_STATES), callback_group=sub_group)
         self._hand_eye_pub = self.create_publisher(HandEyeCalibration, contract.CALIBRATION_HAND_EYE,
                                                    topic_qos(contract.CALIBRATION_HAND_EYE))
+        # Y_hat and X_hat in the tree (docs/design.md §9): base_drf -> lwr_base, lwr_tcp -> tool_model.
+        self._tf_static = StaticTransforms(self)
         for srv_type, name, callback in (
                 (AddSample, contract.CALIBRATION_ADD_SAMPLE, self._on_add_sample),
                 (ComputeCalibration, contract.CALIBRATION_COMPUTE, self._on_compute),
@@ -402,6 +405,9 @@ class CalibrationNode(Node):
             return None
         msg = calibration_msg(self.calibration, self.get_clock().now().to_msg(), self.result)
         self._hand_eye_pub.publish(msg)
+        self._tf_static.set_many([
+            transform_stamped(contract.BASE_DRF, contract.LWR_BASE, self.calibration.drf_T_base, msg.header.stamp),
+            transform_stamped(contract.LWR_TCP, contract.TOOL_MODEL, self.calibration.tcp_T_tool, msg.header.stamp)])
         return msg
 
     def _on_compute(self, request: ComputeCalibration.Request, response: ComputeCalibration.Response):

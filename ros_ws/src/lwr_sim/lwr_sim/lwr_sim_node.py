@@ -20,8 +20,17 @@ from rclpy.action import CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 
-from lwr_sim.kinematics import JOINT_NAMES, READY, IkStatus, LwrKinematics, sample_kinematic_errors
+from lwr_sim import urdf_tree
+from lwr_sim.kinematics import (
+    JOINT_NAMES,
+    READY,
+    IkStatus,
+    LwrKinematics,
+    default_urdf_path,
+    sample_kinematic_errors,
+)
 from lwr_sim.trajectory import (
     MAX_MOTION_DURATION_S,
     MIN_TIME_SCALE,
@@ -34,6 +43,7 @@ from targeting_core import contract, se3
 from targeting_core.ros_actions import PromptActionServer
 from targeting_core.ros_conversions import matrix_to_pose_stamped, pose_msg_to_matrix, pose_stamped_to_matrix
 from targeting_core.ros_node import Param, declare_parameters, run_node, topic_qos
+from targeting_core.ros_tf import StaticTransforms, TransformBroadcaster, fill_transform, transform_stamped
 from targeting_interfaces.action import MoveToPose
 from targeting_interfaces.srv import CheckReach
 
@@ -84,6 +94,8 @@ class LwrSimNode(Node):
         param = lambda name: self.get_parameter(name).value  # noqa: E731
 
         urdf = param("urdf_path") or None
+        # The tree first: a URDF that does not parse ends the start with the XML's reason.
+        self._tree = urdf_tree.load(urdf or default_urdf_path())
         self._nominal = LwrKinematics.nominal(urdf)
         errors = sample_kinematic_errors(int(param("kinematic_error.seed")),
                                          float(param("kinematic_error.position_mm")),
@@ -118,6 +130,16 @@ class LwrSimNode(Node):
         self._tcp_pub = self.create_publisher(PoseStamped, contract.LWR_TCP_POSE, topic_qos(contract.LWR_TCP_POSE))
         self._truth_pub = self.create_publisher(PoseStamped, contract.LWR_GROUND_TRUTH_TCP_POSE,
                                                 topic_qos(contract.LWR_GROUND_TRUTH_TCP_POSE))
+        # The links in the tree (docs/design.md §9): the URDF as the model, fixed joints once,
+        # moving joints with every joint state (the nominal model: what the robot believes).
+        self._description_pub = self.create_publisher(String, contract.ROBOT_DESCRIPTION,
+                                                      topic_qos(contract.ROBOT_DESCRIPTION))
+        self._description_pub.publish(String(data=self._tree.text))
+        self._tf_static = StaticTransforms(self)
+        self._tf_static.set_many(transform_stamped(parent, child, pose, self.get_clock().now().to_msg())
+                                 for parent, child, pose in self._tree.fixed_transforms())
+        self._tf = TransformBroadcaster(self)
+        self._link_msgs = [transform_stamped(j.parent, j.child, np.eye(4)) for j in self._tree.moving]
         # State is published from a dedicated thread on absolute deadlines rather than by
         # executor timers: steadier rates and less CPU than rclpy's executor wake-ups.
         self._periods = (1.0 / float(param("joint_state_rate")), 1.0 / float(param("tcp_pose_rate")))
@@ -219,6 +241,9 @@ class LwrSimNode(Node):
         msg = JointState(name=list(JOINT_NAMES), position=q.tolist(), velocity=qd.tolist())
         msg.header.stamp = self.get_clock().now().to_msg()
         self._joint_pub.publish(msg)
+        links = self._tree.joint_transforms(dict(zip(JOINT_NAMES, msg.position, strict=True)))
+        self._tf.send([fill_transform(link, pose, msg.header.stamp)
+                       for link, (_, _, pose) in zip(self._link_msgs, links, strict=True)])
 
     def _publish_poses(self) -> None:
         q, _, scatter = self._state()
@@ -401,7 +426,7 @@ class LwrSimNode(Node):
 
 
 def main(args=None) -> None:
-    run_node(LwrSimNode, args, num_threads=6, startup_errors=(ValueError, FileNotFoundError))
+    run_node(LwrSimNode, args, num_threads=6, startup_errors=(ValueError, FileNotFoundError))  # UrdfError is a ValueError
 
 
 if __name__ == "__main__":

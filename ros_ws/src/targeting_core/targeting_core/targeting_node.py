@@ -26,7 +26,14 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from targeting_core import adaptive, contract, law, line, se3
-from targeting_core.alignment import Alignment, LineTarget, RollScore, alignment_from_goal, candidate_flange_poses, tip_noise
+from targeting_core.alignment import (
+    Alignment,
+    LineTarget,
+    RollScore,
+    alignment_from_goal,
+    candidate_flange_poses,
+    tip_noise,
+)
 from targeting_core.contract import BASE_DRF, LOCALIZER, LWR_BASE, PATIENT_DRF, Status
 from targeting_core.loop import (
     Iteration,
@@ -308,13 +315,16 @@ class TargetingNode(Node):
     def _on_accepted(self, handle) -> None:
         handle.execute()
 
-    def _execute(self, handle) -> IterativeTargeting.Result:
+    def _execute(self, handle):
+        """One IterativeTargeting or AlignTrajectory goal (the same loop; docs/design.md
+        §"AlignTrajectory") to its result."""
         goal_id = uuid.UUID(bytes=bytes(handle.goal_id.uuid)).hex
         goal = handle.request
         injected_deg = float(self.get_parameter("injected_calibration_error_deg").value)
         axis = np.asarray(self.get_parameter("injected_calibration_error_axis").value, dtype=float)
+        context = GoalContext()
         try:
-            outcome, config = self._run(handle, goal, goal_id, injected_deg, axis)
+            outcome, config = self._run(handle, goal, goal_id, injected_deg, axis, context)
         except Exception as exc:  # a bug must still end the goal, and the node must go on
             self.get_logger().error(f"targeting goal {goal_id} failed unexpectedly: {exc!r}")
             outcome, config = Outcome(Status.ROBOT_FAILED, f"internal error: {exc!r}"), None
@@ -322,16 +332,23 @@ class TargetingNode(Node):
             with self._lock:
                 self._busy = False
 
-        result = IterativeTargeting.Result(
-            status=int(outcome.status), message=outcome.message, iterations=outcome.iterations,
-            translation_error_mm=outcome.translation_error_mm, rotation_error_deg=outcome.rotation_error_deg,
-            translation_error_history_mm=[float(v) for v in outcome.translation_error_history_mm],
-            rotation_error_history_deg=[float(v) for v in outcome.rotation_error_history_deg],
-            translation_error_bound_mm=outcome.translation_error_bound_mm,
-            rotation_error_bound_deg=outcome.rotation_error_bound_deg, confidence=outcome.confidence,
-            samples=outcome.samples, frames=outcome.frames,
-            calibration_correction_deg=outcome.calibration_correction_deg)
-        self._publish_result(goal_id, goal, outcome, config, injected_deg, axis)
+        if isinstance(goal, AlignTrajectory.Goal):
+            bounds = context.line_bounds(outcome.confidence)
+            result = AlignTrajectory.Result(
+                status=int(outcome.status), message=outcome.message, iterations=outcome.iterations,
+                roll_deg=context.roll_deg(), samples=outcome.samples, confidence=outcome.confidence,
+                calibration_correction_deg=outcome.calibration_correction_deg, **line_fields(bounds, bounds=True))
+        else:
+            result = IterativeTargeting.Result(
+                status=int(outcome.status), message=outcome.message, iterations=outcome.iterations,
+                translation_error_mm=outcome.translation_error_mm, rotation_error_deg=outcome.rotation_error_deg,
+                translation_error_history_mm=[float(v) for v in outcome.translation_error_history_mm],
+                rotation_error_history_deg=[float(v) for v in outcome.rotation_error_history_deg],
+                translation_error_bound_mm=outcome.translation_error_bound_mm,
+                rotation_error_bound_deg=outcome.rotation_error_bound_deg, confidence=outcome.confidence,
+                samples=outcome.samples, frames=outcome.frames,
+                calibration_correction_deg=outcome.calibration_correction_deg)
+        self._publish_result(goal_id, goal, outcome, config, injected_deg, axis, context)
         if outcome.law != PaperLaw.name and outcome.tcp_T_tool_hat is not None:
             xyz, quat = se3.xyz_quat_from_pose(outcome.tcp_T_tool_hat)
             self.get_logger().info(
@@ -351,12 +368,22 @@ class TargetingNode(Node):
             handle.abort()
         return result
 
-    def _run(self, handle, goal, goal_id: str, injected_deg: float, axis: np.ndarray):
+    def _run(self, handle, goal, goal_id: str, injected_deg: float, axis: np.ndarray, context: GoalContext):
         try:
-            min_samples = int(goal.settle_samples) or int(self.get_parameter("settle_samples").value)
-            max_samples = int(goal.max_samples) or max(int(self.get_parameter("max_samples").value), min_samples)
+            if isinstance(goal, AlignTrajectory.Goal):
+                context.alignment = self._alignment(goal)
+                context.frame = context.alignment.frame
+                context.tool_T_tip = self._tool_T_tip()
+                tolerance_mm, tolerance_deg = context.alignment.pose_tolerances()
+                settle_samples = max_samples = 0
+            else:
+                context.frame = self._goal_frame(goal.target.header.frame_id)
+                tolerance_mm, tolerance_deg = goal.translation_tolerance_mm, goal.rotation_tolerance_deg
+                settle_samples, max_samples = goal.settle_samples, goal.max_samples
+            min_samples = int(settle_samples) or int(self.get_parameter("settle_samples").value)
+            max_samples = int(max_samples) or max(int(self.get_parameter("max_samples").value), min_samples)
             config = config_from_goal(
-                goal.translation_tolerance_mm, goal.rotation_tolerance_deg, goal.max_iterations,
+                tolerance_mm, tolerance_deg, goal.max_iterations,
                 goal.gain, goal.confidence or float(self.get_parameter("confidence").value),
                 max_correction_mm=self.get_parameter("max_correction_mm").value,
                 max_correction_deg=self.get_parameter("max_correction_deg").value,
@@ -364,12 +391,19 @@ class TargetingNode(Node):
                 min_samples=min_samples, max_samples=max_samples,
                 point_estimate=self._point_estimate_rule())
             goal_law = self.goal_law(goal.law)
-            loc_T_target = pose_stamped_to_matrix(goal.target, LOCALIZER, "target")
+            if context.alignment is None:
+                loc_T_target = pose_stamped_to_matrix(goal.target, context.frame, "target")
         except TargetingAborted as exc:
             return Outcome(exc.status, exc.message), None
         except se3.PoseError as exc:
             return Outcome(Status.INVALID_GOAL, str(exc)), None
-        self.publish_goal_markers(goal.target.header.frame_id, pose_msg_to_matrix(goal.target.pose, "target"))
+        if context.alignment is None:
+            self.publish_goal_markers(context.frame, loc_T_target)
+        else:
+            plan = context.alignment.line
+            loc_T_target = line.tip_pose_on_line(plan, 0.0)  # the roll is chosen at the first measurement
+            self.publish_tool_tip(context.tool_T_tip)
+            self.publish_goal_markers(context.frame, loc_T_target, plan.entry, plan.target, goal.name)
         with self._lock:
             tcp_T_tool_hat, source = self._tcp_T_tool_hat, self._calibration_source
         if tcp_T_tool_hat is None:
@@ -378,8 +412,10 @@ class TargetingNode(Node):
                            f"{contract.CALIBRATION_HAND_EYE}, or set the calibration_file parameter)"), config
         if injected_deg != 0.0:
             tcp_T_tool_hat = law.inject_calibration_error(tcp_T_tool_hat, injected_deg, axis)
+        if context.tool_T_tip is not None:
+            tcp_T_tool_hat = tcp_T_tool_hat @ context.tool_T_tip  # the loop runs on the tip (alignment module)
         self.get_logger().info(
-            f"goal {goal_id[:8]}: target {np.round(loc_T_target[:3, 3] * 1e3, 2).tolist()} mm, "
+            f"goal {goal_id[:8]}: {context.describe(loc_T_target)}, "
             f"tol {config.tolerance_mm} mm / {config.tolerance_deg} deg at {config.confidence:.2%}, "
             f"frames {config.min_samples}..{config.max_samples}, gain {config.gain}, "
             f"calibration from {source}, injected N {injected_deg} deg")
@@ -395,7 +431,7 @@ class TargetingNode(Node):
             started = time.monotonic()
             if fresh:
                 state["measure_time"] = 0.0
-            frames = self._measure(count, fresh, state["motion_end"], handle)
+            frames = self._measure_in_frame(count, fresh, state, handle, context)
             state["measure_time"] += time.monotonic() - started
             return frames
 
@@ -409,15 +445,22 @@ class TargetingNode(Node):
             state["motion_end"] = self._now()
 
         def on_iteration(it: Iteration):
-            state["iteration"] = it
+            state["iteration"] = context.last = it
             self._publish_iteration(handle, goal_id, goal, it, config, injected_deg, state)
             state["move_time"] = state["motion_duration"] = 0.0
 
         correction_law = self.correction_law(goal_law, tcp_T_tool_hat)
-        state.update(law=goal_law, x_hat_0=tcp_T_tool_hat)
+        state.update(law=goal_law, x_hat_0=tcp_T_tool_hat, context=context)
+        if context.alignment is not None:
+            scorer = None if goal.fixed_roll else functools.partial(self._score_rolls, state, context, tcp_T_tool_hat)
+            context.line_target = LineTarget(context.alignment.line, scorer)
+        context.watch = ReferenceWatch(BASE_DRF) if context.frame == LOCALIZER else None
         state["motion_end"] = self._now()
-        outcome = run_targeting(loc_T_target, tcp_T_tool_hat, config, measure, move, on_iteration,
-                                should_cancel=lambda: handle.is_cancel_requested, correction_law=correction_law)
+        outcome = run_targeting(context.line_target or loc_T_target, tcp_T_tool_hat, config, measure, move,
+                                on_iteration, should_cancel=lambda: handle.is_cancel_requested,
+                                correction_law=correction_law)
+        if context.tool_T_tip is not None and outcome.tcp_T_tool_hat is not None:
+            outcome = dataclasses.replace(outcome, tcp_T_tool_hat=outcome.tcp_T_tool_hat @ se3.inverse(context.tool_T_tip))
         return outcome, config
 
     def goal_law(self, code: int) -> contract.Law:
@@ -448,14 +491,94 @@ class TargetingNode(Node):
             raise TargetingAborted(Status.INVALID_GOAL, f"parameter stopping_rule is {rule!r}: 'bound' or 'point'")
         return rule == "point"
 
+    @staticmethod
+    def _goal_frame(frame_id: str) -> str:
+        if frame_id not in contract.GOAL_FRAMES:
+            raise TargetingAborted(Status.INVALID_GOAL,
+                                   f"target frame_id {frame_id!r} is not one of {', '.join(contract.GOAL_FRAMES)}")
+        return frame_id
+
+    @staticmethod
+    def _alignment(goal: AlignTrajectory.Goal) -> Alignment:
+        def xyz(point) -> list[float]:
+            return [float(point.x), float(point.y), float(point.z)]
+
+        return alignment_from_goal(goal.entry.header.frame_id, xyz(goal.entry.point), goal.target_point.header.frame_id,
+                                   xyz(goal.target_point.point), goal.standoff_mm, goal.distance_tolerance_mm,
+                                   goal.angle_tolerance_deg, goal.depth_tolerance_mm)
+
+    def _tool_T_tip(self) -> np.ndarray:
+        """The ``tool_T_tip`` parameter, checked (INVALID_GOAL naming it)."""
+        try:
+            return line.tool_definition_from_dict(
+                {"tool_T_tip": list(self.get_parameter("tool_T_tip").value),
+                 "drf_normal": list(self.get_parameter("tool_drf_normal").value)}, "parameters").tool_T_tip
+        except line.LineError as exc:
+            raise TargetingAborted(Status.INVALID_GOAL, f"tool_T_tip / tool_drf_normal: {exc}") from None
+
+    def _measure_in_frame(self, count: int, fresh: bool, state: dict, handle, context: GoalContext) -> ToolFrames:
+        """The loop's ``measure``: tool frames (tip frames for AlignTrajectory) paired with the
+        target's DRF frame by frame; for a localizer target the base DRF's frames of the same
+        measurement are watched instead (REFERENCE_MOVED when it moved beyond its noise)."""
+        held = context.frame != LOCALIZER
+        frames = self._measure(count, fresh, state["motion_end"], handle, context.frame if held else BASE_DRF, held)
+        state["base_T_tcp"] = frames.base_T_tcp
+        if held:
+            state["loc_T_frame"] = average_frames(frames.loc_T_reference, frames.reference_noise).loc_T_tool
+        else:
+            if fresh:
+                state["watched"] = []
+            if frames.loc_T_reference is not None:
+                state["watched"].append(frames.loc_T_reference)
+            if state["watched"] and context.watch is not None:
+                moved = context.watch.check(np.concatenate(state["watched"]), frames.reference_noise)
+                if moved:
+                    raise TargetingAborted(Status.REFERENCE_MOVED, f"{moved}; the robot holds its pose")
+            frames = dataclasses.replace(frames, loc_T_reference=None, reference_noise=None)
+            state["loc_T_frame"] = np.eye(4)
+        if context.tool_T_tip is not None:
+            frames = dataclasses.replace(frames, loc_T_tool=frames.loc_T_tool @ context.tool_T_tip,
+                                         noise=tip_noise(frames.noise, context.tool_T_tip))
+        return frames
+
+    def _score_rolls(self, state: dict, context: GoalContext, tcp_T_tip_hat: np.ndarray, frame_T_tip: np.ndarray,
+                     candidates: list[np.ndarray]) -> list[RollScore]:
+        """AlignTrajectory's roll scores (alignment.LineTarget): the tool DRF's visibility margin
+        at each candidate tip pose (the tracker's stated cone and volume, line.visibility_margin_deg)
+        and the arm's joint margin there from :data:`contract.CHECK_REACH`."""
+        tip_T_tool = se3.inverse(context.tool_T_tip)
+        normal = np.asarray(self.get_parameter("tool_drf_normal").value, dtype=float)
+        visibility = [line.visibility_margin_deg(state["loc_T_frame"] @ candidate @ tip_T_tool, normal,
+                                                 volume=line.ViewVolume()) for candidate in candidates]
+        flanges = candidate_flange_poses(state["base_T_tcp"], tcp_T_tip_hat, frame_T_tip, candidates)
+        answer = self._reach_answer(flanges)
+        return [RollScore(margin, float(joint) if reachable else None, why)
+                for margin, reachable, joint, why in zip(visibility, answer.reachable, answer.joint_margin_deg,
+                                                         answer.messages, strict=True)]
+
+    def _reach_answer(self, base_T_tcps: np.ndarray) -> CheckReach.Response:
+        """:data:`contract.CHECK_REACH` for flange poses; ROBOT_FAILED when it does not answer."""
+        wait = float(self.get_parameter("robot_server_timeout").value)
+        if not self._reach.wait_for_service(timeout_sec=wait):
+            raise TargetingAborted(Status.ROBOT_FAILED, f"robot reach check {contract.CHECK_REACH} is not available")
+        done = threading.Event()
+        future = self._reach.call_async(CheckReach.Request(poses=[matrix_to_pose_msg(p) for p in base_T_tcps]))
+        future.add_done_callback(lambda _future: done.set())
+        answer = future.result() if done.wait(wait + 5.0) else None
+        if answer is None or len(answer.reachable) != len(base_T_tcps):
+            raise TargetingAborted(Status.ROBOT_FAILED, f"robot reach check {contract.CHECK_REACH}: no answer")
+        return answer
+
     # ------------------------------------------------------------------ measurement and motion
 
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
-    def _measure(self, count: int, fresh: bool, after: float, handle) -> ToolFrames:
+    def _measure(self, count: int, fresh: bool, after: float, handle, reference: str | None = None,
+                 required: bool = True) -> ToolFrames:
         """``count`` consecutive tool frames: the first ones stamped after the robot settled
-        (``fresh``), or the ones that follow the frames taken last."""
+        (``fresh``), or the ones that follow the frames taken last; with a ``reference`` DRF
+        its frames of the same tracker frames (:meth:`_paired`)."""
         timeout = float(self.get_parameter("tool_pose_timeout").value)
         still = float(self.get_parameter("still_velocity").value)
         settle = float(self.get_parameter("settle_time").value)
@@ -503,12 +626,40 @@ class TargetingNode(Node):
             if first < offset:
                 raise TargetingAborted(Status.TOOL_NOT_VISIBLE, "tool frames arrived faster than they were taken")
             frames = np.stack([self._tool_frames[i - offset][1] for i in range(first, first + count)])
+            stamps = [self._tool_frames[i - offset][0] for i in range(first, first + count)]
             self._next_frame = first + count
+            paired = self._paired(reference, stamps, required, handle, period) if reference else None
             if noise is None and not self._noise_warned:
                 self._noise_warned = True
                 self.get_logger().warn("the tracker states no noise figure for the tool: the error bounds rest "
                                        "on the frames' own scatter")
-        return ToolFrames(frames, base_T_tcp, noise)
+            reference_noise = self._reference_noise[reference] if reference else None
+        return ToolFrames(frames, base_T_tcp, noise, paired, reference_noise)
+
+    def _paired(self, name: str, stamps: list[float], required: bool, handle, period: float) -> np.ndarray | None:
+        """The ``name`` DRF's frames stamped like the tool's ``stamps`` (one tracker frame each;
+        the caller holds the lock). A DRF frame may arrive just after the tool's, so this waits
+        until the DRF has a frame past the last stamp (or a few frame periods). ``required``:
+        every frame or TOOL_NOT_VISIBLE; else the frames found (None if none)."""
+        frames = self._reference_frames[name]
+        deadline = time.monotonic() + 5.0 * period + 0.1
+        while not all(stamp in frames for stamp in stamps):
+            newest = next(reversed(frames), -math.inf) if frames else -math.inf
+            if newest > stamps[-1] or time.monotonic() > deadline:
+                break
+            self._check_cancel(handle)
+            self._lock.wait(timeout=0.01)
+        found = [frames[stamp] for stamp in stamps if stamp in frames]
+        if required and len(found) < len(stamps):
+            status = self._reference_status[name]
+            says = (f"tracker reports {name} {contract.DrfVisibility(status.status).name}"
+                    f"{': ' + status.message if status.message else ''}"
+                    if status is not None and status.status in {v.value for v in contract.DrfVisibility}
+                    else "no tracker status received")
+            raise TargetingAborted(Status.TOOL_NOT_VISIBLE,
+                                   f"the target's reference {name} was seen in {len(found)} of the tool's {len(stamps)} "
+                                   f"frames ({says}); the robot holds its pose")
+        return np.stack(found) if found else None
 
     def _first_frame_after(self, start: float) -> int | None:
         """The absolute index of the first tool frame stamped at or after ``start``, or None
@@ -675,20 +826,31 @@ class TargetingNode(Node):
 
     def _publish_iteration(self, handle, goal_id, goal, it: Iteration, config, injected_deg, timing: dict) -> None:
         stamp = self.get_clock().now().to_msg()
+        context: GoalContext = timing["context"]
         x_hat = it.tcp_T_tool_hat if it.tcp_T_tool_hat is not None else timing["x_hat_0"]
-        measured = matrix_to_pose_stamped(it.loc_T_tool, LOCALIZER, stamp)
+        x_hat_0 = timing["x_hat_0"]
+        if context.tool_T_tip is not None:  # the loop's X_hat is the tip's (X_hat @ tool_T_tip)
+            x_hat, x_hat_0 = (v @ se3.inverse(context.tool_T_tip) for v in (x_hat, x_hat_0))
+        measured = matrix_to_pose_stamped(context.frame_T_tool(it.loc_T_tool), context.frame, stamp)
         reported = matrix_to_pose_stamped(it.base_T_tcp, LWR_BASE, stamp)
         commanded = (matrix_to_pose_stamped(it.base_T_tcp_next, LWR_BASE, stamp)
                      if it.base_T_tcp_next is not None else reported)
-        handle.publish_feedback(IterativeTargeting.Feedback(
-            iteration=it.index, translation_error_mm=it.translation_error_mm,
-            rotation_error_deg=it.rotation_error_deg, measured_tool_pose=measured,
-            commanded_tcp_pose=commanded, clamped=it.clamped,
-            translation_error_bound_mm=it.bounds.translation_upper_mm,
-            rotation_error_bound_deg=it.bounds.rotation_upper_deg, samples=it.samples))
+        errors = context.line_errors(it)
+        if context.alignment is not None:
+            handle.publish_feedback(AlignTrajectory.Feedback(iteration=it.index, roll_deg=context.roll_deg(),
+                                                             **line_fields(errors)))
+            target = matrix_to_pose_stamped(it.loc_T_tool @ it.tool_T_target, context.frame, stamp)
+        else:
+            handle.publish_feedback(IterativeTargeting.Feedback(
+                iteration=it.index, translation_error_mm=it.translation_error_mm,
+                rotation_error_deg=it.rotation_error_deg, measured_tool_pose=measured,
+                commanded_tcp_pose=commanded, clamped=it.clamped,
+                translation_error_bound_mm=it.bounds.translation_upper_mm,
+                rotation_error_bound_deg=it.bounds.rotation_upper_deg, samples=it.samples))
+            target = goal.target
         msg = TargetingIteration(
             goal_id=goal_id, iteration=it.index, translation_error_mm=it.translation_error_mm,
-            rotation_error_deg=it.rotation_error_deg, target=goal.target, measured_tool_pose=measured,
+            rotation_error_deg=it.rotation_error_deg, target=target, measured_tool_pose=measured,
             reported_tcp_pose=reported, commanded_tcp_pose=commanded, clamped=it.clamped,
             injected_calibration_error_deg=injected_deg, gain=config.gain,
             tool_samples_spread_mm=it.spread_mm, samples=it.samples,
@@ -697,32 +859,108 @@ class TargetingNode(Node):
             translation_error_lower_mm=it.bounds.translation_lower_mm,
             rotation_error_lower_deg=it.bounds.rotation_lower_deg, confidence=config.confidence,
             law=int(timing["law"]),
-            calibration_correction_deg=float(se3.rotation_angle_deg(se3.inverse(timing["x_hat_0"]) @ x_hat)),
+            calibration_correction_deg=float(se3.rotation_angle_deg(se3.inverse(x_hat_0) @ x_hat)),
             hand_eye_estimate=matrix_to_pose_msg(x_hat),
             measure_time=timing["measure_time"],
-            move_time=timing["move_time"], motion_duration=timing["motion_duration"])
+            move_time=timing["move_time"], motion_duration=timing["motion_duration"],
+            action=context.action(), roll_deg=context.roll_deg(), **line_fields(errors))
         msg.header.stamp = stamp
-        msg.header.frame_id = LOCALIZER
+        msg.header.frame_id = context.frame
         self._iteration_pub.publish(msg)
 
-    def _publish_result(self, goal_id, goal, outcome: Outcome, config, injected_deg, axis) -> None:
+    def _publish_result(self, goal_id, goal, outcome: Outcome, config, injected_deg, axis,
+                        context: GoalContext) -> None:
+        align = isinstance(goal, AlignTrajectory.Goal)
+        stamp = self.get_clock().now().to_msg()
+        if not align:
+            target = goal.target
+        elif context.last is not None:
+            target = matrix_to_pose_stamped(context.last.loc_T_tool @ context.last.tool_T_target, context.frame, stamp)
+        else:
+            target = PoseStamped()
+            target.header.frame_id = goal.entry.header.frame_id
         msg = TargetingResult(
             goal_id=goal_id, status=int(outcome.status), status_name=outcome.status.name,
             message=outcome.message, iterations=outcome.iterations,
             translation_error_mm=outcome.translation_error_mm, rotation_error_deg=outcome.rotation_error_deg,
-            translation_tolerance_mm=config.tolerance_mm if config else goal.translation_tolerance_mm,
-            rotation_tolerance_deg=config.tolerance_deg if config else goal.rotation_tolerance_deg,
+            translation_tolerance_mm=config.tolerance_mm if config else getattr(goal, "translation_tolerance_mm", 0.0),
+            rotation_tolerance_deg=config.tolerance_deg if config else getattr(goal, "rotation_tolerance_deg", 0.0),
             gain=config.gain if config else goal.gain, injected_calibration_error_deg=injected_deg,
             injected_calibration_error_axis=[float(v) for v in axis[:3]] if axis.size >= 3 else [0.0] * 3,
-            target=goal.target, duration=outcome.duration,
+            target=target, duration=outcome.duration,
             translation_error_bound_mm=outcome.translation_error_bound_mm,
             rotation_error_bound_deg=outcome.rotation_error_bound_deg, confidence=outcome.confidence,
             samples=outcome.samples, frames=outcome.frames,
             law=int(contract.Law.ADAPTIVE if outcome.law == adaptive.AdaptiveLaw.name else contract.Law.PAPER),
-            calibration_correction_deg=outcome.calibration_correction_deg)
-        msg.header.stamp = self.get_clock().now().to_msg()
-        msg.header.frame_id = LOCALIZER
+            calibration_correction_deg=outcome.calibration_correction_deg, action=context.action(),
+            **(dict(trajectory=goal.name, entry=goal.entry, target_point=goal.target_point, roll_deg=context.roll_deg(),
+                    **line_fields(context.line_bounds(outcome.confidence), bounds=True)) if align else {}))
+        msg.header.stamp = stamp
+        msg.header.frame_id = context.frame
         self._result_pub.publish(msg)
+
+
+@dataclasses.dataclass
+class GoalContext:
+    """One goal's frames and target as ``_run`` set them up, and its last iteration."""
+
+    frame: str = LOCALIZER
+    """The frame the target is held in (the loop's frames are in it)."""
+    alignment: Alignment | None = None
+    """AlignTrajectory: the line and its tolerances (the loop runs on the tip)."""
+    line_target: LineTarget | None = None
+    tool_T_tip: np.ndarray | None = None
+    watch: ReferenceWatch | None = None
+    """A localizer target: the base DRF's stillness (REFERENCE_MOVED)."""
+    last: Iteration | None = None
+
+    def action(self) -> str:
+        return "iterative_targeting" if self.alignment is None else "align_trajectory"
+
+    def frame_T_tool(self, frame_T_measured: np.ndarray) -> np.ndarray:
+        """The tool pose of a loop pose (the tip's for AlignTrajectory)."""
+        return frame_T_measured if self.tool_T_tip is None else frame_T_measured @ se3.inverse(self.tool_T_tip)
+
+    def describe(self, frame_T_target: np.ndarray) -> str:
+        if self.alignment is None:
+            return f"target {np.round(frame_T_target[:3, 3] * 1e3, 2).tolist()} mm in {self.frame}"
+        plan = self.alignment.line
+        return (f"line {np.round(plan.entry * 1e3, 2).tolist()} -> {np.round(plan.target * 1e3, 2).tolist()} mm in "
+                f"{self.frame}, standoff {plan.standoff_m * 1e3:g} mm, line tolerances "
+                f"{self.alignment.distance_tolerance_mm:g} mm / {self.alignment.angle_tolerance_deg:g} deg / depth "
+                f"{self.alignment.depth_tolerance_mm:g} mm")
+
+    def line_errors(self, it: Iteration) -> line.LineErrors | None:
+        return None if self.alignment is None else line.line_errors(it.loc_T_tool, self.alignment.line)
+
+    def line_bounds(self, confidence: float) -> line.LineErrorBounds | None:
+        """The line errors of the last measurement with their bounds, the four upper bounds
+        holding together at ``confidence`` (Bonferroni)."""
+        if self.alignment is None or self.last is None or not 0.5 < confidence < 1.0:
+            return None
+        return line.line_error_bounds(self.last.loc_T_tool, self.last.covariance, self.alignment.line,
+                                      (1.0 - confidence) / 4.0)
+
+    def roll_deg(self) -> float:
+        """The roll of the tip's target about the line [deg]; NaN before the first measurement."""
+        roll = self.line_target.roll_rad if self.line_target is not None else None
+        return math.degrees(roll) if roll is not None else math.nan
+
+
+def line_fields(values: line.LineErrors | line.LineErrorBounds | None, bounds: bool = False) -> dict[str, float]:
+    """The line errors (and with ``bounds`` their upper bounds) as message fields; NaN without."""
+    errors = values.errors if isinstance(values, line.LineErrorBounds) else values
+    fields = {"entry_error_mm": errors.entry_mm if errors else math.nan,
+              "target_error_mm": errors.target_mm if errors else math.nan,
+              "angle_error_deg": errors.angle_deg if errors else math.nan,
+              "depth_error_mm": errors.depth_mm if errors else math.nan}
+    if bounds:
+        have = isinstance(values, line.LineErrorBounds)
+        fields.update(entry_error_bound_mm=values.entry_upper_mm if have else math.nan,
+                      target_error_bound_mm=values.target_upper_mm if have else math.nan,
+                      angle_error_bound_deg=values.angle_upper_deg if have else math.nan,
+                      depth_error_bound_mm=values.depth_upper_mm if have else math.nan)
+    return {name: float(value) for name, value in fields.items()}
 
 
 def main(args=None) -> None:
