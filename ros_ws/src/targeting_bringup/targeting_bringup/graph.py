@@ -75,13 +75,22 @@ class NodeDied(RuntimeError):
     """A node of the graph exited while the graph was meant to be up."""
 
 
+RESPAWN_DELAY_S = 1.0
+"""Wait before restarting a node that died (a node that dies at once does not spin)."""
+
+
 class Graph:
-    """The running node graph. Use as a context manager, or call start()/stop()."""
+    """The running node graph. Use as a context manager, or call start()/stop().
+
+    With ``respawn`` > 0, :meth:`supervise` restarts a node that died after the graph was up,
+    at most ``respawn`` times per node (like launch's ``respawn``), logging each restart."""
 
     def __init__(self, nodes: Iterable[str] = ("lwr_sim", "tracker_sim", "calibration", "targeting"),
                  config: pathlib.Path | None = None, run_dir: pathlib.Path | None = None,
                  record_dir: pathlib.Path | None = None, extra_params: dict[str, dict] | None = None,
-                 log=print) -> None:
+                 log=print, respawn: int = 0) -> None:
+        if respawn < 0:
+            raise ValueError(f"respawn must be >= 0 restarts per node, got {respawn}")
         names = list(nodes)
         if record_dir is not None and "recorder" not in names:
             names.append("recorder")
@@ -100,6 +109,9 @@ class Graph:
         self.processes: dict[str, subprocess.Popen] = {}
         self._logs: dict[str, object] = {}
         self._log = log
+        self.respawn = int(respawn)
+        self.restarts: dict[str, int] = {}
+        self._died_at: dict[str, float] = {}
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -115,20 +127,52 @@ class Graph:
     def _start(self, timeout: float) -> None:
         (self.run_dir / "logs").mkdir(parents=True, exist_ok=True)
         for name in self.names:
-            spec = NODES[name]
-            args = [str(executable_path(spec)), "--ros-args", "--params-file", str(self.config)]
-            params = dict(self.extra_params.get(name, {}))
-            if name == "recorder" and self.bag_path is not None:
-                self.record_dir.mkdir(parents=True, exist_ok=True)
-                params.setdefault("output", str(self.bag_path))
-            for key, value in params.items():
-                args += ["-p", f"{key}:={_yaml_value(value)}"]
-            log = open(self.run_dir / "logs" / f"{name}.log", "w")
-            self._logs[name] = log
-            self.processes[name] = subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT,
-                                                    start_new_session=True, env=dict(os.environ))
-            self._log(f"started {name} (pid {self.processes[name].pid})")
+            self._spawn(name)
         self.wait_until_up(timeout)
+
+    def _spawn(self, name: str) -> None:
+        spec = NODES[name]
+        args = [str(executable_path(spec)), "--ros-args", "--params-file", str(self.config)]
+        params = dict(self.extra_params.get(name, {}))
+        if name == "recorder" and self.bag_path is not None:
+            self.record_dir.mkdir(parents=True, exist_ok=True)
+            # A restarted recorder writes a new bag beside the first (the first stays readable).
+            suffix = f"_{self.restarts[name]}" if self.restarts.get(name) else ""
+            params.setdefault("output", f"{self.bag_path}{suffix}")
+        for key, value in params.items():
+            args += ["-p", f"{key}:={_yaml_value(value)}"]
+        if name in self._logs:
+            self._logs[name].close()
+        log = open(self.run_dir / "logs" / f"{name}.log", "a" if name in self._logs else "w")
+        self._logs[name] = log
+        self.processes[name] = subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT,
+                                                start_new_session=True, env=dict(os.environ))
+        self._log(f"started {name} (pid {self.processes[name].pid})")
+
+    def supervise(self) -> None:
+        """Restart the nodes that died, each after :data:`RESPAWN_DELAY_S` and at most
+        ``respawn`` times; raise NodeDied naming a node past its limit (or any dead node
+        without ``respawn``)."""
+        if self.respawn == 0:
+            self.check_alive()
+            return
+        now = time.monotonic()
+        for name, proc in list(self.processes.items()):
+            code = proc.poll()
+            if code is None:
+                continue
+            done = self.restarts.get(name, 0)
+            if done >= self.respawn:
+                raise NodeDied(f"node {name} exited with code {code} after {done} restart(s), the limit "
+                               f"(--respawn {self.respawn}); last log lines:\n" + self.tail(name))
+            died = self._died_at.setdefault(name, now)
+            if died == now:
+                self._log(f"{name} exited with code {code}: restarting it in {RESPAWN_DELAY_S:g} s "
+                          f"(restart {done + 1} of {self.respawn})")
+            if now - died >= RESPAWN_DELAY_S:
+                del self._died_at[name]
+                self.restarts[name] = done + 1
+                self._spawn(name)
 
     def wait_until_up(self, timeout: float) -> None:
         """Block until every node's topics, services and actions are visible on the graph."""
@@ -216,9 +260,10 @@ def _yaml_value(value) -> str:
 
 
 def watch(graph: Graph, stop_event: threading.Event, period: float = 0.2) -> None:
-    """Return when ``stop_event`` is set; raise NodeDied if a node exits before that."""
+    """Return when ``stop_event`` is set; raise NodeDied if a node exits before that (and, with
+    respawn, is past its restart limit)."""
     while not stop_event.wait(period):
-        graph.check_alive()
+        graph.supervise()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -230,7 +275,8 @@ def main(argv: list[str] | None = None) -> int:
         description="Start the keyhole-targeting node graph (each node its own process), wait "
                     "until every node's topics, services and actions are up, and keep it running "
                     "until Ctrl-C or SIGTERM, then stop the nodes in order (recorder last). "
-                    "Exits non-zero, naming the node, if any node dies.")
+                    "Exits non-zero, naming the node, if any node dies (with --respawn: once a node "
+                    "died more often than it may be restarted).")
     parser.add_argument("--config", type=pathlib.Path, default=None,
                         help="ROS parameter file with a section per node (default: the installed "
                              "targeting_bringup/config/default.yaml)")
@@ -242,6 +288,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--run-dir", type=pathlib.Path, default=None,
                         help="folder for node logs (default: runs/TIMESTAMP)")
     parser.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for the graph (default 60)")
+    parser.add_argument("--respawn", type=int, nargs="?", const=3, default=0, metavar="LIMIT",
+                        help="restart a node that dies after the graph is up, at most LIMIT times per node "
+                             "(default without the option: never; --respawn alone: 3)")
     args = parser.parse_args(argv)
 
     stop = threading.Event()
@@ -250,7 +299,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         graph = Graph(nodes=[n.strip() for n in args.nodes.split(",") if n.strip()], config=args.config,
                       run_dir=args.run_dir, record_dir=args.record,
-                      log=lambda m: print(f"[bringup] {m}", flush=True))
+                      log=lambda m: print(f"[bringup] {m}", flush=True), respawn=args.respawn)
     except (ValueError, FileNotFoundError, RuntimeError) as exc:
         print(f"bringup: {exc}", file=sys.stderr)
         return 2
