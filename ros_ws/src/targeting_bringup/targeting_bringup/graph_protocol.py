@@ -113,8 +113,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help=f"'truth' (default): publish the scene's true X, Y on {contract.CALIBRATION_HAND_EYE} "
                         f"so N is the only calibration error; 'auto': run {contract.AUTO_CALIBRATE} once per repeat")
     g.add_argument("--node-limits", action="store_true",
-                   help="keep /targeting's per-move clamps (50 mm / 20 deg); by default they are "
-                        "lifted so the graph runs the paper's law unclamped, like the simulation")
+                   help="keep /targeting's per-move clamps (50 mm / 20 deg) and its safety envelope "
+                        "(30 mm / 20 deg); by default they are lifted so the graph runs the paper's law "
+                        "unclamped, like the simulation")
     g.add_argument("--goal-timeout", type=positive, default=DEFAULT_GOAL_TIMEOUT_S,
                    help="give up on one targeting goal after this many seconds (default: %(default)s)")
     g.add_argument("--record-all", action="store_true",
@@ -178,8 +179,9 @@ def node_parameters(args: argparse.Namespace, repeat: int) -> dict:
         "recorder": {"seed": f"tracker_sim {seed + 1}, lwr_sim repeatability {seed + 11}",
                      "flush_period": 1.0},
     }
-    if not args.node_limits:
-        params["targeting"].update(max_correction_mm=1000.0, max_correction_deg=180.0)
+    if not args.node_limits:  # the paper's experiment: no per-move clamp, no safety envelope
+        params["targeting"].update(max_correction_mm=1000.0, max_correction_deg=180.0,
+                                   envelope_mm=10000.0, envelope_deg=180.0)
     if not args.record_all:
         params["recorder"]["topics"] = list(ANALYSIS_TOPICS)
     return params
