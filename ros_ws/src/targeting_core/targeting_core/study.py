@@ -212,6 +212,8 @@ class OneAtATime:
     start_deg: np.ndarray          # (cases,)
     gain: float
     elapsed_s: float
+    law: str = "paper"
+    """The correction law simulated (:data:`targeting_core.sweep.LAWS`)."""
 
 
 class Progress:
@@ -236,8 +238,8 @@ class Progress:
 def one_at_a_time(study: pert.Study, n_theta_deg: np.ndarray, theta_step: float | None,
                   d_step: float | None, tol_mm: float, tol_deg: float, max_iter: int, gain: float,
                   chunk_size: int = sweep.DEFAULT_CHUNK_SIZE, progress: bool = False,
-                  desc: str = "sweep") -> OneAtATime:
-    """Simulate every perturbation value (one at a time) at every N^θ."""
+                  desc: str = "sweep", law_name: str = "paper") -> OneAtATime:
+    """Simulate every perturbation value (one at a time) at every N^θ with the law ``law_name``."""
     keys, values, bases, targets = [], [], [], []
     for key in pert.PERTURBATIONS:
         step = theta_step if key.endswith("theta") else d_step
@@ -254,7 +256,7 @@ def one_at_a_time(study: pert.Study, n_theta_deg: np.ndarray, theta_step: float 
     start = time.perf_counter()
     try:
         iterations = sweep.simulate(base_T_tcp0[None], loc_T_target[None], n_pose[:, None], tol_mm, tol_deg,
-                                    max_iter, gain, chunk_size=chunk_size, progress=bar)
+                                    max_iter, gain, chunk_size=chunk_size, progress=bar, law=law_name)
     finally:
         bar.close()
     elapsed = time.perf_counter() - start
@@ -262,7 +264,7 @@ def one_at_a_time(study: pert.Study, n_theta_deg: np.ndarray, theta_step: float 
     theory = law.linear_iterations(tool_T_target0[None], n_pose[:, None], tol_mm, tol_deg, max_iter, gain)
     start_mm, start_deg = se3.distance_mm_deg(tool_T_target0, length_unit_m=False)
     return OneAtATime(n_theta_deg, np.array(keys), np.concatenate(values), base_T_tcp0, loc_T_target,
-                      iterations, theory, start_mm, start_deg, gain, elapsed)
+                      iterations, theory, start_mm, start_deg, gain, elapsed, law_name)
 
 
 def analyse_one_at_a_time(res: OneAtATime) -> dict:
@@ -300,11 +302,13 @@ def analyse_one_at_a_time(res: OneAtATime) -> dict:
     fit = fit_exponential(res.n_theta_deg[fit_rows], max_its[fit_rows].astype(float))
     rho_at_max = float(law.spectral_radius(np.radians(overall), res.gain)) if overall is not None else None
     return {
+        "law": res.law,
         "n_theta_max_deg": {k: v["n_theta_max_deg"] for k, v in per_parameter.items()},
         "overall_n_theta_max_deg": overall,
         "parameters": per_parameter,
         "fit": fit,
         "theory": {
+            "law": "paper's (the adaptive law has no such limit: docs/adaptive_law.md)",
             "statement": "linearised: the error perpendicular to N's axis shrinks by |1 - k e^(i N^theta)| per move "
                          "(2 sin(N^theta/2) for k = 1), the error along it by |1 - k|",
             "convergence_limit_deg": float(law.convergence_limit_deg(res.gain)),
@@ -387,7 +391,7 @@ def noise_study(res: OneAtATime, study: pert.Study, *, noise_mm: float, noise_de
     try:
         out = sweep.simulate(bases[None], targets[None], n_pose[:, None], tol_mm, tol_deg, max_iter,
                              res.gain, noise_mm=sigma_mm, noise_deg=sigma_deg, seed=seed,
-                             chunk_size=chunk_size, return_details=True, progress=bar)
+                             chunk_size=chunk_size, return_details=True, progress=bar, law=res.law)
     finally:
         bar.close()
     elapsed = time.perf_counter() - start
@@ -405,6 +409,7 @@ def noise_study(res: OneAtATime, study: pert.Study, *, noise_mm: float, noise_de
         })
     deterministic_max = contiguous_max(res.n_theta_deg, res.iterations >= 0)
     return {
+        "law": res.law,
         "sigma_per_axis_mm": sigma_mm, "sigma_per_axis_deg": sigma_deg,
         "single_frame_sigma_mm": noise_mm, "single_frame_sigma_deg": noise_deg,
         "frames_averaged": frames, "trials_per_case": trials, "seed": seed,

@@ -94,6 +94,30 @@ def figure4(res: OneAtATime, summary: dict, dirs) -> list[str]:
     return save(fig, "fig4_max_iterations.png", dirs)
 
 
+def figure_laws(summaries: dict[str, dict], max_iter: int, dirs) -> list[str]:
+    """Max iterations over all B_0/T perturbations vs N^θ for each law in one figure
+    (``scripts/sweep --law both``), each with its N^θ_MAX."""
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(8, 5))
+    for name, summary in summaries.items():
+        table = summary["max_iterations_vs_n_theta"]
+        x = np.array(table["n_theta_deg"])
+        y = np.array([np.nan if v is None else v for v in table["max_iterations"]], float)
+        overall = summary["overall_n_theta_max_deg"]
+        line, = ax.plot(x, y, "o-", ms=2.0, lw=0.8, label=f"{name} law: N^θ_MAX {overall if overall is not None else '—'}°")
+        if overall is not None:
+            ax.axvline(overall, color=line.get_color(), lw=0.8, ls="-.")
+    ax.axvline(PAPER["overall"]["n_theta_max_deg"], color="tab:red", lw=0.8, ls=":", label="paper ~55°")
+    ax.set_xlabel("N^θ [deg]")
+    ax.set_ylabel(f"max iterations (cap {max_iter}; no point: some case did not converge)")
+    ax.set_ylim(0, max_iter + 5)
+    ax.set_title("Maximum iterations vs calibration error N^θ: the paper's law and the adaptive law", fontsize=11)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="upper right")
+    fig.tight_layout()
+    return save(fig, "fig_laws_max_iterations.png", dirs)
+
+
 def figure_gain(study_rows: list[dict], dirs) -> list[str]:
     """Max iterations vs N^θ for every gain of the gain study, each with its theory limit."""
     plt = pyplot()

@@ -15,6 +15,11 @@ N^θ (241 × 424 = 102,184 cases at the paper's steps). Writes into ``--out``:
 ``--grid A B``: two perturbations varied together on a coarser grid (default 5° / 5 mm),
 every N^θ; writes ``summary.json``, ``grid_cases.csv`` and a heat map of N^θ_MAX.
 
+``--law adaptive`` runs the adaptive law (:mod:`targeting_core.adaptive`, N^θ up to 180° by
+default) with the same outputs; ``--law both`` runs both laws on one N^θ grid: the paper's
+outputs as above, the adaptive law's beside them (``summary.json`` key ``adaptive``,
+``cases_adaptive.csv``) and ``fig_laws_max_iterations.png`` with both laws in one figure.
+
 Extensions (add to either mode): ``--gain K`` runs the law with gain K; ``--gain-study``
 repeats the one-at-a-time sweep for several gains over N^θ up to 90° (theory: convergence
 while |1 − k e^{iθ}| < 1); ``--noise`` adds a seeded Monte-Carlo with Certus-like tracker
@@ -47,6 +52,8 @@ from targeting_core import study as st
 from targeting_core import study_figures as figures
 
 SCHEMA = "keyhole-targeting/sweep-summary/1"
+ADAPTIVE_N_MAX_DEG = 180.0
+"""Default largest N^θ of a run with the adaptive law (it has no 60° limit)."""
 
 QUICK_STEPS = {"N_theta": 2.5, "theta": 10.0, "d": 25.0}
 GRID_STEPS = {"theta": 5.0, "d": 5.0}
@@ -109,6 +116,9 @@ def build_parser() -> argparse.ArgumentParser:
                           help="maximum corrective moves (default: %(default)s)")
     law_args.add_argument("--gain", type=st.gain_arg, default=contract.GAIN,
                           help="gain k in (0, 1] of the law (default: %(default)s, the paper's)")
+    law_args.add_argument("--law", choices=(*sweep.LAWS, "both"), default="paper",
+                          help="correction law: the paper's, the adaptive one, or both side by side "
+                               "(default: %(default)s; with --graph: paper or adaptive)")
     ext = parser.add_argument_group("extensions")
     ext.add_argument("--gain-study", nargs="*", type=st.gain_arg, metavar="K",
                      help=f"also sweep these gains (default {' '.join(map(str, st.DEFAULT_GAINS))}) over "
@@ -159,6 +169,8 @@ def check_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> per
         parser.error("--max-iter must be >= 0")
     if args.chunk_size < 1 or args.trials < 1 or args.noise_frames < 1:
         parser.error("--chunk-size, --trials and --noise-frames must be >= 1")
+    if args.law == "both" and (args.grid or getattr(args, "graph", False)):
+        parser.error("--law both: only with --paper (the one-at-a-time sweep)")
     try:
         return study_from_args(args)
     except (ValueError, se3.PoseError) as exc:
@@ -182,7 +194,7 @@ def grid_mode(study: pert.Study, args, n_theta: np.ndarray, out_dir: pathlib.Pat
     start = time.perf_counter()
     try:
         its = sweep.simulate(base_T_tcp0[None], loc_T_target[None], n_pose[:, None, None], args.tol_mm, args.tol_deg,
-                             args.max_iter, args.gain, chunk_size=args.chunk_size, progress=bar)
+                             args.max_iter, args.gain, chunk_size=args.chunk_size, progress=bar, law=args.law)
     finally:
         bar.close()
     elapsed = time.perf_counter() - start
@@ -220,7 +232,8 @@ def print_table(summary: dict, file=sys.stdout) -> None:
 
     params = summary.get("parameters")
     if params:
-        print(f"\nRobustness study ({summary['study']['name']}, k = {summary['settings']['gain']:g}, "
+        print(f"\nRobustness study ({summary['study']['name']}, {summary.get('law', 'paper')}'s law, "
+              f"k = {summary['settings']['gain']:g}, "
               f"{summary['n_cases']:,} cases in {summary['elapsed_s']:.2f} s)", file=file)
         header = f"{'parameter':<9} {'N^θ_MAX ours':>12} {'paper':>8} {'iter. at max (min/med/max)':>27} {'paper':>6} {'Pearson r':>10} {'p':>9}"
         print(header, file=file)
@@ -240,6 +253,11 @@ def print_table(summary: dict, file=sys.stdout) -> None:
         if fit.get("a") is not None:
             print(f"fit max iterations = {fit['a']:.4g}·exp({fit['b']:.4g}·N^θ) + {fit['c']:.4g}, "
                   f"R² = {fit['r_squared']:.4f} (N^θ 0–{fit['range_deg'][1]:g}°)", file=file)
+    if "adaptive" in summary:
+        ad = summary["adaptive"]
+        print(f"adaptive law on the same grid: overall N^θ_MAX {fmt(ad['overall_n_theta_max_deg'])}°, per parameter "
+              + ", ".join(f"{k} {fmt(v)}°" for k, v in ad["n_theta_max_deg"].items())
+              + f" ({ad['elapsed_s']:.1f} s)", file=file)
     if "gain_study" in summary:
         print("\nGain study (N^θ up to 90°):", file=file)
         for row in summary["gain_study"]["gains"]:
@@ -271,7 +289,7 @@ def run(args: argparse.Namespace, study: pert.Study) -> int:
     n_step = args.n_step or (QUICK_STEPS["N_theta"] if args.quick else pert.TABLE2["N_theta"].step)
     theta_step = args.theta_step or (QUICK_STEPS["theta"] if args.quick else None)
     d_step = args.d_step or (QUICK_STEPS["d"] if args.quick else None)
-    n_max = args.n_max or pert.TABLE2["N_theta"].stop
+    n_max = args.n_max or (ADAPTIVE_N_MAX_DEG if args.law != "paper" else pert.TABLE2["N_theta"].stop)
     n_theta = np.arange(0.0, n_max + 1e-9, n_step)
 
     out_dir = args.out
@@ -283,6 +301,7 @@ def run(args: argparse.Namespace, study: pert.Study) -> int:
         "mode": "grid" if args.grid else "paper",
         "study": study.to_dict(),
         "settings": {"tol_mm": args.tol_mm, "tol_deg": args.tol_deg, "max_iter": args.max_iter, "gain": args.gain,
+                     "law": args.law,
                      "quick": bool(args.quick),
                      "steps": {"N_theta_deg": n_step, "N_theta_max_deg": n_max,
                                "theta_deg": theta_step or pert.TABLE2["B0_theta"].step,
@@ -295,9 +314,11 @@ def run(args: argparse.Namespace, study: pert.Study) -> int:
     written: list[str] = []
     res = None
 
-    def sweep_all() -> st.OneAtATime:
+    primary = "adaptive" if args.law == "adaptive" else "paper"
+
+    def sweep_all(law: str = primary) -> st.OneAtATime:
         return st.one_at_a_time(study, n_theta, theta_step, d_step, args.tol_mm, args.tol_deg, args.max_iter,
-                                args.gain, args.chunk_size, progress)
+                                args.gain, args.chunk_size, progress, desc=f"sweep ({law})", law_name=law)
 
     if args.grid:
         summary["grid"] = grid_mode(study, args, n_theta, out_dir, fig_dirs)
@@ -313,6 +334,13 @@ def run(args: argparse.Namespace, study: pert.Study) -> int:
         if fig_dirs:
             written += figures.figure3(res, summary, fig_dirs)
             written += figures.figure4(res, summary, fig_dirs)
+        if args.law == "both":
+            adaptive_res = sweep_all("adaptive")
+            summary["adaptive"] = {"elapsed_s": adaptive_res.elapsed_s, **st.analyse_one_at_a_time(adaptive_res)}
+            st.write_cases_csv(out_dir / "cases_adaptive.csv", adaptive_res)
+            if fig_dirs:
+                written += figures.figure_laws({"paper": summary, "adaptive": summary["adaptive"]},
+                                               summary["settings"]["max_iter"], fig_dirs)
     if args.gain_study is not None:
         gains = args.gain_study or list(st.DEFAULT_GAINS)
         summary["gain_study"] = st.gain_study(study, gains, n_step, theta_step, d_step, **law_settings,
