@@ -28,7 +28,7 @@ from targeting_core.line import Line
 
 __all__ = ["PlanError", "Head", "Trajectory", "Plan", "PLAN_FRAMES", "ENTRY_INSIDE_TOLERANCE_MM",
            "load_plan", "plan_from_dict", "plan_to_dict", "retreat_point", "approach_point",
-           "path_around_head", "segment_clearance_m", "safe_sphere_radius"]
+           "path_around_head", "segment_clearance_m", "safe_sphere_radius", "transition_poses"]
 
 PLAN_FRAMES = (contract.LOCALIZER, contract.BASE_DRF, contract.PATIENT_DRF)
 """Frames a plan may be expressed in."""
@@ -277,3 +277,24 @@ def path_around_head(start: np.ndarray, end: np.ndarray, head: Head, clearance_m
         points.append(last)
     points.append(end)
     return points
+
+
+def transition_poses(frame_T_tip: np.ndarray, frame_T_tip_approach: np.ndarray, head: Head,
+                     clearance_m: float) -> list[np.ndarray]:
+    """The tip poses from where the guide is to the approach pose of the next trajectory:
+    the retreat along the guide's axis (orientation kept; left out when the tip is already
+    clear), the waypoints of :func:`path_around_head` and ``frame_T_tip_approach`` itself
+    (which must lie ``clearance_m`` outside the head, e.g. at :func:`approach_point`). The
+    orientation turns along the path in proportion to the distance travelled."""
+    frame_T_tip = se3.validate_pose(frame_T_tip, "tip pose")
+    frame_T_tip_approach = se3.validate_pose(frame_T_tip_approach, "approach pose")
+    start = retreat_point(frame_T_tip, head, clearance_m)
+    poses = [] if np.linalg.norm(start - frame_T_tip[:3, 3]) < 1e-9 else [se3.make_pose(frame_T_tip[:3, :3], start)]
+    points = path_around_head(start, frame_T_tip_approach[:3, 3], head, clearance_m)
+    lengths = np.cumsum([np.linalg.norm(b - a) for a, b in zip([start, *points[:-1]], points, strict=True)])
+    turn = se3.so3_log(frame_T_tip[:3, :3].T @ frame_T_tip_approach[:3, :3])
+    for point, travelled in zip(points[:-1], lengths[:-1], strict=True):
+        share = travelled / lengths[-1] if lengths[-1] > 0 else 1.0
+        poses.append(se3.make_pose(frame_T_tip[:3, :3] @ se3.so3_exp(share * turn), point))
+    poses.append(frame_T_tip_approach)
+    return poses

@@ -155,3 +155,27 @@ def test_path_around_head_never_passes_through_it(u, v, extra_a, extra_b):
 def test_path_refuses_a_start_inside():
     with pytest.raises(pl.PlanError, match="retreat first"):
         pl.path_around_head(np.array([0.0, 0.0, 0.08]), np.array([0.0, 0.0, 0.2]), HEAD, CLEARANCE)
+
+
+def test_transition_from_one_line_to_the_opposite_side():
+    """From the tip on a left line to the approach pose of a right one: back out along the
+    axis first (orientation kept), then around the head, turning on the way; no segment of
+    the tip's path (from the start) passes through the head."""
+    left = ln.Line([0.0, 0.09, 0.0], [0.0, 0.02, -0.01], 0.01)
+    right = ln.Line([0.0, -0.0636, 0.0636], [0.0, -0.02, 0.0], 0.01)
+    here = ln.tip_pose_on_line(left, 0.2)
+    approach = ln.tip_pose_on_line(right, -0.5)
+    approach[:3, 3] = pl.approach_point(right, HEAD, CLEARANCE)
+    poses = pl.transition_poses(here, approach, HEAD, CLEARANCE)
+    np.testing.assert_allclose(poses[0][:3, :3], here[:3, :3])
+    np.testing.assert_allclose(poses[0][:3, 3], pl.retreat_point(here, HEAD, CLEARANCE))
+    np.testing.assert_allclose(poses[-1], approach)
+    assert len(poses) >= 3
+    angles = [se3.rotation_angle(p[:3, :3].T @ approach[:3, :3]) for p in poses]
+    assert all(b <= a + 1e-9 for a, b in zip(angles, angles[1:], strict=False))
+    for a, b in zip([here, *poses[:-1]], poses, strict=True):
+        assert pl.segment_clearance_m(a[:3, 3], b[:3, 3], HEAD) >= 0.01 - 1e-9  # the standoff, then out
+    for a, b in zip(poses[:-1], poses[1:], strict=True):
+        assert pl.segment_clearance_m(a[:3, 3], b[:3, 3], HEAD) >= 0.5 * CLEARANCE - 1e-9
+    clear = se3.translation_pose([0.0, 0.0, 0.3]) @ here
+    assert not np.allclose(pl.transition_poses(clear, approach, HEAD, CLEARANCE)[0][:3, 3], here[:3, 3])
