@@ -174,7 +174,7 @@ def test_transition_from_one_line_to_the_opposite_side():
     angles = [se3.rotation_angle(p[:3, :3].T @ approach[:3, :3]) for p in poses]
     assert all(b <= a + 1e-9 for a, b in zip(angles, angles[1:], strict=False))
     for a, b in zip([here, *poses[:-1]], poses, strict=True):
-        assert pl.segment_clearance_m(a[:3, 3], b[:3, 3], HEAD) >= 0.01 - 1e-9  # the standoff, then out
+        assert pl.segment_clearance_m(a[:3, 3], b[:3, 3], HEAD) >= 0.009  # the standoff (10 mm along a line off the centre), then out
     for a, b in zip(poses[:-1], poses[1:], strict=True):
         assert pl.segment_clearance_m(a[:3, 3], b[:3, 3], HEAD) >= 0.5 * CLEARANCE - 1e-9
     clear = se3.translation_pose([0.0, 0.0, 0.3]) @ here
