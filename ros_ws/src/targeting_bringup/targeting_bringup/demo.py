@@ -1,12 +1,17 @@
 """``make demo``: the main job, end to end on the default scene.
 
 Bring up the graph with recording, calibrate automatically, run a small SEEG-like plan
-(several entry poses on a phantom head) once with the calibration as computed and once
-with an injected calibration error N^theta = 40 deg, print the table of results — the final
+(several entry poses on a phantom head) with the calibration as computed and with injected
+calibration errors N^theta = 40 and 90 deg, all with the node's default law (the adaptive
+one, which learns the calibration error from the goal's own moves), then one goal of the
+paper's law at 90 deg, where it cannot converge — an EXPECTED failure, shown as such and
+not counted against the demo (the paper's law is reproduced by scripts/sweep, make bench and
+the graph tests). Print the table of results — the law, the final
 errors as the tracker saw them with their upper confidence bounds, the *true* final errors
 from the ground truth and the tracker frames each goal took — and the truth check (is every
 CONVERGED goal truly within tolerance?), stop everything and point at the bag.
-Exits non-zero if any goal does not converge or a CONVERGED goal is truly outside tolerance.
+Exits non-zero if any goal not marked expected to fail does not converge, or a CONVERGED goal
+is truly outside tolerance.
 """
 
 from __future__ import annotations
@@ -21,8 +26,10 @@ import time
 import numpy as np
 
 from targeting_bag import analysis
-from targeting_core import contract, se3
+from targeting_core import contract, law, se3
 
+PAPER_LIMIT_DEG = float(law.convergence_limit_deg(1.0))
+"""Beyond this N^theta the paper's law cannot contract (law.convergence_limit_deg: 60 deg)."""
 HEAD_CENTRE_IN_BASE = np.array([0.55, 0.0, 0.20])
 """Centre of the phantom head in lwr_base [m]: under the tool in the ready pose."""
 
@@ -69,19 +76,25 @@ class Row:
     true_deg: float
     frames: int
     confidence: float
+    law: str = "default"
+    expected_failure: bool = False
+    """The paper's law beyond its convergence limit: not converging is the expected outcome."""
+    calibration_correction_deg: float = 0.0
 
 
-TABLE_HEADER = ("target | N^theta deg | status           | iterations | tracker mm | bound mm | tracker deg | bound deg "
-                "| true mm | true deg | frames")
+TABLE_HEADER = ("target | N^theta deg | law      | status                      | iterations | tracker mm | bound mm "
+                "| tracker deg | bound deg | true mm | true deg | frames | X_hat corrected deg")
 
 
 def table(rows: list[Row]) -> list[str]:
     """The demo's table: a header, a rule and one line per goal."""
     lines = [TABLE_HEADER, "".join("+" if c == "|" else "-" for c in TABLE_HEADER)]
     for r in rows:
-        lines.append(f"{r.target:6d} | {r.injected_deg:11.1f} | {r.status:16s} | {r.iterations:10d} | "
+        status = f"{r.status} (expected)" if r.expected_failure and r.status != contract.Status.CONVERGED.name \
+            else r.status
+        lines.append(f"{r.target:6d} | {r.injected_deg:11.1f} | {r.law:8s} | {status:27s} | {r.iterations:10d} | "
                      f"{r.tracker_mm:10.3f} | {r.bound_mm:8.3f} | {r.tracker_deg:11.4f} | {r.bound_deg:9.4f} | "
-                     f"{r.true_mm:7.3f} | {r.true_deg:8.4f} | {r.frames:6d}")
+                     f"{r.true_mm:7.3f} | {r.true_deg:8.4f} | {r.frames:6d} | {r.calibration_correction_deg:19.2f}")
     return lines
 
 
@@ -122,8 +135,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--record", type=pathlib.Path, default=pathlib.Path("bags"),
                         help="folder for the MCAP bag (default: bags/)")
     parser.add_argument("--targets", type=int, default=5, help="entry poses in the plan (default 5)")
-    parser.add_argument("--injected-deg", type=float, nargs="+", default=[0.0, 40.0],
-                        help="N^theta values to run the plan with (default 0 40)")
+    parser.add_argument("--injected-deg", type=float, nargs="+", default=[0.0, 40.0, 90.0],
+                        help="N^theta values to run the plan with, the node's default law (default 0 40 90)")
+    parser.add_argument("--paper-failure-deg", type=float, default=90.0,
+                        help="N^theta of the one goal of the paper's law shown failing (expected; 0: none; "
+                             "default 90)")
     parser.add_argument("--config", type=pathlib.Path, default=None, help="bringup parameter file")
     args = parser.parse_args(argv)
 
@@ -150,17 +166,23 @@ def main(argv: list[str] | None = None) -> int:
             cal = calibration.calibration
             print(f"calibration: {cal.method}, {cal.sample_count} samples, residual RMS "
                   f"{cal.translation_rms_mm:.3f} mm / {cal.rotation_rms_deg:.4f} deg", flush=True)
-            for injected in args.injected_deg:
+            runs = [(injected, contract.Law.DEFAULT, list(enumerate(targets, 1))) for injected in args.injected_deg]
+            if args.paper_failure_deg:
+                runs.append((args.paper_failure_deg, contract.Law.PAPER, [(1, targets[0])]))
+            for injected, goal_law, goals in runs:
                 client.set_parameters("targeting", {"injected_calibration_error_deg": float(injected)})
-                for index, loc_T_target in enumerate(targets, 1):
+                expected = goal_law == contract.Law.PAPER and abs(injected) > PAPER_LIMIT_DEG
+                for index, loc_T_target in goals:
                     graph.check_alive()
-                    print(f"target {index} with N = {injected:g} deg ...", flush=True)
-                    status, result = send_goal(client, loc_T_target, timeout=300.0)
+                    print(f"target {index} with N = {injected:g} deg, law {goal_law.name.lower()}"
+                          + (" (expected to fail: beyond the paper's limit)" if expected else "") + " ...", flush=True)
+                    status, result = send_goal(client, loc_T_target, timeout=300.0, law=goal_law)
                     true_mm, true_deg = true_tool_error(loc_T_target, ground_truth(client), scene)
                     rows.append(Row(index, injected, contract.status_name(status), result.iterations,
                                     result.translation_error_mm, result.translation_error_bound_mm,
                                     result.rotation_error_deg, result.rotation_error_bound_deg,
-                                    true_mm, true_deg, result.frames, result.confidence))
+                                    true_mm, true_deg, result.frames, result.confidence,
+                                    goal_law.name.lower(), expected, result.calibration_correction_deg))
     except (NodeDied, TimeoutError, RuntimeError) as exc:
         print(f"demo: {exc}", file=sys.stderr)
         graph.stop()
@@ -175,12 +197,19 @@ def main(argv: list[str] | None = None) -> int:
         print("bound: upper confidence bound of the error at " + ", ".join(f"{c:.0%}" for c in confidences)
               + " confidence; frames: tracker frames the goal measured")
     check = truth_check(rows)
+    required = [r for r in rows if not r.expected_failure]
+    failed_as_expected = sum(r.expected_failure and r.status != contract.Status.CONVERGED.name for r in rows)
+    print("law: default = the node's default_law (adaptive); X_hat corrected: how far the law moved the "
+          "calibration it started with")
     print(f"\n{check.converged}/{len(rows)} goals converged in {time.monotonic() - started:.0f} s, "
-          f"{sum(r.frames for r in rows)} tracker frames")
+          f"{sum(r.frames for r in rows)} tracker frames"
+          + (f"; {failed_as_expected} goal(s) of the paper's law failed as expected beyond its "
+             f"{PAPER_LIMIT_DEG:g} deg limit" if failed_as_expected else ""))
     print("\n".join(check.lines()))
     if graph.bag_path is not None:
         print(f"bag: {graph.bag_path}\nanalyse it with: scripts/analyse {graph.bag_path}")
-    return 0 if rows and check.converged == len(rows) and check.ok else 1
+    converged_required = sum(r.status == contract.Status.CONVERGED.name for r in required)
+    return 0 if required and converged_required == len(required) and check.ok else 1
 
 
 if __name__ == "__main__":

@@ -71,7 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def send_goal(client: GraphClient, loc_T_target: np.ndarray, *, tol_mm=0.0, tol_deg=0.0,
               max_iterations=0, gain=0.0, settle_samples=0, max_samples=0, confidence=0.0,
-              timeout=600.0, server_timeout=10.0, on_feedback=None):
+              timeout=600.0, server_timeout=10.0, on_feedback=None, law=contract.Law.DEFAULT):
     """Send one goal through ``client`` and block until its result; returns ``(status, result)``
     with the targeting status code. A field of 0 means the node's default.
 
@@ -82,7 +82,7 @@ def send_goal(client: GraphClient, loc_T_target: np.ndarray, *, tol_mm=0.0, tol_
         target=matrix_to_pose_stamped(loc_T_target, contract.LOCALIZER, client.now()),
         translation_tolerance_mm=float(tol_mm), rotation_tolerance_deg=float(tol_deg),
         max_iterations=int(max_iterations), gain=float(gain), settle_samples=int(settle_samples),
-        max_samples=int(max_samples), confidence=float(confidence))
+        max_samples=int(max_samples), confidence=float(confidence), law=int(law))
     outcome = client.send_goal(IterativeTargeting, contract.ITERATIVE_TARGETING, goal, timeout,
                                server_timeout=server_timeout, on_feedback=on_feedback)
     return outcome.result.status, outcome.result

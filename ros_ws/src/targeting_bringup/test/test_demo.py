@@ -9,12 +9,14 @@ def _row(target, status="CONVERGED", true_mm=0.1, true_deg=0.02, frames=160):
 
 
 def test_table_has_bound_and_frame_columns_aligned():
-    lines = demo.table([_row(1), _row(2, frames=12345), _row(3, status="TOOL_NOT_VISIBLE")])
+    failing = demo.Row(1, 90.0, "DIVERGED", 2, 31.0, 31.5, 16.7, 16.9, 31.0, 16.7, 640, 0.95, "paper", True)
+    lines = demo.table([_row(1), _row(2, frames=12345), _row(3, status="TOOL_NOT_VISIBLE"), failing])
     header = [c.strip() for c in lines[0].split("|")]
-    assert header == ["target", "N^theta deg", "status", "iterations", "tracker mm", "bound mm",
-                      "tracker deg", "bound deg", "true mm", "true deg", "frames"]
-    assert [c.strip() for c in lines[2].split("|")] == ["1", "40.0", "CONVERGED", "12", "0.123", "0.201",
-                                                        "0.0312", "0.0480", "0.100", "0.0200", "160"]
+    assert header == ["target", "N^theta deg", "law", "status", "iterations", "tracker mm", "bound mm",
+                      "tracker deg", "bound deg", "true mm", "true deg", "frames", "X_hat corrected deg"]
+    assert [c.strip() for c in lines[2].split("|")] == ["1", "40.0", "default", "CONVERGED", "12", "0.123", "0.201",
+                                                        "0.0312", "0.0480", "0.100", "0.0200", "160", "0.00"]
+    assert [c.strip() for c in lines[5].split("|")][2:4] == ["paper", "DIVERGED (expected)"]
     bars = [i for i, c in enumerate(lines[0]) if c == "|"]
     assert [i for i, c in enumerate(lines[1]) if c == "+"] == bars
     assert all([i for i, c in enumerate(line) if c == "|"] == bars for line in lines[2:])
