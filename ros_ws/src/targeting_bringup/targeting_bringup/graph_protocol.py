@@ -175,7 +175,9 @@ def node_parameters(args: argparse.Namespace, repeat: int) -> dict:
         "lwr_sim": {"time_scale": float(args.time_scale), "repeatability_seed": seed + 11},
         "tracker_sim": {"frame_rate_hz": float(args.frame_rate), "seed": seed + 1},
         "targeting": {"settle_samples": int(args.settle_samples), "tool_pose_timeout": 3.0,
-                      "robot_state_timeout": 3.0, "motion_timeout": 60.0},
+                      "robot_state_timeout": 3.0, "motion_timeout": 60.0,
+                      # the paper's experiment runs the paper's law unless --law adaptive
+                      "default_law": getattr(args, "law", "paper")},
         "recorder": {"seed": f"tracker_sim {seed + 1}, lwr_sim repeatability {seed + 11}",
                      "flush_period": 1.0},
     }
@@ -276,9 +278,9 @@ def build_cases(study: pert.Study, protocol: Protocol, scene) -> list[Case]:
 
 
 def matched_simulation(cases: Sequence[Case], n_theta_deg: Sequence[float], study: pert.Study, scene,
-                       tol_mm: float, tol_deg: float, max_iter: int, gain: float) -> np.ndarray:
-    """Noiseless iterations ``(n_theta, cases)`` from each graph case's own start residual
-    (tool poses ``B_0 X`` and ``T X``; X drops out of the law), −1 if not converged."""
+                       tol_mm: float, tol_deg: float, max_iter: int, gain: float, law: str = "paper") -> np.ndarray:
+    """Noiseless iterations ``(n_theta, cases)`` of ``law`` from each graph case's own start
+    residual (tool poses ``B_0 X`` and ``T X``; X drops out of the law), −1 if not converged."""
     bases, targets = [], []
     for case in cases:
         for pose, out in ((case.base_T_tcp0, bases), (case.base_T_tcp_target, targets)):
@@ -287,4 +289,4 @@ def matched_simulation(cases: Sequence[Case], n_theta_deg: Sequence[float], stud
             out.append(base_T_tool_mm)
     n_pose = pert.calibration_error(np.asarray(n_theta_deg, float), study.n_axis)
     return sweep.simulate(np.stack(bases)[None], np.stack(targets)[None], n_pose[:, None],
-                          tol_mm, tol_deg, max_iter, gain)
+                          tol_mm, tol_deg, max_iter, gain, law=law)

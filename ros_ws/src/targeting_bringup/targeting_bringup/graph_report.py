@@ -251,7 +251,8 @@ def write_cases_csv(path: pathlib.Path, rows: Sequence[dict], cases: Sequence[Ca
 def batch_simulation(study: pert.Study, args, fig_dirs) -> tuple[dict, st.OneAtATime, list[str]]:
     """``scripts/sweep --paper`` (Table 2 simulation steps) and its Figures 3-4."""
     n_theta = np.arange(0.0, pert.TABLE2["N_theta"].stop + 1e-9, pert.TABLE2["N_theta"].step)
-    res = st.one_at_a_time(study, n_theta, None, None, args.tol_mm, args.tol_deg, args.max_iter, args.gain)
+    res = st.one_at_a_time(study, n_theta, None, None, args.tol_mm, args.tol_deg, args.max_iter, args.gain,
+                           law_name=getattr(args, "law", "paper"))
     summary = st.analyse_one_at_a_time(res)
     summary["settings"] = {"max_iter": args.max_iter}
     figures = []
@@ -334,7 +335,7 @@ def report(args: argparse.Namespace, study: pert.Study, gstudy: pert.Study, prot
         "schema": SCHEMA, "mode": "graph", "created": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
         "study": gstudy.to_dict(), "paper_model_study": study.to_dict(), "protocol": protocol.to_dict(),
         "settings": {"tol_mm": args.tol_mm, "tol_deg": args.tol_deg, "max_iter": args.max_iter, "gain": args.gain,
-                     "time_scale": args.time_scale, "frame_rate_hz": args.frame_rate,
+                     "law": getattr(args, "law", "paper"), "time_scale": args.time_scale, "frame_rate_hz": args.frame_rate,
                      "settle_samples": args.settle_samples, "calibration": args.calibration,
                      "node_limits": bool(args.node_limits), "seed": args.seed, "record_all": bool(args.record_all),
                      "tracker_noise": "scene default (Certus-like marker noise)",

@@ -277,7 +277,7 @@ def run(args: argparse.Namespace, study: pert.Study) -> int:
     out_dir.mkdir(parents=True, exist_ok=True)
     with np.errstate(divide="ignore", invalid="ignore"):
         matched = matched_simulation(cases, protocol.n_theta_deg, gstudy, scene, args.tol_mm, args.tol_deg,
-                                     args.max_iter, args.gain)
+                                     args.max_iter, args.gain, args.law)
     # Expected moves per goal for the time estimate: the noiseless count plus a few for noise.
     weights = np.where(matched >= 0, matched + 3.0, float(args.max_iter))
     total = len(cases) * len(protocol.n_theta_deg) * protocol.repeats
