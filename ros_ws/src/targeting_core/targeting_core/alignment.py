@@ -143,7 +143,8 @@ class LineTarget:
     fixed-roll baseline) it always keeps it. A kept roll is the measured tip's own
     (:func:`targeting_core.line.roll_of`), re-read at every look, so the residual has no roll
     component; a chosen roll is held until the next measurement. No feasible roll ends the goal:
-    ROBOT_FAILED when no roll is reachable, TOOL_NOT_VISIBLE otherwise.
+    INVALID_GOAL when no roll is in the robot's reach (as a pose target out of reach is), else
+    TOOL_NOT_VISIBLE.
     """
 
     def __init__(self, line: Line, scorer: RollScorer | None) -> None:
@@ -190,7 +191,7 @@ class LineTarget:
         reachable = [s for s in scores if s.joint_margin_deg is not None]
         if not reachable:
             reasons = sorted({s.reason for s in scores if s.reason})
-            return Status.ROBOT_FAILED, (f"no roll about the line is reachable ({len(scores)} tried)"
+            return Status.INVALID_GOAL, (f"line out of the robot's reach: no roll about it is reachable ({len(scores)} tried)"
                                          + (f": {'; '.join(reasons[:3])}" if reasons else ""))
         best = max(s.visibility_margin_deg for s in reachable)
         return Status.TOOL_NOT_VISIBLE, (f"no roll about the line keeps the tool DRF in view: best visibility margin "

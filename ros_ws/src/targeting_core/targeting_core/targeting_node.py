@@ -84,7 +84,7 @@ PARAMETERS = (
     Param("confidence", contract.CONFIDENCE, "Default confidence of the CONVERGED claim", 0.51, 0.9999),
     Param("stopping_rule", "bound", "'bound': CONVERGED when the confidence bounds are within tolerance; 'point': "
           "the paper's rule (settle_samples frames, point estimates), kept for comparison"),
-    Param("default_law", "adaptive", "Correction law of a goal whose law is LAW_DEFAULT: 'adaptive' (X_hat learnt from "
+    Param("default_law", adaptive.AdaptiveLaw.name, "Correction law of a goal whose law is LAW_DEFAULT: 'adaptive' (X_hat learnt from "
           "the goal's own moves, targeting_core.adaptive) or 'paper' (the paper's law, the calibration in force)"),
     Param("settle_time", 0.0, "Wait after the robot stopped before sampling [s]", 0.0, 10.0),
     Param("tool_pose_timeout", 2.0, "No fresh tool pose within this ends the goal TOOL_NOT_VISIBLE [s]", 0.01, 60.0),
@@ -156,10 +156,14 @@ class TargetingNode(Node):
                   (PoseStamped, contract.LWR_TCP_POSE, self._on_tcp_pose),
                   (JointState, contract.JOINT_STATES, self._on_joint_state),
                   (HandEyeCalibration, contract.CALIBRATION_HAND_EYE, self._on_calibration))
-        inputs += tuple((PoseStamped, topic, functools.partial(self._on_reference_pose, name))
-                        for name, topic in REFERENCE_TOPICS.items())
         for msg_type, topic, callback in inputs:
             self.create_subscription(msg_type, topic, callback, topic_qos(topic), callback_group=sensors)
+        for name, topic in REFERENCE_TOPICS.items():
+            # A deeper queue than sensor data's 5: a reference frame lost is a tool frame unpaired.
+            qos = topic_qos(topic)
+            qos.depth = 50
+            self.create_subscription(PoseStamped, topic, functools.partial(self._on_reference_pose, name), qos,
+                                     callback_group=sensors)
         # A deeper queue than the contract's 10: a burst of iterations must not drop one.
         self._iteration_pub = self.create_publisher(TargetingIteration, contract.TARGETING_ITERATION, 100)
         self._result_pub = self.create_publisher(TargetingResult, contract.TARGETING_RESULT,
@@ -416,7 +420,7 @@ class TargetingNode(Node):
             tcp_T_tool_hat = tcp_T_tool_hat @ context.tool_T_tip  # the loop runs on the tip (alignment module)
         self.get_logger().info(
             f"goal {goal_id[:8]}: {context.describe(loc_T_target)}, "
-            f"tol {config.tolerance_mm} mm / {config.tolerance_deg} deg at {config.confidence:.2%}, "
+            f"tol {config.tolerance_mm:.4g} mm / {config.tolerance_deg:.4g} deg at {config.confidence:.2%}, "
             f"frames {config.min_samples}..{config.max_samples}, gain {config.gain}, "
             f"calibration from {source}, injected N {injected_deg} deg")
 
@@ -609,7 +613,8 @@ class TargetingNode(Node):
                 if self._next_frame is None and fresh:
                     self._next_frame = self._first_frame_after(start)
                 first = self._next_frame if self._next_frame is not None else self._tool_count
-                available = self._tool_count - first
+                chosen = self._usable_frames(first, count, reference if required else None)
+                available = len(chosen)
                 if available >= count:
                     break
                 self._check_cancel(handle)
@@ -618,16 +623,17 @@ class TargetingNode(Node):
                     seen = self._tool_count
                     deadline = time.monotonic() + timeout + period
                 if time.monotonic() > deadline:
+                    paired = f" paired with {reference} ({self._reference_says(reference)})" if required else ""
                     raise TargetingAborted(
                         Status.TOOL_NOT_VISIBLE,
-                        f"only {max(available, 0)} of {count} fresh tool frames: none for {timeout:.1f} s; "
+                        f"only {max(available, 0)} of {count} fresh tool frames{paired}: none for {timeout:.1f} s; "
                         f"{self._tracker_says()}; the robot holds its pose")
             offset = self._tool_count - len(self._tool_frames)
             if first < offset:
                 raise TargetingAborted(Status.TOOL_NOT_VISIBLE, "tool frames arrived faster than they were taken")
-            frames = np.stack([self._tool_frames[i - offset][1] for i in range(first, first + count)])
-            stamps = [self._tool_frames[i - offset][0] for i in range(first, first + count)]
-            self._next_frame = first + count
+            frames = np.stack([self._tool_frames[i - offset][1] for i in chosen])
+            stamps = [self._tool_frames[i - offset][0] for i in chosen]
+            self._next_frame = chosen[-1] + 1
             paired = self._paired(reference, stamps, required, handle, period) if reference else None
             if noise is None and not self._noise_warned:
                 self._noise_warned = True
@@ -636,11 +642,36 @@ class TargetingNode(Node):
             reference_noise = self._reference_noise[reference] if reference else None
         return ToolFrames(frames, base_T_tcp, noise, paired, reference_noise)
 
+    def _usable_frames(self, first: int, count: int, reference: str | None) -> list[int]:
+        """Absolute indices of up to ``count`` tool frames from ``first`` on; with a ``reference``
+        only those whose tracker frame brought that DRF's pose too (the others are skipped: the
+        DRF was not fitted in it, or its message was lost). The caller holds the lock."""
+        offset = self._tool_count - len(self._tool_frames)
+        start = max(first, offset)
+        if reference is None:
+            return list(range(start, min(start + count, self._tool_count)))
+        frames = self._reference_frames[reference]
+        chosen = []
+        for i in range(start, self._tool_count):
+            if self._tool_frames[i - offset][0] in frames:
+                chosen.append(i)
+                if len(chosen) == count:
+                    break
+        return chosen
+
+    def _reference_says(self, name: str) -> str:
+        status = self._reference_status[name]
+        if status is None or status.status not in {v.value for v in contract.DrfVisibility}:
+            return "no tracker status received"
+        return (f"tracker reports {name} {contract.DrfVisibility(status.status).name}"
+                f"{': ' + status.message if status.message else ''}")
+
     def _paired(self, name: str, stamps: list[float], required: bool, handle, period: float) -> np.ndarray | None:
         """The ``name`` DRF's frames stamped like the tool's ``stamps`` (one tracker frame each;
         the caller holds the lock). A DRF frame may arrive just after the tool's, so this waits
         until the DRF has a frame past the last stamp (or a few frame periods). ``required``:
-        every frame or TOOL_NOT_VISIBLE; else the frames found (None if none)."""
+        every frame (:meth:`_usable_frames` chose such frames) or TOOL_NOT_VISIBLE; else the
+        frames found (None if none)."""
         frames = self._reference_frames[name]
         deadline = time.monotonic() + 5.0 * period + 0.1
         while not all(stamp in frames for stamp in stamps):
@@ -651,14 +682,9 @@ class TargetingNode(Node):
             self._lock.wait(timeout=0.01)
         found = [frames[stamp] for stamp in stamps if stamp in frames]
         if required and len(found) < len(stamps):
-            status = self._reference_status[name]
-            says = (f"tracker reports {name} {contract.DrfVisibility(status.status).name}"
-                    f"{': ' + status.message if status.message else ''}"
-                    if status is not None and status.status in {v.value for v in contract.DrfVisibility}
-                    else "no tracker status received")
             raise TargetingAborted(Status.TOOL_NOT_VISIBLE,
                                    f"the target's reference {name} was seen in {len(found)} of the tool's {len(stamps)} "
-                                   f"frames ({says}); the robot holds its pose")
+                                   f"frames ({self._reference_says(name)}); the robot holds its pose")
         return np.stack(found) if found else None
 
     def _first_frame_after(self, start: float) -> int | None:

@@ -143,9 +143,9 @@ def test_no_feasible_roll_ends_the_goal_with_its_status():
         hidden(tip_pose_on_line(line, 0.0), True)
     assert caught.value.status == Status.TOOL_NOT_VISIBLE
     unreachable = LineTarget(line, lambda _t, poses: [RollScore(20.0, None, "joint 4 at its limit")] * len(poses))
-    with pytest.raises(TargetingAborted, match="joint 4") as caught:
+    with pytest.raises(TargetingAborted, match="out of the robot's reach.*joint 4") as caught:
         unreachable(tip_pose_on_line(line, 0.0), True)
-    assert caught.value.status == Status.ROBOT_FAILED
+    assert caught.value.status == Status.INVALID_GOAL
 
 
 class TipCell(ReferencedCell):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from targeting_core import se3
-from tracker_sim.camera import CameraMove, CameraMoveError
+from tracker_sim.camera import SETTLE_S, CameraMove, CameraMoveError
 
 
 def test_the_camera_jumps_once_by_the_stated_distance_and_angle_after_the_delay():
@@ -25,7 +25,8 @@ def test_each_arming_adds_a_jump_and_zero_is_off():
     camera = CameraMove(seed=2)
     assert not camera.arm(0.0, 1.0, 0.0, 0.0) and camera.pending is None
     camera.arm(0.0, 0.0, 1.0, 0.0)
-    first = camera.update(0.0)
+    assert camera.update(0.0) is None  # "now" waits for the rest of one request's figures
+    first = camera.update(SETTLE_S)
     camera.arm(5.0, 1.0, 0.0, 0.2)
     assert camera.update(5.5) is None
     second = camera.update(6.0)
@@ -41,8 +42,18 @@ def test_the_same_seed_makes_the_same_jump():
     for _ in range(2):
         camera = CameraMove(seed=7)
         camera.arm(0.0, 0.0, 2.0, 0.3)
-        jumps.append(camera.update(0.0).loc_new_T_loc_old)
+        jumps.append(camera.update(1.0).loc_new_T_loc_old)
     assert np.array_equal(*jumps)
+
+
+def test_one_request_setting_the_figures_one_by_one_makes_one_jump():
+    camera = CameraMove(seed=3)
+    camera.arm(0.0, 0.0, 0.0, 0.0)  # fault_camera_move_after_s set first: still off
+    camera.arm(0.001, 0.0, 2.0, 0.0)  # then the distance
+    assert camera.update(0.002) is None
+    camera.arm(0.003, 0.0, 2.0, 0.3)  # then the angle
+    jump = camera.update(1.0)
+    assert (jump.distance_mm, jump.angle_deg) == (2.0, 0.3) and camera.update(2.0) is None
 
 
 @pytest.mark.parametrize("args", [(-1.0, 1.0, 0.0), (0.0, math.nan, 0.0), (0.0, 1.0, math.inf)])

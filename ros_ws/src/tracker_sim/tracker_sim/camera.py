@@ -8,7 +8,8 @@ target held in ``localizer`` now lies elsewhere relative to the patient and the 
 :class:`CameraMove` is armed with a delay, a distance and an angle (the ``fault_camera_move_*``
 parameters of ``/tracker_sim``); once the delay has passed since it was armed the camera jumps,
 once, by that distance along a direction and that angle about an axis both drawn from the
-seeded generator; each arming adds one more jump to the ones before. 0 mm and 0° is off.
+seeded generator; each arming adds one more jump to the ones before, and arming again before
+the jump replaces the pending one. 0 mm and 0° is off.
 """
 
 from __future__ import annotations
@@ -19,6 +20,10 @@ import math
 import numpy as np
 
 from targeting_core import se3
+
+SETTLE_S = 0.05
+"""A jump comes at least this long after its arming: one parameter request sets the three figures
+one after another, each arming anew, and must make one jump with all three, not one per figure."""
 
 
 class CameraMoveError(ValueError):
@@ -46,14 +51,15 @@ class CameraMove:
         self.jumps: list[Jump] = []
 
     def arm(self, now_s: float, after_s: float, distance_mm: float, angle_deg: float) -> bool:
-        """Schedule a jump ``after_s`` after ``now_s``; 0 mm and 0° disarms. Returns whether armed."""
+        """Schedule a jump ``after_s`` (at least :data:`SETTLE_S`) after ``now_s``; 0 mm and 0°
+        disarms. Returns whether armed."""
         for name, value in (("after_s", after_s), ("distance_mm", distance_mm), ("angle_deg", angle_deg)):
             if not (math.isfinite(value) and value >= 0.0):
                 raise CameraMoveError(f"camera move {name} must be finite and >= 0, got {value}")
         if distance_mm == 0.0 and angle_deg == 0.0:
             self._pending = None
             return False
-        self._pending = (now_s + after_s, distance_mm, angle_deg)
+        self._pending = (now_s + max(after_s, SETTLE_S), distance_mm, angle_deg)
         return True
 
     @property
@@ -77,4 +83,4 @@ class CameraMove:
         return jump
 
 
-__all__ = ["CameraMove", "CameraMoveError", "Jump"]
+__all__ = ["SETTLE_S", "CameraMove", "CameraMoveError", "Jump"]
