@@ -1,0 +1,65 @@
+"""scripts/plan without a graph: a bad plan is refused before anything moves, --help, the
+records, the live line, the table and the exit code."""
+
+import json
+import types
+
+import pytest
+import yaml
+
+from targeting_bringup import plan_cli
+from targeting_core import contract
+from targeting_core.line import LineErrors
+
+
+def _result(status=contract.Status.CONVERGED, **fields):
+    values = {field: 0.0 for field in plan_cli.RESULT_FIELDS}
+    values.update(status=int(status), message="ok", iterations=3, samples=40, confidence=0.95, entry_error_mm=0.2,
+                  target_error_mm=0.3, angle_error_deg=0.01, depth_error_mm=-0.4, roll_deg=15.0)
+    values.update(fields)
+    return types.SimpleNamespace(**values)
+
+
+def test_help_names_the_options(capsys):
+    with pytest.raises(SystemExit) as done:
+        plan_cli.main(["--help"])
+    assert done.value.code == 0
+    text = capsys.readouterr().out
+    for option in ("--json", "--law", "--fixed-roll", "--clearance-mm"):
+        assert option in text
+
+
+@pytest.mark.parametrize("change, words", [
+    (lambda d: d.update(frame="camera"), "frame: unknown frame 'camera'"),
+    (lambda d: d["trajectories"][3].update(entry_mm=[0.0, float("nan"), 0.0]), "trajectory 'R-AMY': entry_mm contains NaN"),
+    (lambda d: d["trajectories"][1].pop("target_mm"), "trajectory 'R-HIPP': missing field 'target_mm'"),
+])
+def test_bad_plan_is_refused_before_the_graph(tmp_path, capsys, change, words):
+    data = yaml.safe_load(plan_cli.default_plan_path().read_text())
+    change(data)
+    path = tmp_path / "plan.yaml"
+    path.write_text(yaml.safe_dump(data))
+    assert plan_cli.main([str(path)]) == 2
+    assert words in capsys.readouterr().err
+
+
+def test_unknown_only_name_is_refused(capsys):
+    assert plan_cli.main(["--only", "L-HIPP", "NOPE"]) == 2
+    assert "NOPE" in capsys.readouterr().err
+
+
+def test_records_table_and_exit_code(tmp_path):
+    good = plan_cli.record_from_result("L-HIPP", _result(), 21.5, LineErrors(0.25, 0.4, 0.012, -0.3))
+    assert good["status"] == "CONVERGED" and good["name"] == "L-HIPP" and good["time_s"] == 21.5
+    assert good["true_target_error_mm"] == 0.4 and set(plan_cli.RESULT_FIELDS) <= set(good)
+    lost = plan_cli.record_from_result("R-HIPP", _result(contract.Status.TOOL_NOT_VISIBLE, samples=0,
+                                                         message="no roll keeps the tool in view"), 9.0, None)
+    failed = plan_cli.failed_record("L-AMY", contract.Status.ROBOT_FAILED, "approach move failed: x", 3.0)
+    assert "true_entry_error_mm" not in lost and failed["iterations"] == 0
+    assert "true 0.250/0.400 mm" in plan_cli.live_line(good)
+    assert "no roll keeps the tool in view" in plan_cli.live_line(lost)
+    lines = plan_cli.table([good, lost, failed])
+    assert len(lines) == 6 and "1/3 trajectories CONVERGED, median 9.0 s" in lines[-1]
+    assert "n/a" in lines[3] and "0.0120" in lines[2]
+    assert plan_cli.exit_code([good]) == 0 and plan_cli.exit_code([good, lost]) == 1 and plan_cli.exit_code([]) == 1
+    json.dumps([good, lost, failed])  # the --json records are plain JSON
