@@ -50,7 +50,7 @@ import math
 
 import numpy as np
 
-from targeting_core import law, se3
+from targeting_core import contract, law, se3
 
 
 class AdaptiveError(ValueError):
@@ -381,7 +381,7 @@ class AdaptiveLaw:
     ``observe`` each measurement, ``correction`` from it, ``tcp_T_tool_hat`` the X̂ in use.
     Metres; the measurement's covariance (6x6, (v, ω), tool frame) gives its σ."""
 
-    name = "adaptive"
+    name = contract.Law.ADAPTIVE.name.lower()
 
     def __init__(self, tcp_T_tool_hat: np.ndarray, prior_rotation_deg: float = DEFAULT_PRIOR_DEG,
                  prior_translation_mm: float = DEFAULT_PRIOR_MM, estimator: str = HandEyeEstimator.name) -> None:

@@ -208,7 +208,7 @@ class Outcome:
     """Tracker frames in the final measurement."""
     frames: int = 0
     """Tracker frames over the whole goal."""
-    law: str = "paper"
+    law: str = contract.Law.PAPER.name.lower()
     """The correction law's name (:class:`PaperLaw`, ``targeting_core.adaptive.AdaptiveLaw``)."""
     calibration_correction_deg: float = 0.0
     """Rotation between the X̂ the goal started with and the one it ended with [deg]."""
@@ -222,7 +222,7 @@ class PaperLaw:
     ``observe`` each measurement (the tool pose, the reported flange pose, the covariance of
     the measurement, whether the error surely grew since the last one), then ``correction``."""
 
-    name = "paper"
+    name = contract.Law.PAPER.name.lower()
 
     def __init__(self, tcp_T_tool_hat: np.ndarray) -> None:
         self.tcp_T_tool_hat = np.asarray(tcp_T_tool_hat, dtype=float)

@@ -43,8 +43,8 @@ from targeting_core import adaptive, contract, se3
 
 __all__ = ["simulate", "SimulationResult", "DEFAULT_CHUNK_SIZE", "LAWS"]
 
-LAWS = ("paper", "adaptive")
-"""The correction laws :func:`simulate` runs."""
+LAWS = tuple(law.name.lower() for law in (contract.Law.PAPER, contract.Law.ADAPTIVE))
+"""The correction laws :func:`simulate` runs, by their contract names ("paper", "adaptive")."""
 NOISE_FREE_SIGMA_MM = 1e-4
 NOISE_FREE_SIGMA_DEG = 1e-4
 """The 1-σ the adaptive law's estimator is told for a noise-free measurement (its weights
