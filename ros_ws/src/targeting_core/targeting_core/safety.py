@@ -22,7 +22,7 @@ import numpy as np
 
 from targeting_core import se3
 
-__all__ = ["SafetyError", "Envelope", "target_distance_problem"]
+__all__ = ["SafetyError", "Envelope", "GoalEnvelope", "target_distance_problem"]
 
 class SafetyError(ValueError):
     """An envelope that cannot be built (bad poses or limits)."""
@@ -112,3 +112,33 @@ def target_distance_problem(tool_T_target: np.ndarray, limit_mm: float) -> str:
         return ""
     return (f"target {distance_mm:.4g} mm from the tool, farther than the robot can move it "
             f"(max_target_distance_mm {limit_mm:g})")
+
+
+@dataclasses.dataclass(frozen=True)
+class GoalEnvelope:
+    """A goal's envelope twice: around the tool model the robot is commanded to (through X̂),
+    checked before every command, and around the tool the tracker measures, checked at every
+    measurement. With a wrong X̂ the two differ (the tool's lever on a rotating flange is not
+    where X̂ puts it); the measured one is where the tool truly went, at most one correction
+    after it left."""
+
+    commanded: Envelope
+    measured: Envelope
+
+    @classmethod
+    def from_first_measurement(cls, base_T_tcp: np.ndarray, tcp_T_tool_hat: np.ndarray, frame_T_tool: np.ndarray,
+                               tool_T_target: np.ndarray, radius_mm: float, angle_deg: float) -> GoalEnvelope:
+        """From the goal's first measurement: the reported flange pose, the measured tool pose
+        (in the frame of the goal's target) and the residual ``tool_T_target``."""
+        frame_T_tool = np.asarray(frame_T_tool, dtype=float)
+        return cls(Envelope.around_goal(base_T_tcp, tcp_T_tool_hat, tool_T_target, radius_mm, angle_deg),
+                   Envelope(frame_T_tool, frame_T_tool @ np.asarray(tool_T_target, dtype=float), radius_mm, angle_deg))
+
+    def flange_problem(self, base_T_tcp: np.ndarray) -> str:
+        """Why a commanded flange pose is outside (the tool model it carries), or ''."""
+        return self.commanded.flange_problem(base_T_tcp)
+
+    def measured_problem(self, frame_T_tool: np.ndarray) -> str:
+        """Why a measured tool pose is outside, or ''."""
+        problem = self.measured.problem(frame_T_tool)
+        return f"{problem}, as the tracker measured it" if problem else ""

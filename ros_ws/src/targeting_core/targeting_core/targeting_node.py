@@ -65,7 +65,7 @@ from targeting_core.ros_tf import (
     points,
     transform_stamped,
 )
-from targeting_core.safety import Envelope, target_distance_problem
+from targeting_core.safety import GoalEnvelope, target_distance_problem
 from targeting_interfaces.action import AlignTrajectory, IterativeTargeting, MoveToPose
 from targeting_interfaces.msg import DrfStatus, HandEyeCalibration, TargetingIteration, TargetingResult, TrackerStatus
 from targeting_interfaces.srv import CheckReach
@@ -440,9 +440,12 @@ class TargetingNode(Node):
             return frames
 
         def move(base_T_tcp_next):
+            latest = state["iteration"]
             if state.get("envelope") is None:
-                first = state["iteration"]
-                state["envelope"] = self._safe_start(first.base_T_tcp, tcp_T_tool_hat, first.tool_T_target)
+                state["envelope"] = self._safe_start(latest.base_T_tcp, tcp_T_tool_hat, latest.loc_T_tool,
+                                                     latest.tool_T_target)
+            elif problem := state["envelope"].measured_problem(latest.loc_T_tool):
+                raise TargetingAborted(Status.DIVERGED, f"{problem}; the robot holds its pose")
             started = time.monotonic()
             state["motion_duration"] = self._move(base_T_tcp_next, handle, state["envelope"])
             state["move_time"] = time.monotonic() - started
@@ -751,12 +754,14 @@ class TargetingNode(Node):
                 raise TargetingAborted(Status.ROBOT_FAILED, f"{what}: no answer within {timeout:.1f} s")
         return future.result()
 
-    def _safe_start(self, base_T_tcp: np.ndarray, tcp_T_tool_hat: np.ndarray, tool_T_target: np.ndarray) -> Envelope:
-        """Before a goal's first move, from its first measurement (the reported flange pose and
-        the residual ``tool_T_target``): refuse an absurdly far target, then one the arm cannot
-        reach through the calibration (IK on the nominal model via :data:`contract.CHECK_REACH`
-        of ``base_T_tcp @ X̂ @ tool_T_target @ X̂⁻¹``), both INVALID_GOAL with the reason; returns
-        the goal's safety envelope for :meth:`_move`."""
+    def _safe_start(self, base_T_tcp: np.ndarray, tcp_T_tool_hat: np.ndarray, frame_T_tool: np.ndarray,
+                    tool_T_target: np.ndarray) -> GoalEnvelope:
+        """Before a goal's first move, from its first measurement (the reported flange pose, the
+        measured tool pose in the target's frame and the residual ``tool_T_target``): refuse an
+        absurdly far target, then one the arm cannot reach through the calibration (IK on the
+        nominal model via :data:`contract.CHECK_REACH` of ``base_T_tcp @ X̂ @ tool_T_target @
+        X̂⁻¹``), both INVALID_GOAL with the reason; returns the goal's safety envelope (checked
+        on every command by :meth:`_move`, on every measurement by the goal's ``move``)."""
         problem = target_distance_problem(tool_T_target, float(self.get_parameter("max_target_distance_mm").value))
         if problem:
             raise TargetingAborted(Status.INVALID_GOAL, problem)
@@ -774,11 +779,11 @@ class TargetingNode(Node):
             flange_mm = np.round(base_T_tcp_target[:3, 3] * 1e3, 1).tolist()
             raise TargetingAborted(Status.INVALID_GOAL, f"target out of the robot's reach through the calibration "
                                    f"(flange at {flange_mm} mm in {LWR_BASE}): {answer.messages[0]}")
-        return Envelope.around_goal(base_T_tcp, tcp_T_tool_hat, tool_T_target,
-                                    float(self.get_parameter("envelope_mm").value),
-                                    float(self.get_parameter("envelope_deg").value))
+        return GoalEnvelope.from_first_measurement(base_T_tcp, tcp_T_tool_hat, frame_T_tool, tool_T_target,
+                                                   float(self.get_parameter("envelope_mm").value),
+                                                   float(self.get_parameter("envelope_deg").value))
 
-    def _move(self, base_T_tcp_next: np.ndarray, handle, envelope: Envelope | None = None) -> float:
+    def _move(self, base_T_tcp_next: np.ndarray, handle, envelope: GoalEnvelope | None = None) -> float:
         """Command one motion and wait for it; returns the motion time the robot reported.
         With an ``envelope`` (:meth:`_safe_start`), a command outside it is never sent and a
         motion whose reported flange pose leaves it is stopped: DIVERGED."""

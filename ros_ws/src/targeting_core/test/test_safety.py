@@ -12,7 +12,7 @@ from targeting_core import law, se3
 from targeting_core.cell import SimulatedCell
 from targeting_core.contract import Status
 from targeting_core.loop import LoopConfig, TargetingAborted, run_targeting
-from targeting_core.safety import Envelope, SafetyError, target_distance_problem
+from targeting_core.safety import Envelope, GoalEnvelope, SafetyError, target_distance_problem
 
 unit = st.floats(-1.0, 1.0, allow_nan=False)
 vectors = st.tuples(unit, unit, unit).map(np.array).filter(lambda v: np.linalg.norm(v) > 1e-3)
@@ -104,42 +104,48 @@ def run_guarded(n_theta_deg: float, seed: int, radius_mm=30.0, angle_deg=20.0, d
     cell = SimulatedCell(seed=seed)
     x_hat = law.inject_calibration_error(cell.tcp_T_tool, n_theta_deg, rng.normal(size=3))
     target = cell.target_near_start(distance_mm, tilt_deg, axis=rng.normal(size=3))
-    state = {}
+    state = {"true_tool": []}
 
     def on_iteration(it):
-        state.setdefault("envelope", Envelope.around_goal(it.base_T_tcp, x_hat, it.tool_T_target,
-                                                          radius_mm, angle_deg))
+        state["latest"] = it
+        state.setdefault("envelope", GoalEnvelope.from_first_measurement(
+            it.base_T_tcp, x_hat, it.loc_T_tool, it.tool_T_target, radius_mm, angle_deg))
 
     def move(base_T_tcp_next):
-        problem = state["envelope"].flange_problem(base_T_tcp_next)
+        problem = (state["envelope"].measured_problem(state["latest"].loc_T_tool)
+                   or state["envelope"].flange_problem(base_T_tcp_next))
         if problem:
             raise TargetingAborted(Status.DIVERGED, problem)
         cell.move(base_T_tcp_next)
+        state["true_tool"].append(cell.loc_T_tool_true())
 
     outcome = run_targeting(target, x_hat, LoopConfig(max_iterations=60), cell.measure, move, on_iteration)
-    return outcome, state["envelope"], cell, target
+    return outcome, state["envelope"], cell, target, state["true_tool"]
 
 
 def test_the_envelope_lets_converging_goals_through():
     """N^θ up to 40° with targets 20 mm / 5° away (the cell's truth; the worst deviation of
     such goals measured over 5 seeds is 21 mm / 4.6°): all 10 converge, truly within 1 mm."""
     for seed in range(10):
-        outcome, envelope, cell, target = run_guarded(40.0 if seed % 2 else 20.0, seed)
+        outcome, envelope, cell, target, true_tool = run_guarded(40.0 if seed % 2 else 20.0, seed)
         assert outcome.status == Status.CONVERGED, outcome.message
         true_mm, _ = cell.true_error(target)
         assert true_mm < 1.0
         for commanded in cell.moves:
             assert envelope.flange_problem(commanded) == ""
+        for loc_T_tool in true_tool:  # noise of one frame is microns: well inside
+            assert envelope.measured_problem(loc_T_tool) == ""
 
 
 def test_the_envelope_stops_the_papers_law_beyond_its_limit():
     """At N^θ = 90° the paper's law spirals away (issue 16: DIVERGED 60-100 mm from its start).
-    With the envelope it ends DIVERGED "left the safety envelope" before a command outside is
-    sent: every move made stayed within 30 mm / 20° (the cell's truth of the commands)."""
+    With the envelope it ends DIVERGED "left the safety envelope": no command outside it was
+    sent, and the true tool (the cell's truth, which X̂ misplaces) was inside it at every
+    measurement but the last, which is at most one clamped correction (50 mm) beyond it."""
     for seed in range(6):
-        outcome, envelope, cell, _ = run_guarded(90.0, seed)
+        outcome, envelope, cell, _, true_tool = run_guarded(90.0, seed)
         assert outcome.status == Status.DIVERGED and "left the safety envelope" in outcome.message, outcome.message
         assert all(envelope.flange_problem(commanded) == "" for commanded in cell.moves)
-        start_tool = envelope.base_T_start
-        for commanded in cell.moves:
-            assert np.linalg.norm((commanded @ envelope.tcp_T_tool)[:3, 3] - start_tool[:3, 3]) < 0.02 + 0.03
+        assert all(envelope.measured_problem(loc_T_tool) == "" for loc_T_tool in true_tool[:-1])
+        if true_tool:
+            assert envelope.measured.deviation(true_tool[-1])[0] < 30.0 + 50.0
