@@ -59,7 +59,7 @@ class AdaptiveError(ValueError):
 
 GATE = 4.0
 """Outlier gate in σ of a screw invariant or of the prior's residual (a Gaussian false
-rejection rate of 6e-5 per test)."""
+rejection rate of 6e-5 per invariant, 1e-3 for the prior's 3-D residual)."""
 SWAMPED = 3.0
 """A rotation smaller than this many σ of its noise is not used for R_X."""
 DEMOTED_PRIOR_DEG = 30.0
