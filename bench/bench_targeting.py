@@ -44,7 +44,8 @@ def run(quick: bool = False) -> list[Row]:
             extra_params={"lwr_sim": {"time_scale": TIME_SCALE},
                           "targeting": {"settle_samples": SETTLE_SAMPLES,
                                         "injected_calibration_error_deg": injected,
-                                        "max_correction_mm": 1000.0, "max_correction_deg": 180.0}}), \
+                                        "max_correction_mm": 1000.0, "max_correction_deg": 180.0,
+                                        "envelope_mm": 10000.0, "envelope_deg": 180.0}}), \
             GraphClient("bench_targeting", domain_id=lease.domain_id) as client:
         iterations = client.collect(TargetingIteration, contract.TARGETING_ITERATION, qos=200)
         msg = HandEyeCalibration(method="scene-truth")

@@ -30,8 +30,11 @@ from tracker_sim.scene import load_scene
 pytestmark = [pytest.mark.graph, pytest.mark.slow]
 Result = IterativeTargeting.Result
 FAST = {"lwr_sim": {"time_scale": 0.02},
-        "targeting": {"settle_samples": 30, "tool_pose_timeout": 3.0, "default_law": "paper"}}
-"""default_law 'paper': these tests reproduce the paper's law (its iteration counts and divergence)."""
+        "targeting": {"settle_samples": 30, "tool_pose_timeout": 3.0, "default_law": "paper",
+                      "envelope_mm": 10000.0, "envelope_deg": 180.0}}
+"""default_law 'paper' and no safety envelope: these tests reproduce the paper's law (its iteration
+counts and divergence at N up to 55 deg, whose path leaves a 30 mm envelope; test_fuzz_graph
+checks the envelope)."""
 
 
 class Cell:
