@@ -56,7 +56,8 @@ ROS_FREE = {
     "tracker_sim": ("optotrak", "scene", "camera"),
     "lwr_sim": ("kinematics", "trajectory", "urdf_tree"),
     "calibration": ("solvers", "planning", "sampling", "storage", "synthetic", "procedure"),
-    "targeting_bag": ("analysis", "bagfile", "playback", "report", "synthetic", "topics", "tf_tree"),
+    "targeting_bag": ("analysis", "bagfile", "playback", "report", "synthetic", "topics", "tf_tree", "cell_view",
+                      "browser"),
     "targeting_bringup": ("graph_protocol", "graph_report", "graph_figures", "plan_check"),
 }
 """Modules that must reach neither rclpy nor a message package, directly or transitively."""

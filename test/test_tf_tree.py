@@ -103,7 +103,10 @@ def test_late_subscriber_chains_the_tree_and_the_bag_has_it(cell):
     assert tree.parent(contract.LWR_BASE) == contract.BASE_DRF
     assert tree.parent(contract.TOOL_MODEL) == contract.LWR_TCP
     assert urdf_tree.parse(description[-1].data).root == contract.LWR_BASE
-    assert any(m.ns == "measurement_volume" for array in markers for m in array.markers)
+    drawn = {m.ns: m for array in markers for m in array.markers}
+    assert drawn["measurement_volume"].header.frame_id == contract.LOCALIZER
+    if scene.phantom is not None:
+        assert drawn["head_phantom"].header.frame_id == contract.PATIENT_DRF
 
     ros.wait_until(lambda: sum(t.child_frame_id == contract.TOOL for m in list(moving) for t in m.transforms) >= 200,
                    timeout=15, what="200 tool frames on /tf")
@@ -111,6 +114,10 @@ def test_late_subscriber_chains_the_tree_and_the_bag_has_it(cell):
     for msg in list(moving):
         tree.add_message(msg, static=False)
     assert tree.path(contract.LOCALIZER, contract.LWR_TCP) == CHAIN
+    assert tree.path(contract.LOCALIZER, contract.TOOL_MODEL) == [*CHAIN, contract.TOOL_MODEL]
+    assert tree.parent(contract.TOOL) == contract.LOCALIZER
+    if scene.patient_drf is not None:
+        assert tree.parent(contract.PATIENT_DRF) == contract.LOCALIZER
     loc_T_drf = tree.pose(contract.LOCALIZER, contract.BASE_DRF)
     loc_T_tcp = tree.pose(contract.LOCALIZER, contract.LWR_TCP)
     # The robot is still: its links and its reported pose are of the same joints.

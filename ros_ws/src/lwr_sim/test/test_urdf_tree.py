@@ -64,3 +64,12 @@ def test_bad_urdf_names_the_reason(text, reason):
 def test_unreadable_file(tmp_path):
     with pytest.raises(urdf_tree.UrdfError, match="cannot read"):
         urdf_tree.load(tmp_path / "missing.urdf")
+
+
+@pytest.mark.graph
+def test_lwr_sim_with_a_broken_urdf_fails_at_start_with_the_reason(launch, tmp_path):
+    broken = tmp_path / "broken.urdf"
+    broken.write_text(default_urdf_path().read_text().replace("</robot>", ""))
+    process = launch("lwr_sim", "lwr_sim", params={"urdf_path": str(broken)})
+    assert process.process.wait(timeout=30) == 2
+    assert f"cannot start: {broken}: not well-formed XML" in process.log()

@@ -32,7 +32,8 @@ from typing import Any
 import numpy as np
 
 from targeting_bag.bagfile import BagError, open_bag
-from targeting_core import se3
+from targeting_bag.cell_view import CellCollector, CellView
+from targeting_core import contract, se3
 from tracker_sim.scene import SceneError, default_scene_path, load_scene
 
 ITERATION_TOPIC = "/targeting/iteration"
@@ -175,6 +176,10 @@ class Analysis:
     true_error_note: str
     goals: list[GoalRecord]
     truth_check: TruthCheck
+    cell: CellView | None = None
+    """The cell from the bag's /tf, /tf_static and markers (:mod:`targeting_bag.cell_view`)."""
+    cell_note: str = ""
+    """Why there is no (complete) view of the cell, e.g. a bag recorded before /tf."""
 
     def goal(self, goal_id: str) -> GoalRecord:
         return next(g for g in self.goals if g.goal_id == goal_id)
@@ -271,8 +276,10 @@ def analyse_bag(path: str | os.PathLike, scene: SceneTruth | None = None,
     are not computed (``scene_note`` says why). Raises BagError for an unreadable bag."""
     with open_bag(path) as bag:
         topics = bag.topics()
-        wanted = [t for t in (ITERATION_TOPIC, RESULT_TOPIC, GROUND_TRUTH_TOPIC, CALIBRATION_TOPIC)
+        wanted = [t for t in (ITERATION_TOPIC, RESULT_TOPIC, GROUND_TRUTH_TOPIC, CALIBRATION_TOPIC,
+                              contract.TF, contract.TF_STATIC, contract.MARKERS)
                   if t in topics]
+        cell = CellCollector()
         counts = {c.topic: c.msgcount for c in bag.connections}
         start_ns = bag.start_ns
         iterations: dict[str, list[tuple[float, Any]]] = {}
@@ -290,10 +297,15 @@ def analyse_bag(path: str | os.PathLike, scene: SceneTruth | None = None,
                 ground_truth.add(t, _stamp_s(msg.header), _pose(msg.pose))
             elif record.topic == CALIBRATION_TOPIC:
                 calibrations.append((t, msg))
+            elif record.topic in (contract.TF, contract.TF_STATIC):
+                cell.add_tf(msg, static=record.topic == contract.TF_STATIC)
+            elif record.topic == contract.MARKERS:
+                cell.add_markers(msg)
         duration = bag.duration_s
         custom = dict(bag.custom_data)
         cut_short, reason = bag.cut_short, bag.cut_short_reason
 
+    view, cell_note = cell.view()
     if scene is None:
         note = scene_note or "no scene given"
     elif not ground_truth.times:
@@ -310,7 +322,8 @@ def analyse_bag(path: str | os.PathLike, scene: SceneTruth | None = None,
     return Analysis(bag=str(path), cut_short=cut_short, cut_short_reason=reason,
                     duration_s=duration, message_counts=counts, metadata=custom,
                     scene=scene.path if scene is not None else None, true_error_note=note,
-                    goals=goals, truth_check=truth_check(goals, note))
+                    goals=goals, truth_check=truth_check(goals, note), cell=view,
+                    cell_note=cell_note or (view.note if view is not None else ""))
 
 
 def _goal(index, goal_id, its, result, calibrations, ground_truth, scene, start_s) -> GoalRecord:
@@ -531,6 +544,8 @@ def summary_table(analysis: Analysis) -> str:
             lines.append(f"{key}: {analysis.metadata[key]}")
     if analysis.true_error_note:
         lines.append(f"true errors not computed: {analysis.true_error_note}")
+    if analysis.cell_note:
+        lines.append(f"3-D view of the cell: {analysis.cell_note}")
     if analysis.goals:
         lines.append(text_table(SUMMARY_COLUMNS, summary_rows(analysis)))
         confidences = sorted({g.confidence for g in analysis.goals if g.confidence is not None})

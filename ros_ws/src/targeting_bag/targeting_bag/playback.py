@@ -22,6 +22,19 @@ class TopicPlan:
     count: int
 
 
+LATCHED_HISTORY_LIMIT = 100
+"""Most messages of one transient-local topic the replayer keeps for late subscribers."""
+
+
+def latched_depth(offered, count: int) -> int:
+    """History depth of a transient-local topic as replayed: every message it recorded (up to
+    :data:`LATCHED_HISTORY_LIMIT`). Recorded, such a topic may have had several publishers, each
+    keeping its last message (``/tf_static`` from lwr_sim, calibration and targeting, markers from
+    tracker_sim and targeting); replayed through one publisher, a depth of one would leave a late
+    subscriber only the last of them."""
+    return max(1, int(offered.depth or 1), min(count, LATCHED_HISTORY_LIMIT))
+
+
 def topic_plans(bag: OpenBag, only: list[str] | None = None) -> list[TopicPlan]:
     """The topics to replay (all, or those in ``only``; BagError names any not in the bag)."""
     topics = bag.topics()
@@ -38,12 +51,15 @@ def topic_plans(bag: OpenBag, only: list[str] | None = None) -> list[TopicPlan]:
             continue
         offered = qos.get(name) or []
         first = offered[0] if offered else None
+        latched = first is not None and first.durability == QosDurability.TRANSIENT_LOCAL
+        if latched:
+            depth = latched_depth(first, counts.get(name, 0))
+        else:
+            depth = max(1, int(first.depth)) if first is not None and first.depth else 10
         plans.append(TopicPlan(
             name=name, msgtype=msgtype,
             reliable=first is None or first.reliability != QosReliability.BEST_EFFORT,
-            transient_local=first is not None and first.durability == QosDurability.TRANSIENT_LOCAL,
-            depth=max(1, int(first.depth)) if first is not None and first.depth else 10,
-            count=counts.get(name, 0)))
+            transient_local=latched, depth=depth, count=counts.get(name, 0)))
     return plans
 
 

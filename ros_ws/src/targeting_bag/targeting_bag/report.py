@@ -14,6 +14,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from targeting_bag import analysis as an  # noqa: E402
+from targeting_bag.cell_view import plot_cell  # noqa: E402
 
 _FLOOR = 1e-4
 """Errors are drawn no lower than this on the log axes (an exact zero has no logarithm)."""
@@ -168,6 +169,8 @@ def write_html(result: an.Analysis, images: list[pathlib.Path], path: pathlib.Pa
     elif result.scene:
         parts.append(f"<p>True errors from the ground truth and the scene <code>"
                      f"{html.escape(result.scene)}</code>.</p>")
+    if result.cell_note:
+        parts.append(f"<p class='warn'>3-D view of the cell: {html.escape(result.cell_note)}.</p>")
     parts.append("<h2>Summary</h2>")
     parts.append(_html_table(an.SUMMARY_COLUMNS, an.summary_rows(result)))
     check = result.truth_check
@@ -235,10 +238,15 @@ def write_html(result: an.Analysis, images: list[pathlib.Path], path: pathlib.Pa
 
 
 def write_report(result: an.Analysis, out_dir: pathlib.Path) -> dict[str, pathlib.Path]:
-    """Write ``errors.png``, ``path.png``, ``report.html`` and ``analysis.json`` into ``out_dir``."""
+    """Write ``errors.png``, ``path.png``, ``cell.png`` (the 3-D view of the cell, when the bag
+    has /tf), ``report.html`` and ``analysis.json`` into ``out_dir``."""
     out_dir.mkdir(parents=True, exist_ok=True)
     images = [plot_errors(result, out_dir / "errors.png"), plot_paths(result, out_dir / "path.png")]
     files = {"errors": images[0], "path": images[1]}
+    if result.cell is not None:
+        plot_cell(result.cell, out_dir / "cell.png")
+        files["cell"] = out_dir / "cell.png"
+        images.append(files["cell"])
     files["html"] = write_html(result, images, out_dir / "report.html")
     json_path = out_dir / "analysis.json"
     json_path.write_text(an.to_json(result) + "\n", encoding="utf-8")

@@ -146,11 +146,14 @@ class GoalTruth:
 
 def simulate_run(goals: list[GoalSpec], truth: Truth | None = None, seed: int = 7,
                  tracker_rate_hz: float = 0.0, tol_mm: float = 0.8, tol_deg: float = 0.05,
-                 typestore=None) -> tuple[list[tuple[str, float, object]], list[GoalTruth], Truth]:
+                 typestore=None, transforms: bool = False) -> tuple[list[tuple[str, float, object]], list[GoalTruth], Truth]:
     """Messages ``(topic, time_s, msg)`` of a run of ``goals`` and what really happened.
 
     With ``tracker_rate_hz`` > 0 the tracker's pose topics are also filled at that rate (for
-    throughput benchmarks); otherwise only what the analysis needs is produced."""
+    throughput benchmarks); otherwise only what the analysis needs is produced. With
+    ``transforms`` the run also has the transform tree: Ŷ and X̂ on /tf_static, and per
+    measurement the DRFs, the tool, the reported flange (one edge ``lwr_base → lwr_tcp``: the
+    synthetic robot has no links) and the goal's target on /tf."""
     ts = typestore or bagfile.make_typestore()
     truth = truth or default_truth()
     rng = np.random.default_rng(seed)
@@ -165,6 +168,10 @@ def simulate_run(goals: list[GoalSpec], truth: Truth | None = None, seed: int = 
         tcp_t_tool=pose_msg(ts, truth.tcp_T_tool), drf_t_base=pose_msg(ts, truth.drf_T_base),
         method="refined", sample_count=20, translation_rms_mm=0.1, rotation_rms_deg=0.01)
     out.append(("/calibration/hand_eye", t, calibration))
+    if transforms:
+        out.append((contract.TF_STATIC, t, tf_message(ts, t, [
+            (contract.BASE_DRF, contract.LWR_BASE, truth.drf_T_base),
+            (contract.LWR_TCP, contract.TOOL_MODEL, truth.tcp_T_tool)])))
     records: list[GoalTruth] = []
 
     def ground_truth(time_s: float, base_T_tcp_true: np.ndarray) -> None:
@@ -188,6 +195,12 @@ def simulate_run(goals: list[GoalSpec], truth: Truth | None = None, seed: int = 
             tracker_noise = se3.make_pose(se3.axis_angle_rotation(rng.normal(size=3), np.radians(0.002)),
                                           rng.normal(scale=0.02e-3, size=3))
             loc_T_tool = loc_T_tool_true @ tracker_noise @ bias
+            if transforms:
+                out.append((contract.TF, t + 0.05, tf_message(ts, t + 0.05, [
+                    (contract.LOCALIZER, contract.BASE_DRF, truth.loc_T_drf),
+                    (contract.LOCALIZER, contract.TOOL, loc_T_tool),
+                    (contract.LWR_BASE, contract.LWR_TCP, base_T_tcp),
+                    (contract.LOCALIZER, contract.TARGET, loc_T_target)])))
             if tracker_rate_hz > 0:
                 for i in range(int(tracker_rate_hz * 0.2)):
                     ti = t + 0.05 + i / tracker_rate_hz
@@ -246,6 +259,23 @@ def simulate_run(goals: list[GoalSpec], truth: Truth | None = None, seed: int = 
         t += 2.0
     out.sort(key=lambda item: item[1])
     return out, records, truth
+
+
+def tf_message(typestore, t_s: float, edges: list[tuple[str, str, np.ndarray]]):
+    """A tf2_msgs/TFMessage of ``(parent, child, parent_T_child)`` edges stamped ``t_s``."""
+    transforms = []
+    for parent, child, pose in edges:
+        xyz, quat = se3.xyz_quat_from_pose(pose)
+        transforms.append(message(
+            typestore, "geometry_msgs/msg/TransformStamped",
+            header=message(typestore, "std_msgs/msg/Header", stamp=_stamp(typestore, t_s), frame_id=parent),
+            child_frame_id=child, transform=message(
+                typestore, "geometry_msgs/msg/Transform",
+                translation=message(typestore, "geometry_msgs/msg/Vector3",
+                                    **dict(zip("xyz", map(float, xyz), strict=True))),
+                rotation=message(typestore, "geometry_msgs/msg/Quaternion",
+                                 **dict(zip("xyzw", map(float, quat), strict=True))))))
+    return message(typestore, contract.TF_MESSAGE, transforms=transforms)
 
 
 def legacy_typestore():

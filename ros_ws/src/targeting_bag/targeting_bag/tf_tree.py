@@ -31,9 +31,11 @@ class _Edge:
 
 
 class TfTree:
-    """Transforms by child frame (a frame has one parent)."""
+    """Transforms by child frame (a frame has one parent). With ``min_interval_s`` a moving
+    sample closer than that after the last one kept is dropped (a long bag stays small)."""
 
-    def __init__(self) -> None:
+    def __init__(self, min_interval_s: float = 0.0) -> None:
+        self.min_interval_s = float(min_interval_s)
         self._static: dict[str, tuple[str, np.ndarray]] = {}
         self._moving: dict[str, _Edge] = {}
 
@@ -47,6 +49,8 @@ class TfTree:
         if edge is None or edge.parent != parent:
             edge = self._moving[child] = _Edge(parent)
         if not edge.stamps or stamp_s >= edge.stamps[-1]:
+            if edge.stamps and stamp_s - edge.stamps[-1] < self.min_interval_s:
+                return
             edge.stamps.append(stamp_s)
             edge.poses.append(pose)
         else:

@@ -10,7 +10,7 @@
 * :class:`TransformBroadcaster` publishes moving transforms on ``/tf``.
 * :class:`LatchedMarkers` does for markers what :class:`StaticTransforms` does for
   transforms: every namespace the node owns, re-sent together on change.
-* :func:`line_list`, :func:`points`, :func:`axes`: the few marker shapes the nodes draw.
+* :func:`line_list`, :func:`points`, :func:`sphere`, :func:`axes`: the few marker shapes the nodes draw.
 """
 
 from __future__ import annotations
@@ -143,6 +143,13 @@ def points(ns: str, marker_id: int, frame_id: str, xyz: np.ndarray, rgba: ColorR
     marker = _marker(ns, marker_id, frame_id, Marker.SPHERE_LIST, rgba)
     marker.scale.x = marker.scale.y = marker.scale.z = float(diameter_m)
     marker.points = [_point(p) for p in np.asarray(xyz, dtype=float).reshape(-1, 3)]
+    return marker
+
+
+def sphere(ns: str, marker_id: int, frame_id: str, center: np.ndarray, diameter_m: float, rgba: ColorRGBA) -> Marker:
+    """One sphere at ``center`` (3,) [m] in ``frame_id``."""
+    marker = _marker(ns, marker_id, frame_id, Marker.SPHERE, rgba, se3.make_pose(np.eye(3), center))
+    marker.scale.x = marker.scale.y = marker.scale.z = float(diameter_m)
     return marker
 
 

@@ -42,6 +42,7 @@ from targeting_core.ros_tf import (
     color,
     fill_transform,
     line_list,
+    sphere,
     transform_stamped,
 )
 from targeting_interfaces.msg import DrfStatus, TrackerStatus
@@ -290,14 +291,20 @@ class TrackerSimNode(Node):
         self._frame_thread.start()
 
     def _start_scene(self) -> None:
-        """The measured DRFs on /tf (one TransformStamped per DRF, reused) and the measurement
-        volume on :data:`contract.MARKERS` (docs/design.md §9)."""
+        """The measured DRFs on /tf (one TransformStamped per DRF, reused), the measurement
+        volume and the phantom head (in ``patient_drf``, if the scene has one) on
+        :data:`contract.MARKERS` (docs/design.md §9)."""
         self._tf = TransformBroadcaster(self)
         self._tf_msgs: dict[str, object] = {}
         self._markers = LatchedMarkers(self)
+        stamp = self.get_clock().now().to_msg()
         self._markers.set("measurement_volume", [line_list(
             "measurement_volume", 0, LOCALIZER, frustum_edges(self.scene.tracker.volume),
-            color(0.3, 0.6, 1.0, 0.6), 0.004)], self.get_clock().now().to_msg())
+            color(0.3, 0.6, 1.0, 0.6), 0.004)], stamp)
+        phantom = self.scene.phantom
+        if phantom is not None:
+            self._markers.set("head_phantom", [sphere("head_phantom", 0, contract.PATIENT_DRF, phantom.center,
+                                                      2.0 * phantom.radius_m, color(0.95, 0.8, 0.7, 0.5))], stamp)
 
     def _send_transforms(self, frame: Frame, stamp: TimeMsg) -> None:
         """``localizer → DRF`` of every DRF measured in this frame, stamped with its time;
