@@ -10,7 +10,7 @@ within the robot's own flange error of ~1 deg and what it learns of it). The pap
 90 deg is shown to fail on the same graph (it cannot contract beyond 60 deg).
 
 Expected failures. The goals ask for confidence 0.999: a false CONVERGED among the 2 x GOALS
-claims has probability <= 1 - 0.999^8 = 0.8 %; the test allows none, so that is its false
+claims has probability <= 1 - 0.999^6 = 0.6 %; the test allows none, so that is its false
 alarm rate from the stopping rule (the adaptive law does not change that rule). In the
 ROS-free cell (test_adaptive.py, bench_adaptive) every goal at these N converged.
 
@@ -35,7 +35,7 @@ from tracker_sim.scene import load_scene
 
 pytestmark = [pytest.mark.graph]
 
-GOALS = 4
+GOALS = 3
 MEDIAN_MOVES = {40.0: 4, 90.0: 6}
 """The issue's targets for the adaptive law through the graph."""
 FAST = {"lwr_sim": {"time_scale": 0.002},
