@@ -33,7 +33,9 @@ import numpy as np
 
 from targeting_bag.bagfile import BagError, open_bag
 from targeting_bag.cell_view import CellCollector, CellView
+from targeting_bag.plan_view import PLAN_COLUMNS, PlanCollector, PlanView, plan_rows
 from targeting_core import contract, se3
+from targeting_core.line import load_tool_definition
 from tracker_sim.scene import SceneError, default_scene_path, load_scene
 
 ITERATION_TOPIC = "/targeting/iteration"
@@ -160,6 +162,8 @@ class GoalRecord:
     mean_iteration_time_s: float | None
     calibration: CalibrationRecord | None
     history: list[IterationRecord]
+    action: str = ""                   # "iterative_targeting" or "align_trajectory" ("" : the bag does not say)
+    trajectory: str = ""               # AlignTrajectory: the plan trajectory's name
 
 
 @dataclasses.dataclass
@@ -180,6 +184,8 @@ class Analysis:
     """The cell from the bag's /tf, /tf_static and markers (:mod:`targeting_bag.cell_view`)."""
     cell_note: str = ""
     """Why there is no (complete) view of the cell, e.g. a bag recorded before /tf."""
+    plan: PlanView | None = None
+    """The AlignTrajectory goals grouped by plan trajectory (:mod:`targeting_bag.plan_view`)."""
 
     def goal(self, goal_id: str) -> GoalRecord:
         return next(g for g in self.goals if g.goal_id == goal_id)
@@ -277,8 +283,9 @@ def analyse_bag(path: str | os.PathLike, scene: SceneTruth | None = None,
     with open_bag(path) as bag:
         topics = bag.topics()
         wanted = [t for t in (ITERATION_TOPIC, RESULT_TOPIC, GROUND_TRUTH_TOPIC, CALIBRATION_TOPIC,
-                              contract.TF, contract.TF_STATIC, contract.MARKERS)
+                              contract.TF, contract.TF_STATIC, contract.MARKERS, *PlanCollector.TOPICS)
                   if t in topics]
+        plan = PlanCollector()
         cell = CellCollector()
         counts = {c.topic: c.msgcount for c in bag.connections}
         start_ns = bag.start_ns
@@ -291,8 +298,12 @@ def analyse_bag(path: str | os.PathLike, scene: SceneTruth | None = None,
             msg = record.msg
             if record.topic == ITERATION_TOPIC:
                 iterations.setdefault(msg.goal_id, []).append((t, msg))
+                plan.add_iteration(msg)
             elif record.topic == RESULT_TOPIC:
                 results[msg.goal_id] = (t, msg)
+                plan.add_result(msg)
+            elif record.topic in PlanCollector.TOPICS:
+                plan.add_reference(record.topic, msg)
             elif record.topic == GROUND_TRUTH_TOPIC:
                 ground_truth.add(t, _stamp_s(msg.header), _pose(msg.pose))
             elif record.topic == CALIBRATION_TOPIC:
@@ -323,7 +334,19 @@ def analyse_bag(path: str | os.PathLike, scene: SceneTruth | None = None,
                     duration_s=duration, message_counts=counts, metadata=custom,
                     scene=scene.path if scene is not None else None, true_error_note=note,
                     goals=goals, truth_check=truth_check(goals, note), cell=view,
-                    cell_note=cell_note or (view.note if view is not None else ""))
+                    cell_note=cell_note or (view.note if view is not None else ""),
+                    plan=plan.view(load_tool_definition().tool_T_tip, _phantom(scene)))
+
+
+def _phantom(scene: SceneTruth | None) -> tuple[np.ndarray, float] | None:
+    """The scene's phantom head (centre in patient_drf, radius), when the scene file has one."""
+    if scene is None:
+        return None
+    try:
+        phantom = load_scene(scene.path).phantom
+    except SceneError:
+        return None
+    return None if phantom is None else (phantom.center, phantom.radius_m)
 
 
 def _goal(index, goal_id, its, result, calibrations, ground_truth, scene, start_s) -> GoalRecord:
@@ -417,7 +440,9 @@ def _goal(index, goal_id, its, result, calibrations, ground_truth, scene, start_
         target_orientation_xyzw=[float(v) for v in quat] if quat is not None else None,
         start_s=start_s, duration_s=duration,
         mean_iteration_time_s=float(np.mean(intervals)) if intervals else None,
-        calibration=calibration, history=history)
+        calibration=calibration, history=history,
+        action=getattr(result_msg, "action", "") if result_msg is not None else getattr(first_msg, "action", ""),
+        trajectory=getattr(result_msg, "trajectory", "") if result_msg is not None else "")
 
 
 def _calibration_before(calibrations, start_s: float, scene: SceneTruth | None) -> CalibrationRecord | None:
@@ -555,6 +580,11 @@ def summary_table(analysis: Analysis) -> str:
         lines += analysis.truth_check.lines()
     else:
         lines.append(f"no targeting goals in the bag (no {ITERATION_TOPIC} or {RESULT_TOPIC} messages)")
+    if analysis.plan is not None:
+        lines.append(f"plan: {len(analysis.plan.trajectories)} trajectories in {analysis.plan.frame} "
+                     "(AlignTrajectory goals by trajectory, the last goal of each)"
+                     + (f"; {analysis.plan.note}" if analysis.plan.note else ""))
+        lines.append(text_table(PLAN_COLUMNS, plan_rows(analysis.plan)))
     return "\n".join(lines)
 
 

@@ -15,6 +15,7 @@ import numpy as np  # noqa: E402
 
 from targeting_bag import analysis as an  # noqa: E402
 from targeting_bag.cell_view import plot_cell  # noqa: E402
+from targeting_bag.plan_view import PLAN_COLUMNS, plan_rows, plot_plan  # noqa: E402
 
 _FLOOR = 1e-4
 """Errors are drawn no lower than this on the log axes (an exact zero has no logarithm)."""
@@ -180,6 +181,12 @@ def write_html(result: an.Analysis, images: list[pathlib.Path], path: pathlib.Pa
                  "error (the ground truth through the scene's true frames) within its tolerances?</p>")
     if check.outside:
         parts.append("<ul>" + "".join(f"<li>{html.escape(o)}</li>" for o in check.outside) + "</ul>")
+    if result.plan is not None:
+        parts.append(f"<h2>Plan</h2><p>{len(result.plan.trajectories)} trajectories in "
+                     f"<code>{html.escape(result.plan.frame)}</code>, the last AlignTrajectory goal of each; "
+                     "bounds: upper confidence bounds" + (f"; {html.escape(result.plan.note)}" if result.plan.note
+                                                          else "") + ".</p>")
+        parts.append(_html_table(PLAN_COLUMNS, plan_rows(result.plan)))
     for image in images:
         parts.append(f"<p><img alt='{html.escape(image.stem)}' "
                      f"src='data:image/png;base64,{_png_base64(image)}'></p>")
@@ -238,11 +245,15 @@ def write_html(result: an.Analysis, images: list[pathlib.Path], path: pathlib.Pa
 
 
 def write_report(result: an.Analysis, out_dir: pathlib.Path) -> dict[str, pathlib.Path]:
-    """Write ``errors.png``, ``path.png``, ``cell.png`` (the 3-D view of the cell, when the bag
+    """Write ``errors.png``, ``plan.png`` (the plan in the head's frame, when the bag has
+    AlignTrajectory goals), ``path.png``, ``cell.png`` (the 3-D view of the cell, when the bag
     has /tf), ``report.html`` and ``analysis.json`` into ``out_dir``."""
     out_dir.mkdir(parents=True, exist_ok=True)
     images = [plot_errors(result, out_dir / "errors.png"), plot_paths(result, out_dir / "path.png")]
     files = {"errors": images[0], "path": images[1]}
+    if result.plan is not None:
+        files["plan"] = plot_plan(result.plan, out_dir / "plan.png")
+        images.insert(1, files["plan"])
     if result.cell is not None:
         plot_cell(result.cell, out_dir / "cell.png")
         files["cell"] = out_dir / "cell.png"
