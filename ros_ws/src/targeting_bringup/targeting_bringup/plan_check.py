@@ -108,9 +108,11 @@ class PlanChecker:
         reach = self.kinematics.reach(base_T_tcp, limit_margin_deg=MIN_JOINT_MARGIN_DEG)
         return RollCheck(float(roll), reach.reachable, reach.joint_margin_deg, self.view_margin_deg(base_T_tcp))
 
-    def check(self, trajectory: Trajectory, frame: str) -> TrajectoryCheck:
-        """Every candidate roll of one trajectory, and the fixed one (reference: the ready pose)."""
-        base_line = trajectory.line.transformed(self.base_T_frame(frame))
+    def check(self, trajectory: Trajectory, frame: str | None = None,
+              base_T_frame: np.ndarray | None = None) -> TrajectoryCheck:
+        """Every candidate roll of one trajectory given in ``frame`` (or ``base_T_frame``'s), and
+        the fixed one (reference: the ready pose)."""
+        base_line = trajectory.line.transformed(self.base_T_frame(frame) if base_T_frame is None else base_T_frame)
         rolls = tuple(self.check_roll(base_line, r, self.ready_base_T_tip) for r in self.rolls)
         return TrajectoryCheck(trajectory.name, rolls, rolls[0])
 

@@ -8,9 +8,10 @@ MoveToPose, and an AlignTrajectory goal (``name`` = the trajectory's) puts the g
 line. One live line per trajectory, a table at the end; ``--json`` writes per trajectory the
 AlignTrajectory result fields plus ``name``, ``time_s`` and — when ground truth is on the graph
 (``/lwr/ground_truth/tcp_pose`` and the scene file) — ``true_entry_error_mm``,
-``true_target_error_mm``, ``true_angle_error_deg``. A trajectory that fails leaves the rest of
-the plan running. Exit 0 only when every trajectory CONVERGED (1 otherwise, 2 for a bad plan
-or no graph).
+``true_target_error_mm``, ``true_angle_error_deg``, and the truth check says whether every
+CONVERGED trajectory is truly within tolerance. A trajectory that fails leaves the rest of the
+plan running. Exit 0 only when every trajectory CONVERGED (and, with ground truth, truly so);
+1 otherwise, 2 for a bad plan or no graph.
 
 The moves between trajectories are open loop, through the calibration on
 ``/calibration/hand_eye`` and the tracker's current view of the plan's frame; the approach
@@ -33,6 +34,7 @@ import numpy as np
 from ament_index_python.packages import get_package_share_directory
 from geometry_msgs.msg import Point, PointStamped, PoseStamped
 
+from targeting_bag import analysis
 from targeting_bringup.graph_runner import move_to, true_base_T_tcp
 from targeting_core import contract, se3
 from targeting_core import line as ln
@@ -155,6 +157,21 @@ def table(records: list[dict]) -> list[str]:
     lines.append(f"{converged}/{len(records)} trajectories CONVERGED"
                  + (f", median {float(np.median(times)):.1f} s per trajectory" if times else ""))
     return lines
+
+
+def truth_check(records: list[dict], distance_tolerance_mm: float = contract.TOLERANCE_MM,
+                angle_tolerance_deg: float = contract.TOLERANCE_DEG) -> analysis.TruthCheck:
+    """Every CONVERGED trajectory's true entry, target and angle errors against the default
+    tolerances (the goals' own: the CLI sends 0, the defaults)."""
+    converged = [r for r in records if r["status"] == contract.Status.CONVERGED.name]
+    checked = [r for r in converged if r.get("true_entry_error_mm") is not None]
+    outside = [f"{r['name']}: true entry {r['true_entry_error_mm']:.3f} mm, target {r['true_target_error_mm']:.3f} mm, "
+               f"angle {r['true_angle_error_deg']:.4f} deg (tolerance {distance_tolerance_mm:g} mm, "
+               f"{angle_tolerance_deg:g} deg)"
+               for r in checked if not (r["true_entry_error_mm"] < distance_tolerance_mm
+                                        and r["true_target_error_mm"] < distance_tolerance_mm
+                                        and r["true_angle_error_deg"] < angle_tolerance_deg)]
+    return analysis.TruthCheck(len(converged), len(checked), outside, "no ground truth on the graph")
 
 
 def exit_code(records: list[dict]) -> int:
@@ -343,10 +360,11 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     print()
     print("\n".join(table(records)))
+    print("\n".join(truth_check(records).lines()))
     if args.json is not None:
         args.json.write_text(json.dumps(records, indent=2))
         print(f"records: {args.json}")
-    return exit_code(records)
+    return exit_code(records) if truth_check(records).ok else 1
 
 
 if __name__ == "__main__":

@@ -63,3 +63,15 @@ def test_records_table_and_exit_code(tmp_path):
     assert "n/a" in lines[3] and "0.0120" in lines[2]
     assert plan_cli.exit_code([good]) == 0 and plan_cli.exit_code([good, lost]) == 1 and plan_cli.exit_code([]) == 1
     json.dumps([good, lost, failed])  # the --json records are plain JSON
+
+
+def test_truth_check_of_converged_trajectories():
+    within = plan_cli.record_from_result("A", _result(), 1.0, LineErrors(0.3, 0.6, 0.03, 0.0))
+    far_target = plan_cli.record_from_result("B", _result(), 1.0, LineErrors(0.3, 0.85, 0.03, 0.0))
+    tilted = plan_cli.record_from_result("C", _result(), 1.0, LineErrors(0.1, 0.2, 0.06, 0.0))
+    lost = plan_cli.record_from_result("D", _result(contract.Status.TOOL_NOT_VISIBLE), 1.0, LineErrors(9, 9, 9, 0))
+    blind = plan_cli.record_from_result("E", _result(), 1.0, None)
+    check = plan_cli.truth_check([within, far_target, tilted, lost, blind])
+    assert (check.converged, check.checked, len(check.outside)) == (4, 3, 2) and not check.ok
+    assert check.outside[0].startswith("B: true entry 0.300 mm, target 0.850 mm")
+    assert plan_cli.truth_check([within, lost]).ok
