@@ -233,9 +233,12 @@ def plot_cell(view: CellView, path, title: str = "The cell from the bag's /tf") 
         for setter, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre, strict=True):
             setter(c - half, c + half)
     ax.set_xlabel("x [mm]")
-    ax.set_ylabel("y [mm]")
-    ax.set_zlabel("z [mm] (localizer)")
-    ax.view_init(elev=-60, azim=-90, roll=0)
+    ax.set_ylabel("y [mm] (down)")
+    ax.set_zlabel("z [mm] (away from the camera)")
+    # The localizer is a camera frame (y down, z along the view): seen from above and behind
+    # the tracker, y drawn downwards.
+    ax.view_init(elev=25, azim=-125, vertical_axis="y")
+    ax.invert_yaxis()
     ax.legend(fontsize=8, loc="upper left")
     ax.set_title(title + (f"\n({view.note})" if view.note else ""), fontsize=10)
     fig.savefig(path, dpi=110)
