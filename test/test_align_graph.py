@@ -9,13 +9,14 @@ the loop measured.
   tolerance in the patient's frame.
 * A 3-trajectory plan in ``patient_drf`` converges with true entry, target, angle and depth
   errors within the tolerances; an unreachable trajectory in its middle fails with its status
-  and the plan goes on.
+  and the plan goes on (as does a goal with entry and target in different frames).
 """
 
 from __future__ import annotations
 
 import math
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -36,8 +37,6 @@ ROBOT = {"time_scale": 0.02}
 TARGETING = {"robot_server_timeout": 30.0, "tool_pose_timeout": 3.0}
 BUMP = {"fault_camera_move_after_s": 0.0, "fault_camera_move_mm": 2.0, "fault_camera_move_deg": 0.2}
 """A knocked camera: 2 mm and 0.2 deg (7 mm at the DRFs 2 m away), everything stays in view."""
-SLOW_GAIN = 0.3
-"""Small corrections: the goal is still running when the camera is bumped after its first one."""
 
 
 def _start(ros, launch):
@@ -48,6 +47,16 @@ def _start(ros, launch):
     client = ros.client
     client.latest(PoseStamped, contract.TRACKER_PATIENT_DRF_POSE, timeout=40.0)
     publish_true_calibration(client, scene, subscribers=1, timeout=40.0)
+    # The middleware acknowledges the calibration before the node's callback has stored it (on a
+    # loaded machine that can take a while): a goal at the current pose says when it has.
+    here = IterativeTargeting.Goal(target=matrix_to_pose_stamped(
+        scene.loc_T_tool(true_base_T_tcp(client, 0.0)), contract.LOCALIZER), translation_tolerance_mm=50.0,
+        rotation_tolerance_deg=10.0, max_iterations=1)
+    deadline = time.monotonic() + 30.0
+    while client.send_goal(IterativeTargeting, contract.ITERATIVE_TARGETING, here, timeout=60.0,
+                           server_timeout=40.0).result.status == Result.NO_CALIBRATION:
+        assert time.monotonic() < deadline, "the calibration never reached /targeting"
+        time.sleep(0.5)
     return scene, client, processes
 
 
@@ -58,19 +67,21 @@ def _logs(processes) -> str:
 def _goal_in(scene, frame: str, base_T_tcp: np.ndarray) -> IterativeTargeting.Goal:
     """The tool pose of ``base_T_tcp`` as a target in ``frame`` (from the scene's truth)."""
     frame_T_tool = scene.frame_T_loc(frame) @ scene.loc_T_tool(base_T_tcp)
-    return IterativeTargeting.Goal(target=matrix_to_pose_stamped(frame_T_tool, frame), gain=SLOW_GAIN,
+    return IterativeTargeting.Goal(target=matrix_to_pose_stamped(frame_T_tool, frame),
                                    law=IterativeTargeting.Goal.LAW_PAPER, translation_tolerance_mm=0.8,
                                    rotation_tolerance_deg=0.1)
 
 
 def _bumped_during(client, goal, iterations: list) -> IterativeTargeting.Result:
-    """Send ``goal``; once its first correction was decided, bump the camera."""
+    """Send ``goal``; once its first correction was decided (the target is 12 mm away: it is
+    not reached at once), bump the camera: it jumps during that correction's move."""
     outcome: dict = {}
     count = len(iterations)
     worker = threading.Thread(target=lambda: outcome.setdefault("value", client.send_goal(
         IterativeTargeting, contract.ITERATIVE_TARGETING, goal, timeout=90.0, server_timeout=40.0)))
     worker.start()
     client.wait_until(lambda: len(iterations) > count or not worker.is_alive(), 60.0, "the goal's first iteration")
+    assert worker.is_alive(), "the goal ended before its first correction"
     client.set_parameters("tracker_sim", BUMP)
     worker.join(100.0)
     return outcome["value"].result
@@ -90,7 +101,7 @@ def test_a_bumped_camera_ends_a_localizer_goal_and_a_patient_goal_converges_thro
         goal = _goal_in(scene, contract.PATIENT_DRF, planned)
         result = _bumped_during(client, goal, iterations)
         assert result.status == Result.CONVERGED, result.message
-        assert result.iterations >= 2  # the bump came during the goal, after its first correction
+        assert result.iterations >= 1
         # Truth: the tool in the patient's frame (both fixed to the world; the camera is not).
         true_patient_T_tool = scene.frame_T_loc(contract.PATIENT_DRF) @ scene.loc_T_tool(
             true_base_T_tcp(client, stamp_to_seconds(client.now())))
@@ -129,8 +140,8 @@ def test_a_three_trajectory_plan_in_patient_drf_converges_truly_and_an_unreachab
     scene, client, processes = _start(ros, launch)
     results = client.collect(TargetingResult, contract.TARGETING_RESULT)
     ready = scene.ready_base_T_tcp
-    # The first at the default tolerances (0.8 mm, 0.05 deg: up to 320 frames a measurement, as
-    # the two DRFs' noise adds up), the others looser to keep the test short.
+    # Tolerances 1 mm / 0.1 deg keep the test short (at the default 0.05 deg a measurement takes up
+    # to 320 frames, the two DRFs' noise adding up); test_alignment runs the defaults in the cell.
     plan = [("near", _line_near(scene, ready, se3.make_pose(se3.axis_angle_rotation([1, 0, 0], math.radians(4.0)),
                                                               [0.01, 0.0, 0.0]))),
             ("out-of-reach", _line_near(scene, ready, se3.translation_pose([0.0, 0.0, 1.5]))),
@@ -139,8 +150,12 @@ def test_a_three_trajectory_plan_in_patient_drf_converges_truly_and_an_unreachab
             ("deep", _line_near(scene, ready, se3.make_pose(se3.axis_angle_rotation([1, -1, 0], math.radians(3.0)),
                                                               [0.0, -0.012, -0.01]), depth_mm=80.0))]
     try:
-        for index, (name, trajectory) in enumerate(plan):
-            distance_mm, angle_deg = (0.8, 0.05) if index == 0 else (1.0, 0.1)
+        mixed = _align_goal(plan[0][1], "mixed-frames", (1.0, 0.1))
+        mixed.target_point.header.frame_id = contract.LOCALIZER
+        outcome = client.send_goal(AlignTrajectory, contract.ALIGN_TRAJECTORY, mixed, timeout=30.0).result
+        assert outcome.status == Result.INVALID_GOAL and "one frame" in outcome.message, outcome.message
+        for name, trajectory in plan:
+            distance_mm, angle_deg = 1.0, 0.1
             sent = stamp_to_seconds(client.now())
             outcome = client.send_goal(AlignTrajectory, contract.ALIGN_TRAJECTORY,
                                        _align_goal(trajectory, name, (distance_mm, angle_deg)),
@@ -159,8 +174,8 @@ def test_a_three_trajectory_plan_in_patient_drf_converges_truly_and_an_unreachab
             assert outcome.target_error_mm <= outcome.target_error_bound_mm < distance_mm, outcome
             assert outcome.angle_error_bound_deg < angle_deg and outcome.depth_error_bound_mm < 2.0, outcome
             assert math.isfinite(outcome.roll_deg) and sent < stamp_to_seconds(client.now())
-        client.wait_until(lambda: len(results) >= len(plan), 10.0, "every result on /targeting/result")
-        assert [r.trajectory for r in results] == [name for name, _ in plan]
+        client.wait_until(lambda: len(results) >= len(plan) + 1, 10.0, "every result on /targeting/result")
+        assert [r.trajectory for r in results] == ["mixed-frames"] + [name for name, _ in plan]
         assert {r.action for r in results} == {"align_trajectory"}
     except BaseException:
         print(_logs(processes))

@@ -57,8 +57,9 @@ def relative_noise(tool_noise: FrameNoise | None, reference_noise: FrameNoise | 
 
 REFERENCE_MOVED_ALPHA = 1e-6
 """Chance that one comparison of :class:`ReferenceWatch` calls a still reference moved (the
-χ² test's level). A goal makes at most ``max_iterations + 1`` of them: at the default 100,
-fewer than 1 goal in 10,000 ends REFERENCE_MOVED by chance."""
+χ² test's level). ``/targeting`` compares at every look of a measurement: at the defaults (6
+looks, up to 101 measurements) at most 606 comparisons, so fewer than 1 goal in 1,000 ends
+REFERENCE_MOVED by chance even at the iteration limit (a typical goal makes ~20)."""
 
 
 class ReferenceWatch:

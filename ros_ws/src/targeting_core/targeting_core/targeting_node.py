@@ -326,7 +326,7 @@ class TargetingNode(Node):
         goal = handle.request
         injected_deg = float(self.get_parameter("injected_calibration_error_deg").value)
         axis = np.asarray(self.get_parameter("injected_calibration_error_axis").value, dtype=float)
-        context = GoalContext()
+        context = GoalContext(align=isinstance(goal, AlignTrajectory.Goal))
         try:
             outcome, config = self._run(handle, goal, goal_id, injected_deg, axis, context)
         except Exception as exc:  # a bug must still end the goal, and the node must go on
@@ -795,8 +795,13 @@ class TargetingNode(Node):
             raise TargetingAborted(Status.ROBOT_FAILED, f"robot action server {contract.MOVE_TO_POSE} is not available")
         goal = MoveToPose.Goal(target=matrix_to_pose_stamped(base_T_tcp_next, LWR_BASE, self.get_clock().now().to_msg()))
         motion_timeout = float(self.get_parameter("motion_timeout").value)
-        robot_handle = self._wait_future(self._robot.send_goal_async(goal), handle, motion_timeout,
-                                         "robot goal")
+        sent = self._robot.send_goal_async(goal)
+
+        def cancel_sent():  # a cancel before the robot answered: stop the motion it may still accept
+            if self._robot.wait(sent, 2.0) and sent.result().accepted:
+                self._robot.wait(sent.result().cancel_goal_async(), 2.0)
+
+        robot_handle = self._wait_future(sent, handle, motion_timeout, "robot goal", cancel_sent)
         if not robot_handle.accepted:
             raise TargetingAborted(Status.ROBOT_FAILED, "the robot rejected the motion goal")
 
@@ -935,6 +940,8 @@ class TargetingNode(Node):
 class GoalContext:
     """One goal's frames and target as ``_run`` set them up, and its last iteration."""
 
+    align: bool = False
+    """An AlignTrajectory goal (else IterativeTargeting)."""
     frame: str = LOCALIZER
     """The frame the target is held in (the loop's frames are in it)."""
     alignment: Alignment | None = None
@@ -946,7 +953,7 @@ class GoalContext:
     last: Iteration | None = None
 
     def action(self) -> str:
-        return "iterative_targeting" if self.alignment is None else "align_trajectory"
+        return "align_trajectory" if self.align else "iterative_targeting"
 
     def frame_T_tool(self, frame_T_measured: np.ndarray) -> np.ndarray:
         """The tool pose of a loop pose (the tip's for AlignTrajectory)."""
