@@ -1,8 +1,10 @@
 """``make demo``: the main job, end to end on the default scene.
 
-Bring up the graph with recording, calibrate automatically, run a small SEEG-like plan
-(several entry poses on a phantom head) with the calibration as computed and with injected
-calibration errors N^theta = 40 and 90 deg, all with the node's default law (the adaptive
+Bring up the graph with recording, calibrate automatically, run the default surgical plan
+(config/seeg_plan.yaml: 12 SEEG trajectories on the phantom head in patient_drf, as
+``scripts/plan`` runs it: retreat, around the head, approach, AlignTrajectory) and print its
+table with the true entry, target and angle errors; then a few tool poses over the head
+with injected calibration errors N^theta = 40 and 90 deg, all with the node's default law (the adaptive
 one, which learns the calibration error from the goal's own moves), then one goal of the
 paper's law at 90 deg, where it cannot converge — an EXPECTED failure, shown as such and
 not counted against the demo (the paper's law is reproduced by scripts/sweep, make bench and
@@ -31,7 +33,8 @@ from targeting_core import contract, law, se3
 PAPER_LIMIT_DEG = float(law.convergence_limit_deg(1.0))
 """Beyond this N^theta the paper's law cannot contract (law.convergence_limit_deg: 60 deg)."""
 HEAD_CENTRE_IN_BASE = np.array([0.55, 0.0, 0.20])
-"""Centre of the phantom head in lwr_base [m]: under the tool in the ready pose."""
+"""Aim point of the injected-error goals' flange z axes in lwr_base [m], under the tool in the
+ready pose (the guide's tip then stays 60 mm or more outside the scene's phantom head)."""
 
 
 def seeg_plan(ready_base_T_tcp: np.ndarray, count: int = 5, standoff: float = 0.22,
@@ -135,24 +138,35 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--record", type=pathlib.Path, default=pathlib.Path("bags"),
                         help="folder for the MCAP bag (default: bags/)")
     parser.add_argument("--targets", type=int, default=5, help="entry poses in the plan (default 5)")
-    parser.add_argument("--injected-deg", type=float, nargs="+", default=[0.0, 40.0, 90.0],
-                        help="N^theta values to run the plan with, the node's default law (default 0 40 90)")
+    parser.add_argument("--injected-deg", type=float, nargs="+", default=[40.0, 90.0],
+                        help="N^theta values to run the poses with, the node's default law (default 40 90; "
+                             "the plan runs with N^theta = 0)")
+    parser.add_argument("--plan", type=pathlib.Path, default=None,
+                        help="surgical plan to run after calibration (default: config/seeg_plan.yaml)")
+    parser.add_argument("--no-plan", action="store_true", help="skip the surgical plan")
     parser.add_argument("--paper-failure-deg", type=float, default=90.0,
                         help="N^theta of the one goal of the paper's law shown failing (expected; 0: none; "
                              "default 90)")
     parser.add_argument("--config", type=pathlib.Path, default=None, help="bringup parameter file")
     args = parser.parse_args(argv)
 
+    from targeting_bringup import plan_cli
     from targeting_bringup.graph import Graph, NodeDied
+    from targeting_bringup.graph_runner import move_to
     from targeting_bringup.target import send_goal
+    from targeting_core import line as ln
+    from targeting_core import plan as pl
     from targeting_core.ros_client import GraphClient
     from tracker_sim.scene import load_scene
 
     scene = load_scene()
     plan = seeg_plan(scene.ready_base_T_tcp, args.targets)
     targets = [scene.loc_T_drf @ scene.drf_T_base @ base_T_tcp @ scene.tcp_T_tool for base_T_tcp in plan]
+    surgical_plan = None if args.no_plan else pl.load_plan(args.plan or plan_cli.default_plan_path())
+    plan_args = plan_cli.build_parser().parse_args([])
     started = time.monotonic()
     rows = []
+    records: list[dict] = []
     graph = Graph(record_dir=args.record, config=args.config, log=lambda m: print(f"[bringup] {m}", flush=True))
     try:
         graph.start()
@@ -166,6 +180,11 @@ def main(argv: list[str] | None = None) -> int:
             cal = calibration.calibration
             print(f"calibration: {cal.method}, {cal.sample_count} samples, residual RMS "
                   f"{cal.translation_rms_mm:.3f} mm / {cal.rotation_rms_deg:.4f} deg", flush=True)
+            if surgical_plan is not None:
+                print(f"plan {surgical_plan.path.name}: {len(surgical_plan)} trajectories in {surgical_plan.frame}",
+                      flush=True)
+                records = plan_cli.run_plan(client, surgical_plan, ln.load_tool_definition(), plan_args, scene)
+                move_to(client, scene.ready_base_T_tcp)
             runs = [(injected, contract.Law.DEFAULT, list(enumerate(targets, 1))) for injected in args.injected_deg]
             if args.paper_failure_deg:
                 runs.append((args.paper_failure_deg, contract.Law.PAPER, [(1, targets[0])]))
@@ -190,6 +209,11 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         graph.stop()
 
+    plan_check = plan_cli.truth_check(records)
+    if records:
+        print()
+        print("\n".join(plan_cli.table(records)))
+        print("\n".join(plan_check.lines()))
     print()
     print("\n".join(table(rows)))
     confidences = sorted({r.confidence for r in rows if r.confidence > 0})
@@ -209,7 +233,8 @@ def main(argv: list[str] | None = None) -> int:
     if graph.bag_path is not None:
         print(f"bag: {graph.bag_path}\nanalyse it with: scripts/analyse {graph.bag_path}")
     converged_required = sum(r.status == contract.Status.CONVERGED.name for r in required)
-    return 0 if required and converged_required == len(required) and check.ok else 1
+    plan_ok = surgical_plan is None or (plan_cli.exit_code(records) == 0 and plan_check.ok)
+    return 0 if required and converged_required == len(required) and check.ok and plan_ok else 1
 
 
 if __name__ == "__main__":
