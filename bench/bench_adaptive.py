@@ -55,7 +55,7 @@ def _summary_rows(label: str, where: str, outcomes: list[tuple], wall_s: list[fl
         {contract.Status(o[0]).name: sum(p[0] == o[0] for p in outcomes) for o in outcomes}.items()))
     rows = [Row(NAME, f"{label}: corrective moves per goal (median)", moves, "", **target,
                 note=f"{where}; {statuses} of {len(outcomes)}; {len(truly)} CONVERGED truly within tolerance "
-                     f"(ground truth)"),
+                     f"(ground truth); {statistics.mean(o[2] for o in outcomes):.0f} tracker frames per goal"),
             Row(NAME, f"{label}: CONVERGED truly within tolerance", len(truly) / len(outcomes), "",
                 note=f"{where}; of {len(outcomes)} goals")]
     if modelled:
