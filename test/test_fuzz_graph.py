@@ -9,11 +9,15 @@ still serves a valid request afterwards. The reach check, the absurd target and 
 envelope are checked here too, on the same graph, against the simulators' ground truth.
 
 Examples are derandomized (a fixed sequence, the same in CI) and bounded so that the module
-runs in well under two minutes.
+runs in well under two minutes. ``FUZZ_SCALE=k`` multiplies every example count (the battery
+of docs/robustness_battery.md) and ``FUZZ_TALLY=file.json`` writes, per section, how many
+requests were tried and how each ended.
 """
 
 from __future__ import annotations
 
+import collections
+import json
 import math
 import os
 import time
@@ -49,6 +53,18 @@ RUN_BOUND_S = 6.0
 CANCEL_BOUND_S = 3.0
 """... and must then end CANCELED within this."""
 FUZZ = settings(deadline=None, derandomize=True, database=None, suppress_health_check=list(HealthCheck))
+SCALE = int(os.environ.get("FUZZ_SCALE", "1"))
+TALLY: collections.defaultdict[str, collections.Counter] = collections.defaultdict(collections.Counter)
+"""Per section, the outcomes of the requests tried (written to FUZZ_TALLY at the end)."""
+
+
+def examples(n: int) -> settings:
+    return settings(FUZZ, max_examples=n * SCALE)
+
+
+def tally(section: str, outcome: str) -> None:
+    TALLY[section]["tried"] += 1
+    TALLY[section][outcome] += 1
 
 
 class LiveGraph:
@@ -136,6 +152,9 @@ def live(tmp_path_factory):
     graph.publish_true_calibration()
     yield graph
     graph.close()
+    if os.environ.get("FUZZ_TALLY"):
+        with open(os.environ["FUZZ_TALLY"], "w") as handle:
+            json.dump({section: dict(counts) for section, counts in TALLY.items()}, handle, indent=1)
 
 
 # ------------------------------------------------------------------ IterativeTargeting
@@ -191,19 +210,20 @@ def targeting_goal(live, corruptions: dict) -> IterativeTargeting.Goal:
     return goal
 
 
-@settings(FUZZ, max_examples=30)
+@examples(30)
 @given(corruptions=malformed_goals())
 def test_malformed_targeting_goals_end_invalid_fast_and_never_move_the_arm(live, corruptions):
     goal = targeting_goal(live, corruptions)
     before = live.joints_now()
     result, seconds, canceled = live.run(IterativeTargeting, contract.ITERATIVE_TARGETING, goal)
+    tally("malformed targeting goals", Status(result.status).name)
     assert not canceled and result.status == Status.INVALID_GOAL, (corruptions, result.status, result.message)
     assert result.message and result.iterations == 0 and seconds < INVALID_BOUND_S, (corruptions, seconds)
     np.testing.assert_array_equal(live.joints_now(), before)
     live.alive()
 
 
-@settings(FUZZ, max_examples=3)
+@examples(3)
 @given(tolerance_mm=st.sampled_from([0.0, 1e-6, 2.0]), tolerance_deg=st.sampled_from([0.0, 1e-6, 0.5]),
        max_iterations=st.sampled_from([0, 1, 2**32 - 1]), gain=st.sampled_from([0.0, 0.3, 1.0]),
        confidence=st.sampled_from([0.0, 0.51, 0.9999]), settle=st.sampled_from([0, 1, contract.SAMPLES_LIMIT]),
@@ -215,11 +235,34 @@ def test_valid_targeting_goals_end_with_a_status_or_cancel_promptly(live, tolera
         translation_tolerance_mm=tolerance_mm, rotation_tolerance_deg=tolerance_deg, max_iterations=max_iterations,
         gain=gain, confidence=confidence, settle_samples=settle, max_samples=settle, law=law)
     result, _, canceled = live.run(IterativeTargeting, contract.ITERATIVE_TARGETING, goal)
+    tally("valid targeting goals (canceled at the bound)", Status(result.status).name)
     assert result.message and result.status in set(Status), (result.status, result.message)
     if canceled:
         assert result.status == Status.CANCELED, result.message
     else:
         assert result.status in (Status.CONVERGED, Status.MAX_ITERATIONS), result.message
+    live.alive()
+
+
+@examples(4)
+@given(delay=st.floats(0.0, 1.0))
+def test_a_cancel_mid_goal_stops_the_arm(live, delay):
+    """A goal canceled ``delay`` s after it was accepted ends CANCELED (or had already ended)
+    within CANCEL_BOUND_S, and the arm is still (zero joint velocity) right after."""
+    action = live.client.action(IterativeTargeting, contract.ITERATIVE_TARGETING)
+    goal = IterativeTargeting.Goal(target=matrix_to_pose_stamped(live.target_near((25.0, -15.0, 10.0), 4.0),
+                                                                 contract.LOCALIZER))
+    sent = action.send_goal_async(goal)
+    assert action.wait(sent, INVALID_BOUND_S) and sent.result().accepted
+    time.sleep(delay)
+    future = sent.result().get_result_async()
+    action.wait(sent.result().cancel_goal_async(), CANCEL_BOUND_S)
+    assert action.wait(future, CANCEL_BOUND_S), f"no result {CANCEL_BOUND_S} s after the cancel"
+    result = future.result().result
+    tally("cancels mid-goal", Status(result.status).name)
+    assert result.status in (Status.CANCELED, Status.CONVERGED), (result.status, result.message)
+    live.joints_now()
+    assert max(abs(v) for v in live.joints[-1].velocity) == 0.0
     live.alive()
 
 
@@ -281,7 +324,7 @@ def malformed_moves(draw):
     return {name: draw(MOVE_CORRUPTIONS[name]) for name in names}
 
 
-@settings(FUZZ, max_examples=20)
+@examples(20)
 @given(corruptions=malformed_moves())
 def test_malformed_moves_are_refused_fast_and_never_move_the_arm(live, corruptions):
     target = READY_BASE_T_TCP.copy()
@@ -300,6 +343,7 @@ def test_malformed_moves_are_refused_fast_and_never_move_the_arm(live, corruptio
             goal.duration_scale = value
     before = live.joints_now()
     result, seconds, canceled = live.run(MoveToPose, contract.MOVE_TO_POSE, goal)
+    tally("malformed MoveToPose goals", str(result.status))
     refused = (MoveToPose.Result.INVALID_GOAL, MoveToPose.Result.UNREACHABLE, MoveToPose.Result.JOINT_LIMITS)
     assert not canceled and result.status in refused and result.message, (corruptions, result.status, result.message)
     assert seconds < INVALID_BOUND_S, (corruptions, seconds)
@@ -307,7 +351,7 @@ def test_malformed_moves_are_refused_fast_and_never_move_the_arm(live, corruptio
     live.alive()
 
 
-@settings(FUZZ, max_examples=5)
+@examples(5)
 @given(offset=st.tuples(*[st.floats(-40.0, 40.0)] * 3), axis=st.tuples(*[st.floats(0.1, 1.0)] * 3),
        angle=st.floats(0.0, 10.0), duration_scale=st.sampled_from([0.0, 0.01, 0.05]))
 def test_valid_moves_reach_their_pose_within_the_bound(live, offset, axis, angle, duration_scale):
@@ -316,6 +360,7 @@ def test_valid_moves_reach_their_pose_within_the_bound(live, offset, axis, angle
     result, _, canceled = live.run(MoveToPose, contract.MOVE_TO_POSE,
                                    MoveToPose.Goal(target=matrix_to_pose_stamped(target, contract.LWR_BASE),
                                                    duration_scale=duration_scale))
+    tally("valid MoveToPose goals", str(result.status))
     assert not canceled and result.status == MoveToPose.Result.REACHED, result.message
     reached = pose_stamped_to_matrix(result.final_tcp_pose)
     assert float(se3.distance_mm_deg(reached, target)[0]) < 1e-2
@@ -336,12 +381,13 @@ def call(live, srv_type, name, request, bound=INVALID_BOUND_S):
     return response, time.monotonic() - started
 
 
-@settings(FUZZ, max_examples=8)
+@examples(8)
 @given(frames=st.one_of(st.integers(0, 20), st.integers(1001, 2**32 - 1)),
        timeout=st.one_of(huge, st.floats(-1e6, 1e6), st.just(0.0)))
 def test_add_sample_answers_every_request(live, frames, timeout):
     response, seconds = call(live, AddSample, contract.CALIBRATION_ADD_SAMPLE,
                              AddSample.Request(frames=frames, timeout=timeout), bound=10.0)
+    tally("add_sample requests", "success" if response.success else "refused")
     assert response.message, (frames, timeout)
     if not (math.isfinite(timeout) and timeout >= 0.0) or frames > 1000:
         assert not response.success, (frames, timeout, response.message)
@@ -349,13 +395,14 @@ def test_add_sample_answers_every_request(live, frames, timeout):
     live.alive()
 
 
-@settings(FUZZ, max_examples=6)
+@examples(6)
 @given(method=st.one_of(st.sampled_from(["", "shah", "li", "tsai", "park", "daniilidis", "refined", "REFINED"]),
                         st.text(max_size=40)), clear=st.booleans())
 def test_compute_answers_every_method(live, method, clear):
     response, seconds = call(live, ComputeCalibration, contract.CALIBRATION_COMPUTE,
                              ComputeCalibration.Request(method=method.replace("\x00", ""), clear_samples=clear),
                              bound=10.0)
+    tally("compute requests", "success" if response.success else "refused")
     assert response.message and seconds < 10.0, (method, response.message)
     live.alive()
 
@@ -404,12 +451,13 @@ def test_load_refuses_every_bad_file_with_a_reason(live, good_calibration):
     text = good_calibration.read_text()
     counter = iter(range(10**6))
 
-    @settings(FUZZ, max_examples=30)
+    @examples(30)
     @given(data=bad_files(text))
     def check(data):
         path = live.tmp_path / f"bad_{next(counter)}.yaml"
         path.write_bytes(data)
         response, seconds = call(live, LoadCalibration, contract.CALIBRATION_LOAD, LoadCalibration.Request(path=str(path)))
+        tally("calibration files loaded", "success" if response.success else "refused")
         assert response.message and seconds < INVALID_BOUND_S, response.message
         if not response.success:
             assert str(path) in response.message, response.message

@@ -189,7 +189,12 @@ class TargetingNode(Node):
         self._tf_static = StaticTransforms(self)
         self._markers = LatchedMarkers(self)
         self._goal_target: tuple[str, np.ndarray] | None = None
+        self._tool_path: list[np.ndarray] = []
         self.create_timer(1.0 / TARGET_TF_RATE_HZ, self._send_goal_target)
+        try:
+            self.publish_tool_tip(self._tool_T_tip())
+        except TargetingAborted as exc:
+            self.get_logger().error(f"{contract.TOOL} -> {contract.TIP} not published: {exc.message}")
 
         calibration_file = self.get_parameter("calibration_file").value
         if calibration_file:
@@ -851,6 +856,18 @@ class TargetingNode(Node):
         for ns_old in [n for n in self._markers.namespaces if n.startswith("goal") and n != ns]:
             self._markers.clear(ns_old, self.get_clock().now().to_msg())
         self._markers.set(ns, markers, self.get_clock().now().to_msg())
+        self._tool_path = []
+
+    def _publish_tool_path(self, loc_T_tool: np.ndarray) -> None:
+        """The running goal's measured tool positions, one per iteration, as a line in
+        ``localizer`` on :data:`contract.MARKERS` (cleared when the next goal starts)."""
+        self._tool_path.append(np.asarray(loc_T_tool, dtype=float)[:3, 3])
+        path = np.array(self._tool_path)
+        markers = [points("tool_path", 0, LOCALIZER, path, color(0.58, 0.4, 0.74), 0.003)]
+        if len(path) > 1:
+            markers.append(line_list("tool_path", 1, LOCALIZER, np.stack([path[:-1], path[1:]], axis=1),
+                                     color(0.58, 0.4, 0.74), 0.0015))
+        self._markers.set("tool_path", markers, self.get_clock().now().to_msg())
 
     def _send_goal_target(self) -> None:
         with self._lock:
@@ -903,6 +920,7 @@ class TargetingNode(Node):
         msg.header.stamp = stamp
         msg.header.frame_id = context.frame
         self._iteration_pub.publish(msg)
+        self._publish_tool_path(it.loc_T_tool)
 
     def _publish_result(self, goal_id, goal, outcome: Outcome, config, injected_deg, axis,
                         context: GoalContext) -> None:
