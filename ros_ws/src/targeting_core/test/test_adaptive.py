@@ -225,3 +225,22 @@ def test_batch_adaptive_with_noise_and_bad_law_names():
         sweep.simulate(b0, tg, np.eye(4), law="nope")
     with pytest.raises(ValueError):
         sweep.simulate(b0, tg, np.eye(4), law="adaptive", estimator="nope")
+
+
+def test_sweep_cli_law_both_writes_both_laws(tmp_path):
+    """``scripts/sweep --paper --law both``: the paper's summary with the adaptive law's beside
+    it, on one N^theta grid reaching 180 deg; --law both with --grid is refused."""
+    import json
+
+    from targeting_core import sweep_cli
+
+    assert sweep_cli.main(["--paper", "--quick", "--law", "both", "--n-step", "30", "--out", str(tmp_path),
+                           "--no-progress", "--no-figures"]) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["settings"]["law"] == "both" and summary["law"] == "paper"
+    assert summary["settings"]["steps"]["N_theta_max_deg"] == 180.0
+    assert summary["overall_n_theta_max_deg"] == 30.0
+    assert summary["adaptive"]["law"] == "adaptive" and summary["adaptive"]["overall_n_theta_max_deg"] == 180.0
+    assert (tmp_path / "cases_adaptive.csv").stat().st_size > 0
+    with pytest.raises(SystemExit):
+        sweep_cli.main(["--grid", "B0_theta", "T_d", "--law", "both", "--out", str(tmp_path)])
