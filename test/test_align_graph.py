@@ -35,6 +35,12 @@ Result = IterativeTargeting.Result
 CONFIG = ("--ros-args", "--params-file", str(default_config()))
 ROBOT = {"time_scale": 0.02}
 TARGETING = {"robot_server_timeout": 30.0, "tool_pose_timeout": 3.0}
+TOLERANCES = {"translation_tolerance_mm": 0.8, "rotation_tolerance_deg": 0.2}
+"""Looser in rotation than the paper's 0.05 deg, which takes up to 320 frames a measurement with two
+DRFs' noise: the graph tests stay short; the cell tests (test_reference, test_alignment) run the
+defaults."""
+LINE_TOLERANCES = (1.0, 0.2)
+"""AlignTrajectory's distance [mm] and angle [deg] tolerances here (the same reason)."""
 BUMP = {"fault_camera_move_after_s": 0.0, "fault_camera_move_mm": 2.0, "fault_camera_move_deg": 0.2}
 """A knocked camera: 2 mm and 0.2 deg (7 mm at the DRFs 2 m away), everything stays in view."""
 
@@ -68,8 +74,7 @@ def _goal_in(scene, frame: str, base_T_tcp: np.ndarray) -> IterativeTargeting.Go
     """The tool pose of ``base_T_tcp`` as a target in ``frame`` (from the scene's truth)."""
     frame_T_tool = scene.frame_T_loc(frame) @ scene.loc_T_tool(base_T_tcp)
     return IterativeTargeting.Goal(target=matrix_to_pose_stamped(frame_T_tool, frame),
-                                   law=IterativeTargeting.Goal.LAW_PAPER, translation_tolerance_mm=0.8,
-                                   rotation_tolerance_deg=0.1)
+                                   law=IterativeTargeting.Goal.LAW_PAPER, **TOLERANCES)
 
 
 def _bumped_during(client, goal, iterations: list) -> IterativeTargeting.Result:
@@ -107,7 +112,8 @@ def test_a_bumped_camera_ends_a_localizer_goal_and_a_patient_goal_converges_thro
             true_base_T_tcp(client, stamp_to_seconds(client.now())))
         error_mm, error_deg = se3.distance_mm_deg(true_patient_T_tool, scene.frame_T_loc(contract.PATIENT_DRF)
                                                   @ scene.loc_T_tool(planned))
-        assert float(error_mm) < 0.8 and float(error_deg) < 0.1, (float(error_mm), float(error_deg))
+        assert float(error_mm) < TOLERANCES["translation_tolerance_mm"], float(error_mm)
+        assert float(error_deg) < TOLERANCES["rotation_tolerance_deg"], float(error_deg)
     except BaseException:
         print(_logs(processes))
         raise
@@ -140,8 +146,6 @@ def test_a_three_trajectory_plan_in_patient_drf_converges_truly_and_an_unreachab
     scene, client, processes = _start(ros, launch)
     results = client.collect(TargetingResult, contract.TARGETING_RESULT)
     ready = scene.ready_base_T_tcp
-    # Tolerances 1 mm / 0.1 deg keep the test short (at the default 0.05 deg a measurement takes up
-    # to 320 frames, the two DRFs' noise adding up); test_alignment runs the defaults in the cell.
     plan = [("near", _line_near(scene, ready, se3.make_pose(se3.axis_angle_rotation([1, 0, 0], math.radians(4.0)),
                                                               [0.01, 0.0, 0.0]))),
             ("out-of-reach", _line_near(scene, ready, se3.translation_pose([0.0, 0.0, 1.5]))),
@@ -150,12 +154,12 @@ def test_a_three_trajectory_plan_in_patient_drf_converges_truly_and_an_unreachab
             ("deep", _line_near(scene, ready, se3.make_pose(se3.axis_angle_rotation([1, -1, 0], math.radians(3.0)),
                                                               [0.0, -0.012, -0.01]), depth_mm=80.0))]
     try:
-        mixed = _align_goal(plan[0][1], "mixed-frames", (1.0, 0.1))
+        mixed = _align_goal(plan[0][1], "mixed-frames", LINE_TOLERANCES)
         mixed.target_point.header.frame_id = contract.LOCALIZER
         outcome = client.send_goal(AlignTrajectory, contract.ALIGN_TRAJECTORY, mixed, timeout=30.0).result
         assert outcome.status == Result.INVALID_GOAL and "one frame" in outcome.message, outcome.message
         for name, trajectory in plan:
-            distance_mm, angle_deg = 1.0, 0.1
+            distance_mm, angle_deg = LINE_TOLERANCES
             sent = stamp_to_seconds(client.now())
             outcome = client.send_goal(AlignTrajectory, contract.ALIGN_TRAJECTORY,
                                        _align_goal(trajectory, name, (distance_mm, angle_deg)),
