@@ -103,14 +103,14 @@ class Envelope:
         return self.problem(np.asarray(base_T_tcp, dtype=float) @ self.tcp_T_tool)
 
 
-def target_distance_problem(tool_T_target: np.ndarray, limit_mm: float) -> str:
-    """Why a target is absurdly far from the tool (farther than ``limit_mm``), or ''."""
-    translation = np.asarray(tool_T_target, dtype=float)[:3, 3]
+def target_distance_problem(origin_T_target: np.ndarray, limit_mm: float, origin: str = "the tool") -> str:
+    """Why a target is absurdly far from ``origin`` (farther than ``limit_mm``), or ''."""
+    translation = np.asarray(origin_T_target, dtype=float)[:3, 3]
     scale = float(np.max(np.abs(translation)))
     distance_mm = scale * float(np.linalg.norm(translation / scale)) * 1e3 if scale > 0 else 0.0
     if distance_mm <= limit_mm:
         return ""
-    return (f"target {distance_mm:.4g} mm from the tool, farther than the robot can move it "
+    return (f"target {distance_mm:.4g} mm from {origin}, farther than the robot can move the tool "
             f"(max_target_distance_mm {limit_mm:g})")
 
 

@@ -429,6 +429,9 @@ class TargetingNode(Node):
             f"frames {config.min_samples}..{config.max_samples}, gain {config.gain}, "
             f"calibration from {source}, injected N {injected_deg} deg")
 
+        problem = self._far_target(context.frame, loc_T_target)
+        if problem:
+            return Outcome(Status.INVALID_GOAL, problem), config
         try:
             self._wait_for_robot(handle)
         except TargetingAborted as exc:
@@ -617,11 +620,15 @@ class TargetingNode(Node):
             # batch: a starved tracker that delivers slowly but steadily is still seen.
             deadline = time.monotonic() + timeout + settle + period
             seen = self._tool_count
+            chosen: list[int] = []
+            scanned = None
             while True:
                 if self._next_frame is None and fresh:
                     self._next_frame = self._first_frame_after(start)
                 first = self._next_frame if self._next_frame is not None else self._tool_count
-                chosen = self._usable_frames(first, count, reference if required else None)
+                if scanned is None or scanned < first:
+                    chosen, scanned = [], first
+                scanned = self._scan_frames(scanned, count, reference if required else None, chosen)
                 available = len(chosen)
                 if available >= count:
                     break
@@ -637,7 +644,7 @@ class TargetingNode(Node):
                         f"only {max(available, 0)} of {count} fresh tool frames{paired}: none for {timeout:.1f} s; "
                         f"{self._tracker_says()}; the robot holds its pose")
             offset = self._tool_count - len(self._tool_frames)
-            if first < offset:
+            if min(first, chosen[0]) < offset:
                 raise TargetingAborted(Status.TOOL_NOT_VISIBLE, "tool frames arrived faster than they were taken")
             frames = np.stack([self._tool_frames[i - offset][1] for i in chosen])
             stamps = [self._tool_frames[i - offset][0] for i in chosen]
@@ -650,22 +657,28 @@ class TargetingNode(Node):
             reference_noise = self._reference_noise[reference] if reference else None
         return ToolFrames(frames, base_T_tcp, noise, paired, reference_noise)
 
-    def _usable_frames(self, first: int, count: int, reference: str | None) -> list[int]:
-        """Absolute indices of up to ``count`` tool frames from ``first`` on; with a ``reference``
-        only those whose tracker frame brought that DRF's pose too (the others are skipped: the
-        DRF was not fitted in it, or its message was lost). The caller holds the lock."""
+    def _scan_frames(self, start: int, count: int, reference: str | None, chosen: list[int]) -> int:
+        """Append to ``chosen`` the absolute indices of tool frames from ``start`` on, up to
+        ``count`` in all; returns the index to go on from. With a ``reference`` only frames whose
+        tracker frame brought that DRF's pose too: one the DRF has a newer frame than is skipped
+        (the DRF was not fitted in it, or its message was lost), the scan waits at one it may yet
+        bring. The caller holds the lock."""
         offset = self._tool_count - len(self._tool_frames)
-        start = max(first, offset)
+        i = max(start, offset)
         if reference is None:
-            return list(range(start, min(start + count, self._tool_count)))
+            take = max(min(count - len(chosen), self._tool_count - i), 0)
+            chosen.extend(range(i, i + take))
+            return i + take
         frames = self._reference_frames[reference]
-        chosen = []
-        for i in range(start, self._tool_count):
-            if self._tool_frames[i - offset][0] in frames:
+        newest = next(reversed(frames)) if frames else -math.inf
+        while i < self._tool_count and len(chosen) < count:
+            stamp = self._tool_frames[i - offset][0]
+            if stamp in frames:
                 chosen.append(i)
-                if len(chosen) == count:
-                    break
-        return chosen
+            elif stamp >= newest:
+                break
+            i += 1
+        return i
 
     def _reference_says(self, name: str) -> str:
         status = self._reference_status[name]
@@ -758,6 +771,17 @@ class TargetingNode(Node):
             if time.monotonic() > deadline:
                 raise TargetingAborted(Status.ROBOT_FAILED, f"{what}: no answer within {timeout:.1f} s")
         return future.result()
+
+    def _far_target(self, frame: str, frame_T_target: np.ndarray) -> str:
+        """Why a goal's target is absurdly far, checked before anything moves or is measured (a
+        target 1e300 m away broke the measurement's numerics): in the localizer, from the latest
+        tool frame; in a DRF's frame, from the DRF, which is in the cell with the tool."""
+        limit = float(self.get_parameter("max_target_distance_mm").value)
+        if frame != LOCALIZER:
+            return target_distance_problem(frame_T_target, limit, f"the origin of {frame}")
+        with self._lock:
+            latest = self._tool_frames[-1][1] if self._tool_frames else None
+        return "" if latest is None else target_distance_problem(se3.inverse(latest) @ frame_T_target, limit)
 
     def _safe_start(self, base_T_tcp: np.ndarray, tcp_T_tool_hat: np.ndarray, frame_T_tool: np.ndarray,
                     tool_T_target: np.ndarray) -> GoalEnvelope:
