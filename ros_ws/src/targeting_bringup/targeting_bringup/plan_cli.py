@@ -94,6 +94,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--only", nargs="+", default=None, metavar="NAME",
                         help="run only these trajectories (in the plan's order)")
     parser.add_argument("--confidence", type=float, default=0.0, help="confidence of CONVERGED (default 0.95)")
+    parser.add_argument("--distance-tolerance-mm", type=float, default=0.0,
+                        help=f"entry and target distance tolerance (default {contract.TOLERANCE_MM})")
+    parser.add_argument("--angle-tolerance-deg", type=float, default=0.0,
+                        help=f"angle tolerance (default {contract.TOLERANCE_DEG})")
     parser.add_argument("--timeout", type=float, default=600.0, help="per trajectory [s] (default 600)")
     return parser
 
@@ -193,6 +197,8 @@ class PlanRunner:
     law: contract.Law = contract.Law.DEFAULT
     fixed_roll: bool = False
     confidence: float = 0.0
+    tolerances: tuple[float, float] = (0.0, 0.0)
+    """AlignTrajectory's distance [mm] and angle [deg] tolerances (0: the node's defaults)."""
     timeout_s: float = 600.0
     scene: Any = None
     """The scene for the true errors; None: no truth."""
@@ -289,6 +295,8 @@ class PlanRunner:
         goal = AlignTrajectory.Goal(entry=point(trajectory.line.entry), target_point=point(trajectory.line.target),
                                     standoff_mm=trajectory.line.standoff_m * 1e3, law=int(self.law),
                                     confidence=float(self.confidence), name=trajectory.name,
+                                    distance_tolerance_mm=float(self.tolerances[0]),
+                                    angle_tolerance_deg=float(self.tolerances[1]),
                                     fixed_roll=self.fixed_roll)
         return self.client.send_goal(AlignTrajectory, contract.ALIGN_TRAJECTORY, goal, self.timeout_s,
                                      on_feedback=on_feedback).result
@@ -305,7 +313,7 @@ def run_plan(client, plan: pl.Plan, tool: ln.ToolDefinition, args: argparse.Name
              out=sys.stdout) -> list[dict]:
     """Every selected trajectory of ``plan`` in order; prints one live line per trajectory."""
     runner = PlanRunner(client, plan, tool, args.clearance_mm * 1e-3, LAWS[args.law], args.fixed_roll,
-                        args.confidence, args.timeout, scene)
+                        args.confidence, (args.distance_tolerance_mm, args.angle_tolerance_deg), args.timeout, scene)
     live = out.isatty()
     records = []
     for trajectory in plan.trajectories:
@@ -360,11 +368,13 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     print()
     print("\n".join(table(records)))
-    print("\n".join(truth_check(records).lines()))
+    check = truth_check(records, args.distance_tolerance_mm or contract.TOLERANCE_MM,
+                        args.angle_tolerance_deg or contract.TOLERANCE_DEG)
+    print("\n".join(check.lines()))
     if args.json is not None:
         args.json.write_text(json.dumps(records, indent=2))
         print(f"records: {args.json}")
-    return exit_code(records) if truth_check(records).ok else 1
+    return exit_code(records) if check.ok else 1
 
 
 if __name__ == "__main__":
