@@ -4,7 +4,7 @@ The whole graph runs with the recorder, a perfect robot (no kinematic errors, no
 the gap between ``tool`` and ``tool_model`` is then the calibration's and the tracker's alone)
 and the scene's true calibration loaded from a file, so the calibration node publishes Ŷ
 and X̂. After bringup a subscriber that starts late must still get ``/tf_static`` (the robot's
-fixed joints, Ŷ, X̂), ``/robot_description`` and the markers, and, with ``/tf``, chain:
+fixed joint, Ŷ, X̂, ``tool → tip``), ``/robot_description`` and the markers, and, with ``/tf``, chain:
 
 * ``localizer → base_drf → lwr_base → lwr_link_1 … → lwr_tcp``: equal to the robot's reported
   flange pose through Ŷ (the links are drawn from the same joints and the same URDF, so they
@@ -13,7 +13,8 @@ fixed joints, Ŷ, X̂), ``/robot_description`` and the markers, and, with ``/tf`
   tracker's noise on two single frames (base DRF across its lever arm, tool), far below the
   centimetres and degrees a transform composed the wrong way round would give.
 
-A goal's start puts ``target`` on ``/tf`` and its axes on the markers. The bag then holds
+A goal's start puts ``target`` on ``/tf`` and its axes on the markers, its first iteration
+the tool's path. The bag then holds
 ``/tf``, ``/tf_static``, ``/robot_description`` and the markers with their standard type
 names and definitions (the RIHS01 hashes of rosbags' jazzy store, see test_tf2_msgs.py).
 """
@@ -26,6 +27,7 @@ import time
 import numpy as np
 import pytest
 from geometry_msgs.msg import PoseStamped
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.typesys import Stores, get_typestore
 from std_msgs.msg import String
 from tf2_msgs.msg import TFMessage
@@ -87,14 +89,19 @@ def test_late_subscriber_chains_the_tree_and_the_bag_has_it(cell):
     graph, ros, scene = cell
     time.sleep(1.0)  # everything latched is sent by now; the subscriber below starts late
     node = ros.node("tf_late_subscriber")
-    static = ros.collect(node, TFMessage, contract.TF_STATIC, topic_qos(contract.TF_STATIC))
+    # Latched topics with several publishers: a history deeper than one keeps each publisher's
+    # message (tf2's static listener does the same).
+    latched = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    static = ros.collect(node, TFMessage, contract.TF_STATIC, latched)
     moving = ros.collect(node, TFMessage, contract.TF, 1000)  # a deep queue: no transform dropped under load
     description = ros.collect(node, String, contract.ROBOT_DESCRIPTION, topic_qos(contract.ROBOT_DESCRIPTION))
-    markers = ros.collect(node, MarkerArray, contract.MARKERS, topic_qos(contract.MARKERS))
+    markers = ros.collect(node, MarkerArray, contract.MARKERS, latched)
     reported = ros.collect(node, PoseStamped, contract.LWR_TCP_POSE, topic_qos(contract.LWR_TCP_POSE))
 
-    # lwr_sim (fixed joint), calibration (Y_hat, X_hat): one latched message each.
-    ros.wait_until(lambda: len(static) >= 2 and description and markers and reported, timeout=10,
+    # lwr_sim (fixed joint), calibration (Y_hat, X_hat), targeting (tool -> tip): one latched message each.
+    namespaces = {"measurement_volume", "guide_axis"} | ({"head_phantom"} if scene.phantom is not None else set())
+    ros.wait_until(lambda: len(static) >= 3 and description and reported
+                   and namespaces <= {m.ns for array in list(markers) for m in array.markers}, timeout=10,
                    what="latched scene topics")
     tree = TfTree()
     for msg in static:
@@ -102,6 +109,7 @@ def test_late_subscriber_chains_the_tree_and_the_bag_has_it(cell):
     assert tree.parent(contract.LWR_TCP) == "lwr_link_7"
     assert tree.parent(contract.LWR_BASE) == contract.BASE_DRF
     assert tree.parent(contract.TOOL_MODEL) == contract.LWR_TCP
+    assert tree.parent(contract.TIP) == contract.TOOL
     assert urdf_tree.parse(description[-1].data).root == contract.LWR_BASE
     drawn = {m.ns: m for array in markers for m in array.markers}
     assert drawn["measurement_volume"].header.frame_id == contract.LOCALIZER
@@ -143,6 +151,8 @@ def test_late_subscriber_chains_the_tree_and_the_bag_has_it(cell):
                    timeout=15, what="target on /tf")
     ros.wait_until(lambda: any(m.ns == "goal" for a in list(markers) for m in a.markers), timeout=5,
                    what="goal markers")
+    ros.wait_until(lambda: any(m.ns == "tool_path" for a in list(markers) for m in a.markers), timeout=15,
+                   what="the goal's tool path")
     ros.wait(result, timeout=10)
     targets = [t for m in list(moving) for t in m.transforms if t.child_frame_id == contract.TARGET]
     assert targets[0].header.frame_id == contract.LOCALIZER
@@ -159,7 +169,7 @@ def test_late_subscriber_chains_the_tree_and_the_bag_has_it(cell):
     assert recorded[contract.ROBOT_DESCRIPTION] == "std_msgs/msg/String"
     assert recorded[contract.MARKERS] == "visualization_msgs/msg/MarkerArray"
     assert all(counts[topic] > 0 for topic in SCENE_TOPICS), counts
-    assert counts[contract.TF_STATIC] >= 2, counts  # lwr_sim and calibration, latched before the recorder started
+    assert counts[contract.TF_STATIC] >= 3, counts  # lwr_sim, calibration, targeting: latched before the recorder
     standard = get_typestore(Stores.ROS2_JAZZY)
     for topic in SCENE_TOPICS:
         msgtype, definition, digest = schemas[topic]
