@@ -52,6 +52,9 @@ RUN_BOUND_S = 6.0
 """A valid goal still running after this is canceled ..."""
 CANCEL_BOUND_S = 3.0
 """... and must then end CANCELED within this."""
+EXPLICIT_BOUND_S = 30.0
+"""The bound of the explicit goals after the fuzz (a busy machine once took 6 s for one
+measurement)."""
 FUZZ = settings(deadline=None, derandomize=True, database=None, suppress_health_check=list(HealthCheck))
 SCALE = int(os.environ.get("FUZZ_SCALE", "1"))
 TALLY: collections.defaultdict[str, collections.Counter] = collections.defaultdict(collections.Counter)
@@ -113,9 +116,9 @@ class LiveGraph:
             np.asarray(offset_mm, dtype=float) * 1e-3)
         return self.scene.loc_T_tool(base_T_tcp)
 
-    def run(self, action_type, name: str, goal):
+    def run(self, action_type, name: str, goal, bound: float = RUN_BOUND_S):
         """Send ``goal``; returns ``(result, seconds to the result, canceled by the test)``. A goal
-        not done within RUN_BOUND_S is canceled and must end within CANCEL_BOUND_S."""
+        not done within ``bound`` is canceled and must end within CANCEL_BOUND_S."""
         action = self.client.action(action_type, name)
         assert action.wait_for_server(timeout_sec=20.0), name
         started = time.monotonic()
@@ -124,7 +127,7 @@ class LiveGraph:
         handle = sent.result()
         assert handle.accepted, f"{name}: goal rejected"
         future = handle.get_result_async()
-        if action.wait(future, RUN_BOUND_S):
+        if action.wait(future, bound):
             return future.result().result, time.monotonic() - started, False
         action.wait(handle.cancel_goal_async(), CANCEL_BOUND_S)
         assert action.wait(future, CANCEL_BOUND_S), f"{name}: no result {CANCEL_BOUND_S} s after the cancel"
@@ -274,7 +277,7 @@ def test_reach_envelope_and_service_after_the_fuzz(live):
     base_T_tcp[0, 3] += 0.6
     before = live.joints_now()
     goal = IterativeTargeting.Goal(target=matrix_to_pose_stamped(live.scene.loc_T_tool(base_T_tcp), contract.LOCALIZER))
-    result, _, _ = live.run(IterativeTargeting, contract.ITERATIVE_TARGETING, goal)
+    result, _, _ = live.run(IterativeTargeting, contract.ITERATIVE_TARGETING, goal, EXPLICIT_BOUND_S)
     assert result.status == Status.INVALID_GOAL and "out of the robot's reach" in result.message, result.message
     np.testing.assert_array_equal(live.joints_now(), before)
 
@@ -284,7 +287,7 @@ def test_reach_envelope_and_service_after_the_fuzz(live):
     try:
         goal = IterativeTargeting.Goal(target=matrix_to_pose_stamped(target, contract.LOCALIZER), law=1,
                                        translation_tolerance_mm=2.0, rotation_tolerance_deg=0.5)
-        result, _, canceled = live.run(IterativeTargeting, contract.ITERATIVE_TARGETING, goal)
+        result, _, canceled = live.run(IterativeTargeting, contract.ITERATIVE_TARGETING, goal, EXPLICIT_BOUND_S)
     finally:
         live.client.set_parameters("targeting", {"injected_calibration_error_deg": 0.0})
     assert not canceled and result.status == Status.DIVERGED, (result.status, result.message)
@@ -299,7 +302,8 @@ def test_reach_envelope_and_service_after_the_fuzz(live):
     target = live.target_near((-6.0, 4.0, 3.0), 1.0)
     result, _, canceled = live.run(IterativeTargeting, contract.ITERATIVE_TARGETING,
                                    IterativeTargeting.Goal(target=matrix_to_pose_stamped(target, contract.LOCALIZER),
-                                                           translation_tolerance_mm=2.0, rotation_tolerance_deg=0.5))
+                                                           translation_tolerance_mm=2.0, rotation_tolerance_deg=0.5),
+                                   EXPLICIT_BOUND_S)
     assert not canceled and result.status == Status.CONVERGED, result.message
     true_mm, true_deg = se3.distance_mm_deg(live.scene.loc_T_tool(live.true_base_T_tcp()), target)
     assert true_mm < 2.0 + 0.5 and true_deg < 0.5 + 0.1
