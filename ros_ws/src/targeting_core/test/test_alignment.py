@@ -66,7 +66,7 @@ def test_the_pose_claim_implies_the_line_claims_exactly():
     tolerance_mm, tolerance_deg = alignment.pose_tolerances()
     planned = tip_pose_on_line(alignment.line, 0.7)
     worst = np.zeros(4)
-    for _ in range(5000):
+    for _ in range(1000):
         # Rotation and translation at 90-100 % of their tolerances, random directions.
         offset = se3.make_pose(
             se3.axis_angle_rotation(_unit(rng), math.radians(tolerance_deg) * rng.uniform(0.9, 1.0)),

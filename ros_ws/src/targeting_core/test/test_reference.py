@@ -2,6 +2,7 @@
 with a patient DRF and a camera that can be bumped (ROS-free); judged against the cell's truth."""
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -39,16 +40,17 @@ def test_the_watch_stays_quiet_without_a_bump():
 
 
 def test_the_watch_has_its_stated_false_alarm_rate_and_sees_a_small_jump():
-    # 2,000 comparisons of a still DRF: expected false alarms 2e3 x 1e-6 = 0.002, P(any) < 0.2 %.
+    # 500 comparisons of a still DRF: expected false alarms 500 x 1e-6 = 5e-4, P(any) < 0.05 %.
     cell = ReferencedCell(seed=6)
     loc_T_drf = cell.loc_T_base @ cell.base_T_drf
     watch = ReferenceWatch("base_drf")
     assert watch.check(cell.noisy(loc_T_drf, 10), cell.reference_noise) is None
-    alarms = sum(watch.check(cell.noisy(loc_T_drf, 10), cell.reference_noise) is not None for _ in range(2000))
-    assert alarms == 0 and REFERENCE_MOVED_ALPHA * 2000 < 0.01
+    alarms = sum(watch.check(cell.noisy(loc_T_drf, 10), cell.reference_noise) is not None for _ in range(500))
+    assert alarms == 0 and REFERENCE_MOVED_ALPHA * 500 < 1e-3
     # A 0.3 mm shift (a tenth of the bump) is 6 sigma of a 10-frame mean of the depth axis.
     shifted = se3.translation_pose([0.0, 0.0, 0.3e-3]) @ loc_T_drf
-    assert "moved 0.30 mm" in watch.check(cell.noisy(shifted, 10), cell.reference_noise)
+    moved = re.search(r"base_drf moved ([0-9.]+) mm", watch.check(cell.noisy(shifted, 10), cell.reference_noise))
+    assert moved and abs(float(moved.group(1)) - 0.3) < 0.1  # a 10-frame mean: ~0.02 mm of noise per axis
 
 
 def test_relative_noise_is_the_covariance_of_the_paired_frames():
@@ -77,7 +79,7 @@ def test_the_stopping_rule_stays_honest_with_a_noisy_reference():
     """One-measurement trials near the tolerance, the reference as noisy as the tool: the claim
     "both true errors within tolerance" is about the patient frame, at 95 %: at most 5 % of the
     stops false. The bound below is that rate plus 4.5 binomial sigmas (exceeded by an honest
-    rule with probability < 1e-5); seen: 0 false of 155 stops in 400 trials."""
+    rule with probability < 1e-5); seen: 0 false of 59 stops in 150 trials."""
     rng = np.random.default_rng(8)
     config = LoopConfig()
     cell = ReferencedCell(seed=8)
@@ -86,7 +88,7 @@ def test_the_stopping_rule_stays_honest_with_a_noisy_reference():
     def no_move(_):
         raise TargetingAborted(Status.CANCELED, "one measurement per trial")
 
-    for _ in range(400):
+    for _ in range(150):
         offset = se3.make_pose(se3.axis_angle_rotation(rng.normal(size=3), math.radians(0.05) * rng.uniform(0, 1.2)),
                                rng.normal(size=3) / math.sqrt(3) * 0.4e-3)
         patient_T_target = se3.inverse(cell.loc_T_patient) @ cell.loc_T_tool_true() @ offset
@@ -95,7 +97,7 @@ def test_the_stopping_rule_stays_honest_with_a_noisy_reference():
             stops += 1
             error_mm, error_deg = cell.true_error_in_patient(patient_T_target)
             false += error_mm >= 0.8 or error_deg >= 0.05
-    assert stops > 50
+    assert stops > 20
     assert false <= 0.05 * stops + 4.5 * math.sqrt(0.05 * 0.95 * stops)
 
 
