@@ -379,15 +379,26 @@ class AdaptiveCorrection:
 class AdaptiveLaw:
     """The adaptive law of one goal, as :func:`targeting_core.loop.run_targeting` uses a law:
     ``observe`` each measurement, ``correction`` from it, ``tcp_T_tool_hat`` the X̂ in use.
-    Metres; the measurement's covariance (6x6, (v, ω), tool frame) gives its σ."""
+    Metres; the measurement's covariance (6x6, (v, ω), tool frame) gives its σ.
+
+    ``probe_mm`` / ``probe_deg`` (None: no limit) bound every correction made before the estimate
+    is informed: its screw is scaled so the residual it acts on is at most that long and that
+    large. Whatever the calibration error, such a move takes the tool at most that far from
+    where it was (N rotates the move, it does not lengthen it), so a caller with a safety
+    envelope of that size around the path keeps the tool inside it while X̂ is learnt."""
 
     name = contract.Law.ADAPTIVE.name.lower()
 
     def __init__(self, tcp_T_tool_hat: np.ndarray, prior_rotation_deg: float = DEFAULT_PRIOR_DEG,
-                 prior_translation_mm: float = DEFAULT_PRIOR_MM, estimator: str = HandEyeEstimator.name) -> None:
-        for label, value in (("prior rotation", prior_rotation_deg), ("prior translation", prior_translation_mm)):
+                 prior_translation_mm: float = DEFAULT_PRIOR_MM, estimator: str = HandEyeEstimator.name,
+                 probe_mm: float | None = None, probe_deg: float | None = None) -> None:
+        for label, value in (("prior rotation", prior_rotation_deg), ("prior translation", prior_translation_mm),
+                             ("probe_mm", 1.0 if probe_mm is None else probe_mm),
+                             ("probe_deg", 1.0 if probe_deg is None else probe_deg)):
             if not (math.isfinite(value) and value > 0.0):
-                raise AdaptiveError(f"{label} 1-sigma must be > 0, got {value}")
+                raise AdaptiveError(f"{label} must be > 0, got {value}")
+        self._probe = (math.inf if probe_mm is None else probe_mm * 1e-3,
+                       math.inf if probe_deg is None else math.radians(probe_deg))
         se3.validate_pose(tcp_T_tool_hat, "calibration tcp_T_tool")
         self._state = AdaptiveCorrection(np.asarray(tcp_T_tool_hat, dtype=float)[None], math.radians(prior_rotation_deg),
                                          prior_translation_mm * 1e-3, estimator)
@@ -412,7 +423,15 @@ class AdaptiveLaw:
         sigma_rot = math.sqrt(max(float(np.linalg.eigvalsh(cov[3:, 3:])[-1]), 0.0))
         self._state.observe(loc_T_tool, base_T_tcp, sigma_rot, sigma_t, np.array([grew]))
 
+    @property
+    def informed(self) -> bool:
+        return bool(self._state.estimator.informed()[0])
+
     def correction(self, tool_T_target: np.ndarray, gain: float) -> np.ndarray:
+        if not self.informed:
+            length = float(np.linalg.norm(tool_T_target[:3, 3]))
+            angle = float(se3.rotation_angle(tool_T_target))
+            gain = gain * min(1.0, self._probe[0] / max(length, 1e-300), self._probe[1] / max(angle, 1e-300))
         return self._state.correction(tool_T_target[None], gain)[0]
 
 

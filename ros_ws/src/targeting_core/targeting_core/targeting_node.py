@@ -65,7 +65,7 @@ from targeting_core.ros_tf import (
     points,
     transform_stamped,
 )
-from targeting_core.safety import GoalEnvelope, target_distance_problem
+from targeting_core.safety import Envelope, GoalEnvelope, target_distance_problem
 from targeting_interfaces.action import AlignTrajectory, IterativeTargeting, MoveToPose
 from targeting_interfaces.msg import DrfStatus, HandEyeCalibration, TargetingIteration, TargetingResult, TrackerStatus
 from targeting_interfaces.srv import CheckReach
@@ -112,6 +112,10 @@ PARAMETERS = (
           "frame (AlignTrajectory scores a roll by the DRF's visibility margin)"),
 )
 
+PROBE_OF_ENVELOPE = 0.6
+"""The adaptive law's corrections before X̂ is informed move the tool at most this share of
+the safety envelope (``adaptive.AdaptiveLaw`` probe limits): a first move made with a
+calibration off by any N^θ stays inside it, with room for the robot's own error."""
 TARGET_TF_RATE_HZ = 10.0
 """Rate at which the running goal's ``target`` is re-sent on /tf (a tf listener needs it fresh)."""
 GUIDE_AXIS_M = (0.08, 0.12)
@@ -452,8 +456,16 @@ class TargetingNode(Node):
             if state.get("envelope") is None:
                 state["envelope"] = self._safe_start(latest.base_T_tcp, tcp_T_tool_hat, latest.loc_T_tool,
                                                      latest.tool_T_target)
+                state["first"] = latest
             elif problem := state["envelope"].measured_problem(latest.loc_T_tool):
                 raise TargetingAborted(Status.DIVERGED, f"{problem}; the robot holds its pose")
+            if latest.tcp_T_tool_hat is not None and not np.array_equal(
+                    latest.tcp_T_tool_hat, state["envelope"].commanded.tcp_T_tool):
+                # The adaptive law learnt X̂: the commanded tool model is judged through it.
+                first = state["first"]
+                state["envelope"] = dataclasses.replace(state["envelope"], commanded=Envelope.around_goal(
+                    first.base_T_tcp, latest.tcp_T_tool_hat, first.tool_T_target,
+                    float(self.get_parameter("envelope_mm").value), float(self.get_parameter("envelope_deg").value)))
             started = time.monotonic()
             state["motion_duration"] = self._move(base_T_tcp_next, handle, state["envelope"])
             state["move_time"] = time.monotonic() - started
@@ -498,7 +510,9 @@ class TargetingNode(Node):
             return PaperLaw(tcp_T_tool_hat)
         with self._lock:
             rotation_deg, translation_mm = self._calibration_std
-        return adaptive.AdaptiveLaw(tcp_T_tool_hat, rotation_deg, translation_mm)
+        return adaptive.AdaptiveLaw(tcp_T_tool_hat, rotation_deg, translation_mm,
+                                    probe_mm=PROBE_OF_ENVELOPE * float(self.get_parameter("envelope_mm").value),
+                                    probe_deg=PROBE_OF_ENVELOPE * float(self.get_parameter("envelope_deg").value))
 
     def _point_estimate_rule(self) -> bool:
         rule = self.get_parameter("stopping_rule").value

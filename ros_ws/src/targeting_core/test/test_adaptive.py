@@ -244,3 +244,32 @@ def test_sweep_cli_law_both_writes_both_laws(tmp_path):
     assert (tmp_path / "cases_adaptive.csv").stat().st_size > 0
     with pytest.raises(SystemExit):
         sweep_cli.main(["--grid", "B0_theta", "T_d", "--law", "both", "--out", str(tmp_path)])
+
+
+@pytest.mark.parametrize("n_theta_deg", [0.0, 90.0, 150.0])
+def test_probing_keeps_a_far_goal_inside_the_safety_envelope(n_theta_deg):
+    """A target 80 mm and 15 deg away, the node's envelope (30 mm, 20 deg) and probe limits
+    (0.6 of it): with any N the tool, as the tracker measures it, never leaves the envelope
+    around its straight path, and the goal converges truly."""
+    from targeting_core.safety import Envelope
+
+    rng = np.random.default_rng(int(n_theta_deg) + 9)
+    cell = SimulatedCell(seed=int(n_theta_deg) + 5, repeatability_mm=0.05)
+    x_hat = law.inject_calibration_error(cell.tcp_T_tool, n_theta_deg, rng.normal(size=3))
+    target = cell.target_near_start(mm=80.0 / 1.118, deg=15.0, axis=rng.normal(size=3))
+    envelope = Envelope(cell.loc_T_tool_true(), target, 30.0, 20.0)
+    seen = []
+
+    def measure(count, fresh):
+        frames = cell.measure(count, fresh)
+        seen.append(envelope.deviation(cell.loc_T_tool_true()))
+        return frames
+
+    config = LoopConfig(max_correction_mm=1000.0, max_correction_deg=180.0)
+    outcome = run_targeting(target, x_hat, config, measure, cell.move,
+                            correction_law=adaptive.AdaptiveLaw(x_hat, probe_mm=18.0, probe_deg=12.0))
+    assert outcome.status == Status.CONVERGED, outcome.message
+    mm, deg = cell.true_error(target)
+    assert mm < config.tolerance_mm and deg < config.tolerance_deg
+    assert max(d for d, _ in seen) < 30.0 and max(a for _, a in seen) < 20.0, seen
+    assert outcome.iterations <= 8  # the issue's target at 150 deg; probing costs a move or two
