@@ -59,9 +59,21 @@ class SceneTruth:
     drf_T_base: np.ndarray
     tcp_T_tool: np.ndarray
     path: str
+    frame_T_loc: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+    """The localizer in each goal frame the scene knows (a goal's target may be held in a DRF)."""
+    tool_T_tip: np.ndarray | None = None
+    """The true guide (AlignTrajectory's targets are tip poses)."""
 
     def loc_T_tool(self, base_T_tcp_true: np.ndarray) -> np.ndarray:
         return self.loc_T_drf @ self.drf_T_base @ base_T_tcp_true @ self.tcp_T_tool
+
+    def frame_T_target_frame(self, frame: str, base_T_tcp_true: np.ndarray, align: bool) -> np.ndarray | None:
+        """The true pose a goal's target in ``frame`` is compared with: the tool's, or for
+        AlignTrajectory the guide tip's; None for a frame the scene does not know."""
+        frame_T_loc = np.eye(4) if frame in ("", contract.LOCALIZER) else self.frame_T_loc.get(frame)
+        if frame_T_loc is None or (align and self.tool_T_tip is None):
+            return None
+        return frame_T_loc @ self.loc_T_tool(base_T_tcp_true) @ (self.tool_T_tip if align else np.eye(4))
 
 
 def load_scene_truth(path: str | os.PathLike | None = None) -> SceneTruth:
@@ -72,7 +84,10 @@ def load_scene_truth(path: str | os.PathLike | None = None) -> SceneTruth:
     try:
         where = path if path else default_scene_path()
         scene = load_scene(where)
-        return SceneTruth(scene.loc_T_drf, scene.drf_T_base, scene.tcp_T_tool, str(where))
+        frames = {contract.BASE_DRF: scene.frame_T_loc(contract.BASE_DRF)}
+        if scene.loc_T_patient is not None:
+            frames[contract.PATIENT_DRF] = scene.frame_T_loc(contract.PATIENT_DRF)
+        return SceneTruth(scene.loc_T_drf, scene.drf_T_base, scene.tcp_T_tool, str(where), frames, scene.tool_T_tip)
     except SceneError as exc:
         problem = str(exc)
     if path is None:
@@ -362,8 +377,9 @@ def _goal(index, goal_id, its, result, calibrations, ground_truth, scene, start_
         true_mm = true_deg = true_in_target = None
         if scene is not None and loc_T_target is not None:
             base_T_tcp_true = ground_truth.before(t, _stamp_s(msg.header))
-            if base_T_tcp_true is not None:
-                loc_T_tool_true = scene.loc_T_tool(base_T_tcp_true)
+            loc_T_tool_true = None if base_T_tcp_true is None else scene.frame_T_target_frame(
+                msg.target.header.frame_id, base_T_tcp_true, getattr(msg, "action", "") == "align_trajectory")
+            if loc_T_tool_true is not None:
                 true_mm, true_deg = map(float, se3.distance_mm_deg(loc_T_tool_true, loc_T_target))
                 true_in_target = [float(v) for v in
                                   (se3.inverse(loc_T_target) @ loc_T_tool_true)[:3, 3] * 1000.0]

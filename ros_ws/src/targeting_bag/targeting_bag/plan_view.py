@@ -3,10 +3,10 @@ drawn in the head's frame with the axes the guide achieved (ROS-free).
 
 From ``/targeting/result`` (``action`` "align_trajectory", ``trajectory`` the plan's name,
 ``entry``/``target_point`` the planned line in the goal's frame, the line errors) and, for the
-achieved axis, the last ``/targeting/iteration`` of each goal (the measured tool pose in the
-localizer) with the reference DRF the plan is expressed in as the tracker saw it just before
-(``/tracker/patient_drf/pose`` or ``/tracker/base_drf/pose``) and the guide ``tool_T_tip``:
-``frame_T_tip = inv(loc_T_frame) @ loc_T_tool @ tool_T_tip``. A bag does not record
+achieved axis, the last ``/targeting/iteration`` of each goal: the measured tool pose, in the
+goal's frame (as ``/targeting`` publishes it) or in the localizer (then through the reference DRF
+as the tracker saw it just before, ``/tracker/patient_drf/pose`` or ``/tracker/base_drf/pose``),
+and the guide: ``frame_T_tip = frame_T_tool @ tool_T_tip``. A bag does not record
 ``/targeting``'s parameters, so ``tool_T_tip`` is the default tool's unless the caller gives it.
 """
 
@@ -89,7 +89,8 @@ class PlanCollector:
 
     def add_iteration(self, msg) -> None:
         if getattr(msg, "action", "") == ALIGN_ACTION:
-            self._last_iteration[msg.goal_id] = (_stamp(msg.header), _pose(msg.measured_tool_pose))
+            self._last_iteration[msg.goal_id] = (_stamp(msg.header), msg.measured_tool_pose.header.frame_id,
+                                                 _pose(msg.measured_tool_pose))
 
     def add_result(self, msg) -> None:
         if getattr(msg, "action", "") == ALIGN_ACTION:
@@ -131,9 +132,14 @@ class PlanCollector:
                 float(msg.angle_error_deg), float(msg.depth_error_mm), float(msg.entry_error_bound_mm),
                 float(msg.target_error_bound_mm), float(msg.angle_error_bound_deg), float(msg.roll_deg))
             last = self._last_iteration.get(msg.goal_id)
-            loc_T_frame = self._loc_T_frame(frame, last[0]) if last else None
-            if last is not None and loc_T_frame is not None:
-                frame_T_tip = se3.inverse(loc_T_frame) @ last[1] @ tool_T_tip
+            frame_T_pose = None
+            if last is not None and last[1] == frame:  # the node publishes the tool pose in the goal's frame
+                frame_T_pose = np.eye(4)
+            elif last is not None and last[1] in ("", contract.LOCALIZER):
+                loc_T_frame = self._loc_T_frame(frame, last[0])
+                frame_T_pose = None if loc_T_frame is None else se3.inverse(loc_T_frame)
+            if frame_T_pose is not None:
+                frame_T_tip = frame_T_pose @ last[2] @ tool_T_tip
                 trajectory.tip_m = frame_T_tip[:3, 3].tolist()
                 trajectory.axis = frame_T_tip[:3, 2].tolist()
             else:

@@ -76,3 +76,19 @@ def test_without_a_reference_pose_there_is_no_axis_and_no_plan_without_align_goa
     localizer.add_result(_result("g1", "A", line, frame="localizer"))
     view = localizer.view(np.eye(4), (np.zeros(3), 0.09))
     assert view.trajectories[0].axis == [0.0, 0.0, 1.0] and view.head_radius_m is None
+
+
+def test_a_tool_pose_in_the_goal_frame_is_used_as_it_is():
+    """/targeting publishes an AlignTrajectory goal's measured tool pose in the goal's frame."""
+    tool_T_tip = se3.translation_pose([0.0, 0.0, 0.1])
+    plan_line = Line([0.0, 0.0, 0.1], [0.0, 0.0, 0.05], 0.01)
+    patient_T_tool = tip_pose_on_line(plan_line, 0.3) @ se3.inverse(tool_T_tip)
+    measured = _pose_msg(patient_T_tool, 1.0)
+    measured.header.frame_id = "patient_drf"
+    collector = PlanCollector()
+    collector.add_iteration(NS(action="align_trajectory", goal_id="g1", header=_header(1.0),
+                               measured_tool_pose=measured))
+    collector.add_result(_result("g1", "A", plan_line))
+    view = collector.view(tool_T_tip)
+    np.testing.assert_allclose(view.trajectories[0].tip_m, plan_line.tip_position, atol=1e-12)
+    np.testing.assert_allclose(view.trajectories[0].axis, plan_line.direction, atol=1e-12)
