@@ -315,6 +315,7 @@ class AdaptiveCorrection:
         self._updated = np.zeros(self.n, bool)     # the last correction used an updated, informed estimate
         self.fallbacks = np.zeros(self.n, int)
         self.rejected = np.zeros(self.n, int)
+        self.accepted = np.zeros(self.n, int)
 
     @property
     def estimate(self) -> np.ndarray:
@@ -353,6 +354,7 @@ class AdaptiveCorrection:
             before = self.estimator.snapshot()
             ok = self.estimator.add(tcp_motion, tool_motion, pair_rot, pair_t, pairing)
             self.rejected += pairing & ~ok
+            self.accepted += pairing & ok
             keep = self._before if self._before is not None else before
             for name in before:
                 keep[name][pairing] = before[name][pairing]
@@ -381,9 +383,9 @@ class AdaptiveLaw:
     ``observe`` each measurement, ``correction`` from it, ``tcp_T_tool_hat`` the X̂ in use.
     Metres; the measurement's covariance (6x6, (v, ω), tool frame) gives its σ.
 
-    ``probe_mm`` / ``probe_deg`` (None: no limit) bound every correction made before the estimate
-    is informed: its screw is scaled so the residual it acts on is at most that long and that
-    large. Whatever the calibration error, such a move takes the tool at most that far from
+    ``probe_mm`` / ``probe_deg`` (None: no limit) bound every correction made before a motion
+    pair was learnt from (the first, normally): its screw is scaled so the residual it acts on
+    is at most that long and that large. Whatever the calibration error, such a move takes the tool at most that far from
     where it was (N rotates the move, it does not lengthen it), so a caller with a safety
     envelope of that size around the path keeps the tool inside it while X̂ is learnt."""
 
@@ -428,7 +430,7 @@ class AdaptiveLaw:
         return bool(self._state.estimator.informed()[0])
 
     def correction(self, tool_T_target: np.ndarray, gain: float) -> np.ndarray:
-        if not self.informed:
+        if self._state.accepted[0] == 0:
             length = float(np.linalg.norm(tool_T_target[:3, 3]))
             angle = float(se3.rotation_angle(tool_T_target))
             gain = gain * min(1.0, self._probe[0] / max(length, 1e-300), self._probe[1] / max(angle, 1e-300))

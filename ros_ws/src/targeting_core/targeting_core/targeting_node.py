@@ -113,7 +113,7 @@ PARAMETERS = (
 )
 
 PROBE_OF_ENVELOPE = 0.6
-"""The adaptive law's corrections before X̂ is informed move the tool at most this share of
+"""The adaptive law's corrections before it learnt from a motion move the tool at most this share of
 the safety envelope (``adaptive.AdaptiveLaw`` probe limits): a first move made with a
 calibration off by any N^θ stays inside it, with room for the robot's own error."""
 TARGET_TF_RATE_HZ = 10.0
