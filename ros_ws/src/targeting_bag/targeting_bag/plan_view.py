@@ -173,7 +173,7 @@ PLAN_COLUMNS = ("trajectory", "status", "goals", "entry mm (bound)", "target mm 
 
 def plot_plan(view: PlanView, path: pathlib.Path, axis_length_m: float = 0.04) -> pathlib.Path:
     """The plan in its frame, three orthogonal views (mm): planned lines entry → target (target
-    a dot), the achieved guide axes from the tip (dashed, ``axis_length_m`` past the entry), the
+    a dot), the achieved guide axes from the tip (dashed, to ``axis_length_m`` past the target), the
     head's outline when known."""
     import matplotlib
 
