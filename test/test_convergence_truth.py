@@ -50,9 +50,10 @@ FAST = {"lwr_sim": {"time_scale": 0.002},
         "tracker_sim": {"frame_rate_hz": 400.0},
         "targeting": {"settle_samples": contract.SETTLE_SAMPLES, "max_samples": contract.MAX_SAMPLES,
                       "stopping_rule": "bound", "injected_calibration_error_deg": INJECTED_DEG,
-                      "tool_pose_timeout": 30.0, "default_law": "paper"}}
-"""default_law 'paper': issue 13's claims are measured on the paper's law (test_adaptive_graph judges the
-adaptive law's CONVERGED against the truth)."""
+                      "tool_pose_timeout": 30.0, "default_law": "adaptive"}}
+"""The node's default law, the adaptive one: the claim under test belongs to the stopping rule, which
+judges the measurement whatever law made the moves, and the adaptive law reaches the stops in ~3 moves
+where the paper's needs ~14 at 40 deg (test_targeting_graph runs the paper's law through the graph)."""
 
 
 def run_goals(client, seed: int, rotation_tolerance_deg: float) -> list[tuple]:

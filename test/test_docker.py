@@ -40,7 +40,12 @@ def test_compose_runs_every_node_in_its_own_container():
     assert any("/bags" in v for v in services["recorder"]["volumes"])
 
 
-@pytest.mark.parametrize("config", sorted((DOCKER.parent / "ros_ws/src/targeting_bringup/config").glob("*.yaml")))
+BRINGUP_CONFIGS = sorted(p for p in (DOCKER.parent / "ros_ws/src/targeting_bringup/config").glob("*.yaml")
+                         if not p.name.endswith("_plan.yaml"))
+"""Parameter files of scripts/bringup (the surgical plans beside them are checked by test_seeg_plan)."""
+
+
+@pytest.mark.parametrize("config", BRINGUP_CONFIGS)
 def test_bringup_configs_name_only_known_nodes(config):
     sections = yaml.safe_load(config.read_text())
     assert set(sections) <= set(NODES), config

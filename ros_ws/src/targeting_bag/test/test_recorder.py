@@ -13,6 +13,7 @@ from rosbags.interfaces import QosDurability, QosReliability
 from rosbags.rosbag2 import Reader
 
 from targeting_bag import bagfile
+from targeting_core import contract
 from targeting_interfaces.msg import HandEyeCalibration, TargetingIteration, TargetingResult
 
 pytestmark = pytest.mark.graph
@@ -134,7 +135,7 @@ def test_records_every_topic_and_closes_cleanly(ros, launch, tmp_path, sig):
         assert sum(1 for _ in reader.messages()) == sum(expected.values())
     for topic, n in expected.items():
         assert counts[topic] == n, topic
-    assert len(counts) == 12 and counts["/joint_states"] == 0  # no publisher: empty, still there
+    assert len(counts) == len(contract.TOPICS) and counts["/joint_states"] == 0  # no publisher: empty, still there
     assert types["/targeting/iteration"] == "targeting_interfaces/msg/TargetingIteration"
     assert types[STATUS] == "action_msgs/msg/GoalStatusArray"
     assert qos["/tracker/tool/pose"].reliability == QosReliability.BEST_EFFORT
