@@ -21,6 +21,7 @@ import sys
 import numpy as np
 import pytest
 
+from targeting_bag import browser
 from targeting_bringup import graph_protocol as gp
 from targeting_bringup import graph_report, sweep_main
 from targeting_core import contract, se3, sweep
@@ -155,3 +156,7 @@ def test_quick_graph_sweep_outputs_and_physics(tmp_path):
     report = (out / "report.html").read_text()
     assert report.count("data:image/png;base64,") >= 5
     assert "Why the graph differs from the simulation" in report
+    # The report in a real browser, offline (as test_report_browser does for scripts/analyse).
+    page = browser.render(out / "report.html")
+    assert page.external_requests == [] and page.errors == [], page.console
+    assert len(page.images) >= 5 and all(image.natural_width > 0 for image in page.images), page.images
