@@ -82,6 +82,19 @@ ROBOT_TRANSLATION_SIGMA_MM = 0.05
 _TINY = 1e-12
 
 
+
+def _pairs(n: int, tcp_motion, tool_motion, sigma_rot, sigma_t, use):
+    """The estimators' common reading of a batch of motion pairs: the checked poses, the floored
+    sigmas, ``use`` as a mask, which pairs pass the screw gates (and ``use``), the rotation vectors
+    a, b and R_A - I."""
+    a_pose, b_pose = _as_poses("tcp motion", tcp_motion, n), _as_poses("tool motion", tool_motion, n)
+    sigma_rot = np.maximum(_as_sigma("pair rotation", sigma_rot, n), 1e-12)
+    sigma_t = np.maximum(_as_sigma("pair translation", sigma_t, n), 1e-15)
+    use = np.ones(n, bool) if use is None else np.asarray(use, bool)
+    ok = use & screw_consistent(a_pose, b_pose, sigma_rot, sigma_t)
+    a, b = se3.so3_log(a_pose[:, :3, :3]), se3.so3_log(b_pose[:, :3, :3])
+    return a_pose, b_pose, sigma_rot, sigma_t, use, ok, a, b, a_pose[:, :3, :3] - np.eye(3)
+
 def _as_poses(name: str, poses, n: int | None = None) -> np.ndarray:
     arr = np.asarray(poses, dtype=float)
     if arr.ndim == 2:
@@ -169,13 +182,8 @@ class HandEyeEstimator:
         by the gates, and updates ``estimate``. ``sigma_rot`` [rad] and ``sigma_t`` are the
         1-σ of the pair's rotation vector and translation (both motions' errors together)."""
         n = self.n
-        a_pose, b_pose = _as_poses("tcp motion", tcp_motion, n), _as_poses("tool motion", tool_motion, n)
-        sigma_rot = np.maximum(_as_sigma("pair rotation", sigma_rot, n), 1e-12)
-        sigma_t = np.maximum(_as_sigma("pair translation", sigma_t, n), 1e-15)
-        use = np.ones(n, bool) if use is None else np.asarray(use, bool)
-        ok = use & screw_consistent(a_pose, b_pose, sigma_rot, sigma_t)
-        a, b = se3.so3_log(a_pose[:, :3, :3]), se3.so3_log(b_pose[:, :3, :3])
-        ra_i = a_pose[:, :3, :3] - np.eye(3)
+        a_pose, b_pose, sigma_rot, sigma_t, use, ok, a, b, ra_i = _pairs(n, tcp_motion, tool_motion, sigma_rot,
+                                                                          sigma_t, use)
         t_a, t_b = a_pose[:, :3, 3], b_pose[:, :3, 3]
         angle = np.linalg.norm(a, axis=-1)
         # The prior's gate: does this pair contradict the calibration in force?
@@ -252,13 +260,8 @@ class EkfHandEye:
 
     def add(self, tcp_motion, tool_motion, sigma_rot, sigma_t, use=None) -> np.ndarray:
         n = self.n
-        a_pose, b_pose = _as_poses("tcp motion", tcp_motion, n), _as_poses("tool motion", tool_motion, n)
-        sigma_rot = np.maximum(_as_sigma("pair rotation", sigma_rot, n), 1e-12)
-        sigma_t = np.maximum(_as_sigma("pair translation", sigma_t, n), 1e-15)
-        use = np.ones(n, bool) if use is None else np.asarray(use, bool)
-        ok = use & screw_consistent(a_pose, b_pose, sigma_rot, sigma_t)
-        a, b = se3.so3_log(a_pose[:, :3, :3]), se3.so3_log(b_pose[:, :3, :3])
-        ra_i = a_pose[:, :3, :3] - np.eye(3)
+        a_pose, b_pose, sigma_rot, sigma_t, use, ok, a, b, ra_i = _pairs(n, tcp_motion, tool_motion, sigma_rot,
+                                                                          sigma_t, use)
         r_hat, t_hat = self.estimate[:, :3, :3], self.estimate[:, :3, 3]
         rb = np.einsum("nij,nj->ni", r_hat, b)
         rtb = np.einsum("nij,nj->ni", r_hat, b_pose[:, :3, 3])
