@@ -6,7 +6,9 @@ and this node supplies its world — motions through MoveToPose, samples average
 tracker streams once the robot is still — and serves single samples, solving, save and load
 around :mod:`calibration.sampling`, :mod:`calibration.procedure` and :mod:`calibration.storage`.
 Waits for data are on one condition that every subscription notifies (no sleep polling);
-motions wait on the action client's responses.
+motions wait on the action client's responses. The node subscribes to the tracker and the
+robot only while a sample or an automatic calibration runs
+(:class:`targeting_core.ros_node.OnDemandSubscriptions`): idle, it costs no CPU.
 """
 
 from __future__ import annotations
@@ -35,7 +37,7 @@ from targeting_core.ros_conversions import (
     pose_stamped_to_matrix,
     stamp_to_seconds,
 )
-from targeting_core.ros_node import Param, declare_parameters, run_node, topic_qos
+from targeting_core.ros_node import OnDemandSubscriptions, Param, declare_parameters, run_node, topic_qos
 from targeting_core.ros_tf import StaticTransforms, transform_stamped
 from targeting_interfaces.action import AutoCalibrate, MoveToPose
 from targeting_interfaces.msg import HandEyeCalibration, TrackerStatus
@@ -47,6 +49,9 @@ CANCEL_CHECK_S = 0.05
 after the cancel callback returned, so no callback can notify that moment."""
 FRESH_TCP_S = 2.0
 """auto_calibrate starts from a flange pose received at most this long ago."""
+STATUS_WAIT_S = 1.0
+"""A sample request waits this long at most for the tracker's status (its frame rate), right
+after the node subscribed."""
 ROBOT_SERVER_TIMEOUT_S = 5.0
 ROBOT_GOAL_TIMEOUT_S = 10.0
 
@@ -206,17 +211,14 @@ class CalibrationNode(Node):
         sub_group = MutuallyExclusiveCallbackGroup()
         serve_group = ReentrantCallbackGroup()
         client_group = MutuallyExclusiveCallbackGroup()   # rclpy action clients are not thread-safe
-        for topic, buffer, frame, what in (
-                (contract.TRACKER_BASE_DRF_POSE, self._drf, contract.LOCALIZER, "base DRF"),
-                (contract.TRACKER_TOOL_POSE, self._tool, contract.LOCALIZER, "tool"),
-                (contract.LWR_TCP_POSE, self._tcp, contract.LWR_BASE, "robot tcp")):
-            self.create_subscription(PoseStamped, topic,
-                                     lambda m, b=buffer, f=frame, w=what: self._on_pose(m, b, f, w),
-                                     topic_qos(topic), callback_group=sub_group)
-        self.create_subscription(TrackerStatus, contract.TRACKER_STATUS, self._on_status,
-                                 topic_qos(contract.TRACKER_STATUS), callback_group=sub_group)
-        self.create_subscription(JointState, contract.JOINT_STATES, self._on_joints,
-                                 topic_qos(contract.JOINT_STATES), callback_group=sub_group)
+        streams = [(PoseStamped, topic, lambda m, b=buffer, f=frame, w=what: self._on_pose(m, b, f, w), topic_qos(topic))
+                   for topic, buffer, frame, what in (
+                       (contract.TRACKER_BASE_DRF_POSE, self._drf, contract.LOCALIZER, "base DRF"),
+                       (contract.TRACKER_TOOL_POSE, self._tool, contract.LOCALIZER, "tool"),
+                       (contract.LWR_TCP_POSE, self._tcp, contract.LWR_BASE, "robot tcp"))]
+        streams += [(TrackerStatus, contract.TRACKER_STATUS, self._on_status, topic_qos(contract.TRACKER_STATUS)),
+                    (JointState, contract.JOINT_STATES, self._on_joints, topic_qos(contract.JOINT_STATES))]
+        self._streams = OnDemandSubscriptions(self, streams, callback_group=sub_group, on_open=self._clear_buffers)
         self._hand_eye_pub = self.create_publisher(HandEyeCalibration, contract.CALIBRATION_HAND_EYE,
                                                    topic_qos(contract.CALIBRATION_HAND_EYE))
         # Y_hat and X_hat in the tree (docs/design.md §9): base_drf -> lwr_base, lwr_tcp -> tool_model.
@@ -246,6 +248,11 @@ class CalibrationNode(Node):
         self.get_logger().info("calibration ready")
 
     # ------------------------------------------------------------------ subscriptions
+
+    def _clear_buffers(self) -> None:
+        with self._data:
+            for buffer in (self._drf, self._tool, self._tcp, self._joints, self._status):
+                buffer.clear()
 
     def _on_pose(self, msg: PoseStamped, buffer, frame: str, what: str) -> None:
         try:
@@ -341,9 +348,10 @@ class CalibrationNode(Node):
             raise sampling.SamplingError("the robot moved while the sample was taken")
         return sampling.average_sample(drf, tool, tcp, frames)
 
-    def _frames_take_s(self, frames: int) -> tuple[float, float] | None:
+    def _frames_take_s(self, frames: int, wait_s: float) -> tuple[float, float] | None:
         """(shortest time ``frames`` tracker frames take [s], the tracker's rate [Hz]) from the
-        latest tracker status, None before one came."""
+        latest tracker status (waiting up to ``wait_s`` for one), None when none came."""
+        self._wait_for(lambda: self._status, time.monotonic() + wait_s)
         with self._data:
             rate = self._status[-1][1].frame_rate_hz if self._status else 0.0
         return (frames / rate, rate) if rate > 0 and math.isfinite(rate) else None
@@ -358,17 +366,18 @@ class CalibrationNode(Node):
             response.message = f"frames must be at most {BUFFER_FRAMES} (the frames kept per DRF), got {frames}"
             return response
         timeout = float(request.timeout) or self.sample_timeout
-        take = self._frames_take_s(frames)
-        if take is not None and timeout < take[0]:
-            response.message = (f"sample refused: timeout {timeout:g} s is too short: {frames} frames take at least "
-                                f"{take[0]:.3g} s at the tracker's {take[1]:g} Hz")
-            self.get_logger().warning(response.message)
-            return response
         if not self._busy.acquire(blocking=False):
             response.message = "busy: another sample or an automatic calibration is running"
             return response
         try:
-            sample = self._take_sample(frames, timeout)
+            with self._streams:
+                take = self._frames_take_s(frames, min(timeout, STATUS_WAIT_S))
+                if take is not None and timeout < take[0]:
+                    response.message = (f"sample refused: timeout {timeout:g} s is too short: {frames} frames take "
+                                        f"at least {take[0]:.3g} s at the tracker's {take[1]:g} Hz")
+                    self.get_logger().warning(response.message)
+                    return response
+                sample = self._take_sample(frames, timeout)
         except sampling.SamplingError as exc:
             response.message = f"sample refused: {exc}"
             self.get_logger().warning(response.message)
@@ -535,7 +544,8 @@ class CalibrationNode(Node):
             goal_handle.abort()
             return result
         try:
-            outcome = self._auto(goal_handle)
+            with self._streams:
+                outcome = self._auto(goal_handle)
         except Exception as exc:  # a terminal state whatever happens; the node keeps serving
             result.message = f"automatic calibration failed: {type(exc).__name__}: {exc}"
             self.get_logger().error(result.message)

@@ -5,6 +5,8 @@
 * :class:`Param` and :func:`declare_parameters`: one way to declare a node's parameters
   (type, description, range, read-only) and log their values at start.
 * :func:`qos_profile`: the rclpy profile of a QoS kind of :mod:`targeting_core.contract`.
+* :class:`OnDemandSubscriptions`: streams a node subscribes to only while a job needs them.
+* :class:`PolledSubscriptions`: high-rate streams taken by a polling thread, not the executor.
 
 rclpy's signal handler shuts the context down while the executor may be inside its wait;
 ``spin()`` then raises RCLError ("the given context is not valid") instead of
@@ -16,13 +18,17 @@ from __future__ import annotations
 import dataclasses
 import pathlib
 import sys
+import threading
 from collections.abc import Callable, Iterable
 from typing import Any
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.exceptions import InvalidHandle
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation
+from rclpy.node import Node
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
@@ -166,5 +172,108 @@ def topic_qos(topic: str) -> QoSProfile:
     return qos_profile(contract.TOPICS_BY_NAME[topic].qos)
 
 
-__all__ = ["GIL_SWITCH_INTERVAL_S", "Param", "RCLError", "declare_parameters", "qos_profile",
-           "run_node", "topic_qos", "tune_interpreter"]
+# ------------------------------------------------------------------------- subscriptions
+
+
+class OnDemandSubscriptions:
+    """Subscriptions that exist only while some job holds them: ``with streams: ...``.
+
+    rclpy's executor spends about a millisecond of CPU per message and subscription (measured
+    with ``bench/bench_executor.py``: five 100 Hz streams cost a node most of a core), so a
+    node that reads the tracker and the robot only during a job — a sample, a calibration —
+    subscribes for the job and leaves the cores to the nodes at work the rest of the time.
+    ``specs`` are ``(msg_type, topic, callback, qos)``; holds nest (counted) and may come from
+    several threads. A new subscription sees messages published after it matched: callers
+    wait for fresh data, as they would anyway; ``on_open`` runs before the first hold
+    subscribes (e.g. to drop what the buffers kept from the last job).
+    """
+
+    def __init__(self, node, specs: Iterable[tuple[type, str, Callable[[Any], None], QoSProfile]],
+                 callback_group=None, on_open: Callable[[], None] | None = None) -> None:
+        self._node, self._specs, self._group, self._on_open = node, list(specs), callback_group, on_open
+        self._lock = threading.Lock()
+        self._holders = 0
+        self._subscriptions: list[Any] = []
+
+    @property
+    def open(self) -> bool:
+        return self._holders > 0
+
+    def __enter__(self) -> OnDemandSubscriptions:
+        with self._lock:
+            if self._holders == 0:
+                if self._on_open is not None:
+                    self._on_open()
+                # No QoS event handlers: rclpy 7.1.6's executor cannot skip a destroyed one while
+                # it builds its wait set (InvalidHandle kills the spin); subscriptions it can.
+                self._subscriptions = [self._node.create_subscription(
+                    msg_type, topic, callback, qos, callback_group=self._group,
+                    event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+                    for msg_type, topic, callback, qos in self._specs]
+            self._holders += 1
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        with self._lock:
+            self._holders -= 1
+            if self._holders == 0:
+                for subscription in self._subscriptions:
+                    self._node.destroy_subscription(subscription)
+                self._subscriptions = []
+
+
+class PolledSubscriptions:
+    """High-rate streams taken by polling (the recorder's way, for typed messages).
+
+    The subscriptions live on a helper node ``name`` that no executor spins; a thread takes
+    every queued message each ``period_s`` and hands it to its callback, in the order of the
+    specs. rclpy's executor spends about a millisecond per message on its wait set and task
+    machinery (``bench/bench_executor.py``); a poll costs the take (deserialisation) alone,
+    and adds at most a period of latency. Give the specs' QoS a queue deep enough to cover a
+    poll delayed by a busy machine. ``close()`` stops the thread and the helper node.
+    """
+
+    MAX_PER_POLL = 500
+
+    def __init__(self, node, name: str, specs: Iterable[tuple[type, str, Callable[[Any], None], QoSProfile]],
+                 period_s: float = 0.004) -> None:
+        self._logger = node.get_logger()
+        self._inputs = Node(name, context=node.context, start_parameter_services=False, enable_rosout=False)
+        self._streams = [(self._inputs.create_subscription(msg_type, topic, _ignore, qos), callback)
+                         for msg_type, topic, callback, qos in specs]
+        self._period_s = period_s
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=f"{name}-poll", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.wait(self._period_s):
+            for subscription, callback in self._streams:
+                try:
+                    with subscription.handle:
+                        for _ in range(self.MAX_PER_POLL):
+                            taken = subscription.handle.take_message(subscription.msg_type, False)
+                            if taken is None:
+                                break
+                            callback(taken[0])
+                except InvalidHandle:  # the context is going down
+                    return
+                except Exception as exc:  # noqa: BLE001 - a bad message must not stop the stream
+                    self._logger.error(f"{subscription.topic_name}: {exc!r}", throttle_duration_sec=5.0)
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not threading.current_thread():
+            self._thread.join(timeout=2.0)
+        try:
+            self._inputs.destroy_node()
+        except InvalidHandle:
+            pass
+
+
+def _ignore(_msg) -> None:
+    """The callback of a polled subscription: never called (no executor spins its node)."""
+
+
+__all__ = ["GIL_SWITCH_INTERVAL_S", "OnDemandSubscriptions", "PolledSubscriptions", "Param", "RCLError", "declare_parameters",
+           "qos_profile", "run_node", "topic_qos", "tune_interpreter"]

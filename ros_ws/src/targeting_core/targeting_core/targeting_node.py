@@ -9,6 +9,7 @@ outcome onto ``/targeting/result`` so that recordings hold the whole history.
 from __future__ import annotations
 
 import collections
+import copy
 import dataclasses
 import functools
 import math
@@ -23,6 +24,7 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.action import CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
+from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 
 from targeting_core import adaptive, contract, law, line, se3
@@ -54,7 +56,7 @@ from targeting_core.ros_conversions import (
     pose_stamped_to_matrix,
     stamp_to_seconds,
 )
-from targeting_core.ros_node import Param, declare_parameters, run_node, topic_qos
+from targeting_core.ros_node import Param, PolledSubscriptions, declare_parameters, run_node, topic_qos
 from targeting_core.ros_tf import (
     LatchedMarkers,
     StaticTransforms,
@@ -73,6 +75,16 @@ from targeting_interfaces.srv import CheckReach
 DEFAULT_TOOL = line.load_tool_definition()
 """The default tool (targeting_core/config/default_tool.yaml): the parameters' defaults."""
 REFERENCE_TOPICS = {BASE_DRF: contract.TRACKER_BASE_DRF_POSE, PATIENT_DRF: contract.TRACKER_PATIENT_DRF_POSE}
+STREAM_DEPTH = 100
+"""Queue of each polled input stream: a second of frames at 100 Hz."""
+
+
+def _deep(qos: QoSProfile) -> QoSProfile:
+    """A copy of ``qos`` with the :data:`STREAM_DEPTH` queue."""
+    deep = copy.copy(qos)
+    deep.depth = STREAM_DEPTH
+    return deep
+
 """The DRFs a target may be held in, or whose stillness a localizer target relies on."""
 
 PARAMETERS = (
@@ -153,21 +165,19 @@ class TargetingNode(Node):
         self._reference_noise: dict[str, FrameNoise | None] = dict.fromkeys(REFERENCE_TOPICS)
         self._reference_status: dict[str, DrfStatus | None] = dict.fromkeys(REFERENCE_TOPICS)
 
-        sensors = MutuallyExclusiveCallbackGroup()
         self._actions = ReentrantCallbackGroup()
-        inputs = ((PoseStamped, contract.TRACKER_TOOL_POSE, self._on_tool_pose),
-                  (TrackerStatus, contract.TRACKER_STATUS, self._on_tracker_status),
-                  (PoseStamped, contract.LWR_TCP_POSE, self._on_tcp_pose),
-                  (JointState, contract.JOINT_STATES, self._on_joint_state),
-                  (HandEyeCalibration, contract.CALIBRATION_HAND_EYE, self._on_calibration))
-        for msg_type, topic, callback in inputs:
-            self.create_subscription(msg_type, topic, callback, topic_qos(topic), callback_group=sensors)
-        for name, topic in REFERENCE_TOPICS.items():
-            # A deeper queue than sensor data's 5: a reference frame lost is a tool frame unpaired.
-            qos = topic_qos(topic)
-            qos.depth = 50
-            self.create_subscription(PoseStamped, topic, functools.partial(self._on_reference_pose, name), qos,
-                                     callback_group=sensors)
+        self.create_subscription(HandEyeCalibration, contract.CALIBRATION_HAND_EYE, self._on_calibration,
+                                 topic_qos(contract.CALIBRATION_HAND_EYE), callback_group=MutuallyExclusiveCallbackGroup())
+        streams = [(PoseStamped, contract.TRACKER_TOOL_POSE, self._on_tool_pose),
+                   *((PoseStamped, topic, functools.partial(self._on_reference_pose, name))
+                     for name, topic in REFERENCE_TOPICS.items()),
+                   (TrackerStatus, contract.TRACKER_STATUS, self._on_tracker_status),
+                   (PoseStamped, contract.LWR_TCP_POSE, self._on_tcp_pose),
+                   (JointState, contract.JOINT_STATES, self._on_joint_state)]
+        # Polled, not spun (six 100 Hz streams cost the executor most of a core); queues deeper
+        # than sensor data's 5, so a poll late on a busy machine loses no frame.
+        self._streams = PolledSubscriptions(self, f"{self.get_name()}_inputs",
+                                            [(t, topic, cb, _deep(topic_qos(topic))) for t, topic, cb in streams])
         # A deeper queue than the contract's 10: a burst of iterations must not drop one.
         self._iteration_pub = self.create_publisher(TargetingIteration, contract.TARGETING_ITERATION, 100)
         self._result_pub = self.create_publisher(TargetingResult, contract.TARGETING_RESULT,
@@ -206,6 +216,10 @@ class TargetingNode(Node):
         self.get_logger().info(f"ready: actions {contract.ITERATIVE_TARGETING}, {contract.ALIGN_TRAJECTORY}")
 
     # ------------------------------------------------------------------ inputs
+
+    def destroy_node(self) -> None:
+        self._streams.close()
+        super().destroy_node()
 
     def _load_calibration_file(self, path: str) -> None:
         try:
@@ -346,7 +360,7 @@ class TargetingNode(Node):
                 self._busy = False
 
         if isinstance(goal, AlignTrajectory.Goal):
-            bounds = context.line_bounds(outcome.confidence)
+            bounds = context.line_bounds()
             result = AlignTrajectory.Result(
                 status=int(outcome.status), message=outcome.message, iterations=outcome.iterations,
                 roll_deg=context.roll_deg(), samples=outcome.samples, confidence=outcome.confidence,
@@ -986,7 +1000,7 @@ class TargetingNode(Node):
             law=int(contract.Law.ADAPTIVE if outcome.law == adaptive.AdaptiveLaw.name else contract.Law.PAPER),
             calibration_correction_deg=outcome.calibration_correction_deg, action=context.action(),
             **(dict(trajectory=goal.name, entry=goal.entry, target_point=goal.target_point, roll_deg=context.roll_deg(),
-                    **line_fields(context.line_bounds(outcome.confidence), bounds=True)) if align else {}))
+                    **line_fields(context.line_bounds(), bounds=True)) if align else {}))
         msg.header.stamp = stamp
         msg.header.frame_id = context.frame
         self._result_pub.publish(msg)
@@ -1027,13 +1041,12 @@ class GoalContext:
     def line_errors(self, it: Iteration) -> line.LineErrors | None:
         return None if self.alignment is None else line.line_errors(it.loc_T_tool, self.alignment.line)
 
-    def line_bounds(self, confidence: float) -> line.LineErrorBounds | None:
-        """The line errors of the last measurement with their bounds, the four upper bounds
-        holding together at ``confidence`` (Bonferroni)."""
-        if self.alignment is None or self.last is None or not 0.5 < confidence < 1.0:
+    def line_bounds(self) -> line.LineErrorBounds | None:
+        """The line errors of the last measurement with the bounds its pose bounds imply (the
+        ones the stopping rule decided on: :meth:`Alignment.line_bounds`)."""
+        if self.alignment is None or self.last is None:
             return None
-        return line.line_error_bounds(self.last.loc_T_tool, self.last.covariance, self.alignment.line,
-                                      (1.0 - confidence) / 4.0)
+        return self.alignment.line_bounds(self.last.loc_T_tool, self.last.covariance, self.last.bounds)
 
     def roll_deg(self) -> float:
         """The roll of the tip's target about the line [deg]; NaN before the first measurement."""
