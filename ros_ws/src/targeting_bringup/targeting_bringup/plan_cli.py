@@ -3,9 +3,9 @@
 The plan is validated first: a bad plan is refused before the robot moves (exit 2), naming the
 trajectory and the field. Then, for each trajectory in order, the guide retreats along its
 axis until its tip is ``--clearance-mm`` outside the head, goes around the head to the
-approach point on the next line (that far outside the head, no straight move through it) with
-MoveToPose, and an AlignTrajectory goal (``name`` = the trajectory's) puts the guide on the
-line. One live line per trajectory, a table at the end; ``--json`` writes per trajectory the
+approach point on the next line (that far outside the head, no straight move through it) and
+along the line to ``--final-approach-mm`` before the tip's standoff place with MoveToPose, and
+an AlignTrajectory goal (``name`` = the trajectory's) puts the guide on the line. One live line per trajectory, a table at the end; ``--json`` writes per trajectory the
 AlignTrajectory result fields plus ``name``, ``time_s`` and — when ground truth is on the graph
 (``/lwr/ground_truth/tcp_pose`` and the scene file) — ``true_entry_error_mm``,
 ``true_target_error_mm``, ``true_angle_error_deg``, and the truth check says whether every
@@ -54,6 +54,13 @@ from tracker_sim.scene import load_scene
 
 CLEARANCE_MM = 30.0
 """Default distance of the tip from the head's surface while moving between trajectories."""
+FINAL_APPROACH_MM = 10.0
+"""Default length of the closed loop's share of the approach: from the clearance point the
+guide moves open loop along the line to this far before the tip's standoff place, and
+AlignTrajectory makes the rest. Short enough that the law's first correction is a full one
+(the adaptive law scales a first move longer than ``PROBE_OF_ENVELOPE`` × ``envelope_mm``,
+18 mm by default, see ``targeting_core.targeting_node``), long enough that the first
+measurement is far from the target and so takes few frames and gives the law a motion pair."""
 
 RESULT_FIELDS = ("status", "message", "iterations", "entry_error_mm", "target_error_mm", "angle_error_deg",
                  "depth_error_mm", "entry_error_bound_mm", "target_error_bound_mm", "angle_error_bound_deg",
@@ -87,6 +94,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="keep the roll the guide arrives with instead of choosing it (baseline)")
     parser.add_argument("--clearance-mm", type=float, default=CLEARANCE_MM,
                         help=f"tip distance from the head while moving between trajectories (default {CLEARANCE_MM:g})")
+    parser.add_argument("--final-approach-mm", type=float, default=FINAL_APPROACH_MM,
+                        help="the open-loop approach stops this far before the tip's standoff place, "
+                             f"AlignTrajectory makes the rest (default {FINAL_APPROACH_MM:g})")
     parser.add_argument("--tool", type=pathlib.Path, default=None,
                         help="tool definition YAML (default: the default tool; must match /targeting's tool_T_tip)")
     parser.add_argument("--scene", type=pathlib.Path, default=None,
@@ -202,6 +212,7 @@ class PlanRunner:
     timeout_s: float = 600.0
     scene: Any = None
     """The scene for the true errors; None: no truth."""
+    final_approach_m: float = FINAL_APPROACH_MM * 1e-3
 
     def __post_init__(self) -> None:
         calibration = self.client.latest(HandEyeCalibration, contract.CALIBRATION_HAND_EYE, timeout=10.0)
@@ -273,7 +284,12 @@ class PlanRunner:
         roll = self.approach_roll(line, frame_T_tip, base_T_frame, loc_T_frame)
         approach = ln.tip_pose_on_line(line, roll)
         approach[:3, 3] = pl.approach_point(line, self.plan.head, self.clearance_m)
-        for frame_T_waypoint in pl.transition_poses(frame_T_tip, approach, self.plan.head, self.clearance_m):
+        waypoints = pl.transition_poses(frame_T_tip, approach, self.plan.head, self.clearance_m)
+        closer = ln.tip_pose_on_line(line, roll)
+        closer[:3, 3] = line.tip_position - self.final_approach_m * line.direction
+        if (line.tip_position - approach[:3, 3]) @ line.direction > self.final_approach_m:
+            waypoints.append(closer)  # along the line, from outside: the closed loop makes the last stretch
+        for frame_T_waypoint in waypoints:
             reached, message = self.move_tip(base_T_frame @ frame_T_waypoint)
             if not reached:
                 return failed_record(trajectory.name, contract.Status.ROBOT_FAILED,
@@ -313,7 +329,8 @@ def run_plan(client, plan: pl.Plan, tool: ln.ToolDefinition, args: argparse.Name
              out=sys.stdout) -> list[dict]:
     """Every selected trajectory of ``plan`` in order; prints one live line per trajectory."""
     runner = PlanRunner(client, plan, tool, args.clearance_mm * 1e-3, LAWS[args.law], args.fixed_roll,
-                        args.confidence, (args.distance_tolerance_mm, args.angle_tolerance_deg), args.timeout, scene)
+                        args.confidence, (args.distance_tolerance_mm, args.angle_tolerance_deg), args.timeout, scene,
+                        args.final_approach_mm * 1e-3)
     live = out.isatty()
     records = []
     for trajectory in plan.trajectories:
@@ -343,6 +360,8 @@ def main(argv: list[str] | None = None) -> int:
         plan = pl.load_plan(args.plan or default_plan_path())
         tool = ln.load_tool_definition(args.tool)
         pl.safe_sphere_radius(plan.head, args.clearance_mm * 1e-3)
+        if not (np.isfinite(args.final_approach_mm) and args.final_approach_mm >= 0.0):
+            raise pl.PlanError(f"--final-approach-mm must be finite and >= 0, got {args.final_approach_mm}")
     except (pl.PlanError, ln.LineError) as exc:
         print(f"plan refused: {exc}", file=sys.stderr)
         return 2

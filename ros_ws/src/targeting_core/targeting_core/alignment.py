@@ -21,9 +21,18 @@ import numpy as np
 
 from targeting_core import contract, se3
 from targeting_core.contract import Status
-from targeting_core.line import Line, LineError, choose_roll, roll_candidates, roll_of, tip_pose_on_line
+from targeting_core.line import (
+    Line,
+    LineError,
+    LineErrorBounds,
+    choose_roll,
+    line_error_bounds,
+    roll_candidates,
+    roll_of,
+    tip_pose_on_line,
+)
 from targeting_core.loop import TargetingAborted
-from targeting_core.measurement import FrameNoise
+from targeting_core.measurement import ErrorBounds, FrameNoise
 
 ROLL_CANDIDATES = 36
 """Rolls tried about the line at each measurement (every 10°, starting at the current one)."""
@@ -59,6 +68,27 @@ class Alignment:
         tolerance_mm = min(self.distance_tolerance_mm - lever_mm * math.sin(math.radians(self.angle_tolerance_deg)),
                            self.depth_tolerance_mm)
         return tolerance_mm, self.angle_tolerance_deg
+
+    def line_bounds(self, frame_T_tip: np.ndarray, tip_covariance: np.ndarray, pose_bounds: ErrorBounds
+                    ) -> LineErrorBounds:
+        """The line errors of a measured tip pose with the upper bounds its pose bounds imply.
+
+        The argument of :meth:`pose_tolerances` run forwards: with the true tip within
+        ``translation_upper_mm`` of its target and its axis within ``rotation_upper_deg``, the
+        entry and target points lie within ``t + s sin a`` of the axis (s their distance
+        ahead of the tip), the angle within ``a`` and the depth within ``t``. These hold
+        together whenever the pose bounds do (at ``pose_bounds.alpha``), so a CONVERGED goal's
+        line bounds are inside the line tolerances exactly when its claim is. The lower bounds
+        are the line errors' own (:func:`targeting_core.line.line_error_bounds` at a quarter of
+        that alpha each); they only describe."""
+        direct = line_error_bounds(frame_T_tip, tip_covariance, self.line, min(pose_bounds.alpha / 4.0, 0.49))
+        t_mm = pose_bounds.translation_upper_mm
+        sin_a = math.sin(math.radians(min(pose_bounds.rotation_upper_deg, 90.0)))
+        standoff_mm = self.line.standoff_m * 1e3
+        return dataclasses.replace(direct, entry_upper_mm=t_mm + standoff_mm * sin_a,
+                                   target_upper_mm=t_mm + (standoff_mm + self.line.depth_m * 1e3) * sin_a,
+                                   angle_upper_deg=pose_bounds.rotation_upper_deg, depth_upper_mm=t_mm,
+                                   alpha=pose_bounds.alpha)
 
 
 def alignment_from_goal(entry_frame: str, entry_m: Sequence[float], target_frame: str, target_m: Sequence[float],

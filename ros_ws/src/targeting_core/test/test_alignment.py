@@ -21,6 +21,7 @@ from targeting_core.alignment import (
 from targeting_core.cell import ReferencedCell
 from targeting_core.line import Line, line_errors, roll_of, tip_pose_on_line
 from targeting_core.loop import LoopConfig, Status, TargetingAborted, ToolFrames, run_targeting
+from targeting_core.measurement import error_bounds
 
 TOOL_T_TIP = se3.make_pose(se3.axis_angle_rotation([0.3, 1.0, 0.0], 0.8), [0.01, -0.08, -0.12])
 
@@ -75,6 +76,39 @@ def test_the_pose_claim_implies_the_line_claims_exactly():
         worst = np.maximum(worst, [errors.entry_mm, errors.target_mm, errors.angle_deg, abs(errors.depth_mm)])
     assert worst[0] < 0.8 and worst[1] < 0.8 and worst[2] < 0.05 and worst[3] < 2.0
     assert worst[1] > 0.7  # the mapping is tight, not loose
+
+
+def test_line_bounds_follow_from_the_pose_bounds_and_cover_the_true_errors():
+    """The reported line bounds are the ones the pose claim implies: whenever the pose bounds
+    are within the pose tolerances, the line bounds are within the line tolerances (no
+    CONVERGED goal reports a line bound over its tolerance); and they cover the true line
+    errors at least at the pose bounds' joint level 1 - alpha. Expected misses <= 40 of 2000
+    (alpha 0.02; the bounds are conservative, so far fewer): more than 80 has probability
+    below 1e-8."""
+    rng = np.random.default_rng(3)
+    alignment = _alignment(standoff_mm=20.0, target_m=[0.01, 0.0, 0.07])
+    tolerance_mm, tolerance_deg = alignment.pose_tolerances()
+    planned = tip_pose_on_line(alignment.line, 0.3)
+    covariance = np.diag(np.square([5e-5] * 3 + [math.radians(0.008)] * 3))
+    chol = np.linalg.cholesky(covariance)
+    spread = np.array([1e-4] * 3 + [math.radians(0.01)] * 3)
+    misses = claims = 0
+    for _ in range(2000):
+        true = planned @ se3.se3_exp(rng.normal(size=6) * spread)
+        measured = true @ se3.se3_exp(chol @ rng.normal(size=6))
+        target = tip_pose_on_line(alignment.line, roll_of(measured, alignment.line))
+        pose_bounds = error_bounds(se3.inverse(measured) @ target, covariance, 0.01, 0.01)
+        bounds = alignment.line_bounds(measured, covariance, pose_bounds)
+        assert bounds.alpha == pytest.approx(0.02)
+        truth = line_errors(true, alignment.line)
+        misses += not (truth.entry_mm <= bounds.entry_upper_mm and truth.target_mm <= bounds.target_upper_mm
+                       and truth.angle_deg <= bounds.angle_upper_deg and abs(truth.depth_mm) <= bounds.depth_upper_mm)
+        if pose_bounds.within(tolerance_mm, tolerance_deg):
+            claims += 1
+            assert bounds.within(alignment.distance_tolerance_mm, alignment.angle_tolerance_deg,
+                                 alignment.depth_tolerance_mm)
+    assert misses <= 80
+    assert claims > 200  # the implication was exercised
 
 
 def _unit(rng):
