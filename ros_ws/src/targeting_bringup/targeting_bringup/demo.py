@@ -3,7 +3,7 @@
 Bring up the graph with recording, calibrate automatically, run the default surgical plan
 (config/seeg_plan.yaml: 12 SEEG trajectories on the phantom head in patient_drf, as
 ``scripts/plan`` runs it: retreat, around the head, approach, AlignTrajectory) and print its
-table with the true entry, target and angle errors; then a few tool poses over the head
+table with the true entry, target and angle errors; then four tool poses over the head
 with injected calibration errors N^theta = 40 and 90 deg, all with the node's default law (the adaptive
 one, which learns the calibration error from the goal's own moves), then one goal of the
 paper's law at 90 deg, where it cannot converge — an EXPECTED failure, shown as such and
@@ -37,7 +37,7 @@ HEAD_CENTRE_IN_BASE = np.array([0.55, 0.0, 0.20])
 ready pose (the guide's tip then stays 60 mm or more outside the scene's phantom head)."""
 
 
-def seeg_plan(ready_base_T_tcp: np.ndarray, count: int = 5, standoff: float = 0.22,
+def seeg_plan(ready_base_T_tcp: np.ndarray, count: int = 4, standoff: float = 0.22,
               max_tilt_deg: float = 15.0) -> list[np.ndarray]:
     """Flange poses ``base_T_tcp`` whose z-axis points at the head centre from ``standoff``
     away, entry directions spread over a cone of ``max_tilt_deg`` around the vertical, each
@@ -137,7 +137,8 @@ def main(argv: list[str] | None = None) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--record", type=pathlib.Path, default=pathlib.Path("bags"),
                         help="folder for the MCAP bag (default: bags/)")
-    parser.add_argument("--targets", type=int, default=5, help="entry poses in the plan (default 5)")
+    parser.add_argument("--targets", type=int, default=4,
+                        help="tool poses over the head run at each injected N^theta (default 4)")
     parser.add_argument("--injected-deg", type=float, nargs="+", default=[40.0, 90.0],
                         help="N^theta values to run the poses with, the node's default law (default 40 90; "
                              "the plan runs with N^theta = 0)")
