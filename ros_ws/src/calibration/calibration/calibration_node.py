@@ -371,7 +371,7 @@ class CalibrationNode(Node):
             return response
         try:
             with self._streams:
-                take = self._frames_take_s(frames, min(timeout, STATUS_WAIT_S))
+                take = self._frames_take_s(frames, STATUS_WAIT_S)
                 if take is not None and timeout < take[0]:
                     response.message = (f"sample refused: timeout {timeout:g} s is too short: {frames} frames take "
                                         f"at least {take[0]:.3g} s at the tracker's {take[1]:g} Hz")
