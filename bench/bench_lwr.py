@@ -108,7 +108,7 @@ def joint_state_rows(quick: bool) -> list[Row]:
     log = pathlib.Path(tempfile.mkdtemp(prefix="bench_lwr_")) / "lwr_sim.log"
     process = testing.NodeProcess("lwr_sim", "lwr_sim", [], env, log)
     try:
-        with GraphClient("bench_lwr", domain_id=lease.domain_id) as client:
+        with GraphClient("bench_lwr", domain_id=lease.domain_id, polled=False) as client:
             arrivals: list[tuple[float, float]] = []
             client.subscribe(JointState, contract.JOINT_STATES,
                              lambda msg: arrivals.append((time.monotonic(), stamp_to_seconds(msg.header.stamp))), 100)

@@ -114,7 +114,7 @@ class _Receiver:
         from targeting_core.ros_conversions import matrix_to_pose_stamped
         from targeting_interfaces.msg import TrackerStatus
 
-        self.client = GraphClient("bench_tracker", domain_id=domain_id, num_threads=1)
+        self.client = GraphClient("bench_tracker", domain_id=domain_id, num_threads=1, polled=False)
         node = self.client.node
         self.lock = threading.Lock()
         self.status: list[tuple[int, int]] = []  # (frame_number, stamp ns)

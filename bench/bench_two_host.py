@@ -33,7 +33,7 @@ duration = float(sys.argv[1])
 latencies, frames = [], []
 def on_pose(msg):
     latencies.append(time.time() - (msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9))
-with GraphClient("wire_probe", num_threads=1) as client:
+with GraphClient("wire_probe", num_threads=1, polled=False) as client:
     client.subscribe(PoseStamped, contract.TRACKER_TOOL_POSE, on_pose, contract.SENSOR_DATA)
     client.subscribe(TrackerStatus, contract.TRACKER_STATUS, lambda m: frames.append(m.frame_number),
                      QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))

@@ -13,6 +13,7 @@ Every failure is a :class:`GraphError` that says what did not answer.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import threading
 import time
@@ -26,11 +27,15 @@ from rcl_interfaces.srv import SetParameters
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.qos import HistoryPolicy
 
 from targeting_core import contract
 from targeting_core.ros_actions import SafeActionClient
-from targeting_core.ros_node import RCLError, qos_profile, tune_interpreter
+from targeting_core.ros_node import PolledSubscriptions, RCLError, qos_profile, tune_interpreter
 
+POLLED_DEPTH = 100
+"""Least queue of a polled subscription: a second of a 100 Hz stream, so a poll that a busy
+machine delays loses nothing."""
 SERVICE_MATCH_S = 0.2
 """Pause before a new service or action client's first request, for the server to match its
 response readers: when the request topic is discovered first, the response of a request sent
@@ -87,12 +92,15 @@ class GraphClient:
 
     ``domain_id`` None keeps ``ROS_DOMAIN_ID`` of the environment. ``num_threads=1`` spins a
     SingleThreadedExecutor: callbacks run on the spinning thread itself, one thread hop less
-    per message (for receivers that measure latency). Use it as a context manager, or call
-    :meth:`close`.
+    per message. Topic subscriptions are ``polled`` by default
+    (:class:`targeting_core.ros_node.PolledSubscriptions`: a sixth of the executor's CPU per
+    message, queues of at least :data:`POLLED_DEPTH`, callbacks on the polling thread up to a
+    poll period late); ``polled=False`` has the executor spin them, for receivers that measure
+    latency or arrival times. Use it as a context manager, or call :meth:`close`.
     """
 
     def __init__(self, name: str = "graph_client", *, domain_id: int | None = None,
-                 num_threads: int = 4) -> None:
+                 num_threads: int = 4, polled: bool = True) -> None:
         tune_interpreter()
         self.context = rclpy.Context()
         if domain_id is None:
@@ -111,6 +119,8 @@ class GraphClient:
         self._publishers: dict[tuple[Any, str], Any] = {}
         self._lock = threading.Lock()
         self._closing = False
+        self._polled = polled
+        self._inputs: PolledSubscriptions | None = None
         self._thread = threading.Thread(target=self._spin, name=f"{name}-executor", daemon=True)
         self._thread.start()
 
@@ -138,6 +148,8 @@ class GraphClient:
         if self._thread is None:
             return
         self._closing = True
+        if self._inputs is not None:
+            self._inputs.close()
         self.executor.shutdown(timeout_sec=5.0)
         self._thread.join(timeout=5.0)
         self._thread = None
@@ -277,7 +289,16 @@ class GraphClient:
     def subscribe(self, msg_type, topic: str, callback: Callable[[Any], None], qos=None):
         """Subscribe to ``topic`` until close; ``qos`` a profile or a contract QoS kind
         (default: the contract's for the topic, else reliable)."""
-        return self.node.create_subscription(msg_type, topic, callback, self._qos(topic, qos))
+        profile = self._qos(topic, qos)
+        if not self._polled:
+            return self.node.create_subscription(msg_type, topic, callback, profile)
+        with self._lock:
+            if self._inputs is None:
+                self._inputs = PolledSubscriptions(self.node, f"{self.node.get_name()}_inputs", [])
+        if profile.history == HistoryPolicy.KEEP_LAST and profile.depth < POLLED_DEPTH:
+            profile = copy.copy(profile)
+            profile.depth = POLLED_DEPTH
+        return self._inputs.add(msg_type, topic, callback, profile)
 
     def publish(self, msg_type, topic: str, msg, subscribers: int = 0, timeout: float = 10.0, qos=None) -> None:
         """Publish ``msg`` on ``topic`` (the publisher kept until close; QoS as :meth:`subscribe`)
@@ -327,4 +348,4 @@ class GraphClient:
         return qos_profile(qos) if isinstance(qos, str) else qos
 
 
-__all__ = ["SERVICE_MATCH_S", "GoalOutcome", "GoalRejected", "GraphClient", "GraphError", "parameter_value"]
+__all__ = ["POLLED_DEPTH", "SERVICE_MATCH_S", "GoalOutcome", "GoalRejected", "GraphClient", "GraphError", "parameter_value"]

@@ -230,7 +230,8 @@ class PolledSubscriptions:
     specs. rclpy's executor spends about a millisecond per message on its wait set and task
     machinery (``bench/bench_executor.py``); a poll costs the take (deserialisation) alone,
     and adds at most a period of latency. Give the specs' QoS a queue deep enough to cover a
-    poll delayed by a busy machine. ``close()`` stops the thread and the helper node.
+    poll delayed by a busy machine. :meth:`add` adds a stream later; ``close()`` stops the
+    thread and the helper node.
     """
 
     MAX_PER_POLL = 500
@@ -239,12 +240,21 @@ class PolledSubscriptions:
                  period_s: float = 0.004) -> None:
         self._logger = node.get_logger()
         self._inputs = Node(name, context=node.context, start_parameter_services=False, enable_rosout=False)
-        self._streams = [(self._inputs.create_subscription(msg_type, topic, _ignore, qos), callback)
-                         for msg_type, topic, callback, qos in specs]
+        self._lock = threading.Lock()
+        self._streams: list[tuple[Any, Callable[[Any], None]]] = []
+        for spec in specs:
+            self.add(*spec)
         self._period_s = period_s
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=f"{name}-poll", daemon=True)
         self._thread.start()
+
+    def add(self, msg_type, topic: str, callback: Callable[[Any], None], qos: QoSProfile):
+        """One more stream (any time); returns its subscription."""
+        subscription = self._inputs.create_subscription(msg_type, topic, _ignore, qos)
+        with self._lock:
+            self._streams = [*self._streams, (subscription, callback)]
+        return subscription
 
     def _run(self) -> None:
         while not self._stop.wait(self._period_s):

@@ -113,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
     received = {"tool": [], "base_drf": []}
     statuses: list = []
     tour_ok = True
-    with GraphClient("tracker_sim_check", num_threads=1) as client:
+    with GraphClient("tracker_sim_check", num_threads=1, polled=False) as client:
 
         def on_truth(msg):
             with lock:

@@ -1,16 +1,18 @@
-"""OnDemandSubscriptions over the real middleware: a stream opened and closed many times while
-messages flow at a high rate leaves the executor spinning (rclpy 7.1.6's executor dies when a
-subscription's QoS event handler is destroyed while it builds its wait set) and delivers
-messages only while it is held."""
+"""The nodes' stream helpers over the real middleware. OnDemandSubscriptions: a stream opened
+and closed many times while messages flow at a high rate leaves the executor spinning (rclpy
+7.1.6's executor dies when a subscription's QoS event handler is destroyed while it builds its
+wait set) and delivers messages only while it is held. PolledSubscriptions: every message of a
+burst arrives, in order, on streams added at start and later; none after close."""
 
 import threading
 import time
 
 import pytest
 from geometry_msgs.msg import PoseStamped
-from rclpy.qos import qos_profile_sensor_data
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from std_msgs.msg import UInt32
 
-from targeting_core.ros_node import OnDemandSubscriptions
+from targeting_core.ros_node import OnDemandSubscriptions, PolledSubscriptions
 
 pytestmark = pytest.mark.graph
 
@@ -59,3 +61,26 @@ def test_streams_open_and_close_under_traffic_and_the_executor_keeps_spinning(ro
     finally:
         stop.set()
         thread.join(timeout=2.0)
+
+
+def test_polled_streams_deliver_every_message_in_order_and_stop_at_close(ros):
+    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    node = ros.node("polled_pub")
+    first, second = node.create_publisher(UInt32, "/probe/first", qos), node.create_publisher(UInt32, "/probe/second", qos)
+    got_first, got_second = [], []
+    polled = PolledSubscriptions(node, "polled_probe_inputs",
+                                 [(UInt32, "/probe/first", lambda m: got_first.append(m.data), qos)])
+    polled.add(UInt32, "/probe/second", lambda m: got_second.append(m.data), qos)
+    try:
+        assert _wait_until(lambda: first.get_subscription_count() and second.get_subscription_count(), 10.0)
+        for i in range(500):  # a burst far faster than the 4 ms poll
+            first.publish(UInt32(data=i))
+            second.publish(UInt32(data=1000 + i))
+        assert _wait_until(lambda: len(got_first) == 500 and len(got_second) == 500, 10.0), \
+            (len(got_first), len(got_second))
+        assert got_first == list(range(500)) and got_second == list(range(1000, 1500))
+    finally:
+        polled.close()
+    first.publish(UInt32(data=9999))
+    time.sleep(0.2)
+    assert 9999 not in got_first
