@@ -121,6 +121,7 @@ class GraphClient:
         self._closing = False
         self._polled = polled
         self._inputs: PolledSubscriptions | None = None
+        self._inputs_lock = threading.Lock()
         self._thread = threading.Thread(target=self._spin, name=f"{name}-executor", daemon=True)
         self._thread.start()
 
@@ -292,7 +293,7 @@ class GraphClient:
         profile = self._qos(topic, qos)
         if not self._polled:
             return self.node.create_subscription(msg_type, topic, callback, profile)
-        with self._lock:
+        with self._inputs_lock:  # not self._lock: latest() holds it while it subscribes
             if self._inputs is None:
                 self._inputs = PolledSubscriptions(self.node, f"{self.node.get_name()}_inputs", [])
         if profile.history == HistoryPolicy.KEEP_LAST and profile.depth < POLLED_DEPTH:

@@ -84,3 +84,30 @@ def test_polled_streams_deliver_every_message_in_order_and_stop_at_close(ros):
     first.publish(UInt32(data=9999))
     time.sleep(0.2)
     assert 9999 not in got_first
+
+
+def test_graph_client_latest_and_collect_are_polled_and_answer(ros):
+    """The client's first latest() creates its polled helper while holding its own lock (it
+    deadlocked once); collect() sees a whole burst."""
+    qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    publisher = ros.node("latest_pub").create_publisher(UInt32, "/probe/latest", qos)
+    stop = threading.Event()
+
+    def publish():
+        i = 0
+        while not stop.is_set():
+            publisher.publish(UInt32(data=i))
+            i += 1
+            time.sleep(0.002)
+
+    thread = threading.Thread(target=publish, daemon=True)
+    thread.start()
+    try:
+        assert isinstance(ros.client.latest(UInt32, "/probe/latest", timeout=10.0, qos=qos).data, int)
+        received = ros.client.collect(UInt32, "/probe/latest", qos=qos)
+        assert _wait_until(lambda: len(received) > 50, 10.0)
+        numbers = [m.data for m in received[:50]]
+        assert numbers == list(range(numbers[0], numbers[0] + 50)), "a polled collect() lost messages"
+    finally:
+        stop.set()
+        thread.join(timeout=2.0)
