@@ -20,8 +20,11 @@ setup:
 lint: setup
 	@scripts/ros ruff check $(LINT_PATHS)
 
+# Two phases: the pure tests on both cores, then the graph tests one at a time (each starts
+# real nodes and wants the machine); exit code 5 (nothing collected) is fine for a phase.
 test: setup lint
-	@scripts/ros python -m pytest $(PYTEST_ARGS)
+	@scripts/ros python -m pytest -m "not graph" -n 2 $(PYTEST_ARGS); rc=$$?; [ $$rc -eq 0 ] || [ $$rc -eq 5 ] || exit $$rc; \
+	scripts/ros python -m pytest -m graph $(PYTEST_ARGS); rc=$$?; [ $$rc -eq 0 ] || [ $$rc -eq 5 ] || exit $$rc
 
 demo: setup
 	@scripts/ros python -m targeting_bringup.demo

@@ -95,6 +95,7 @@ def _truth(pose, stamp_s, frame_id="lwr_base"):
     return msg
 
 
+@pytest.mark.graph
 def test_ground_truth_is_validated_and_goes_stale(make_node):
     node = make_node(frame_rate_hz=10.0, ground_truth_timeout_s=0.2)
     pose, reason = node._ground_truth_at(0.0)
@@ -116,6 +117,7 @@ def test_ground_truth_is_validated_and_goes_stale(make_node):
     assert pose is None and "stale" in reason
 
 
+@pytest.mark.graph
 def test_latency_interpolates_the_ground_truth(make_node):
     node = make_node(frame_rate_hz=10.0, latency_ms=20.0, ground_truth_timeout_s=5.0)
     start = node.scene.ready_base_T_tcp
