@@ -1,7 +1,8 @@
 """Graph test: /targeting takes the robot back as soon as it is restarted. lwr_sim, tracker_sim
 and targeting run in their own processes; lwr_sim is killed, restarted, and a goal sent 1 s
 after the restart converges (it ended ROBOT_FAILED "no /joint_states for 4.8 s" while the new
-robot was still starting: the silence was counted from the old robot's last message). And
+robot was still starting: the silence was counted from the old robot's last message); the goal
+is sent before the new robot is started, so the test does not depend on how fast it starts. And
 ``scripts/bringup --respawn``: the robot killed mid-goal ends the goal ROBOT_FAILED, bringup
 restarts it and the next goal converges; past the restart limit bringup exits naming it."""
 
@@ -64,15 +65,20 @@ def test_a_goal_sent_while_the_robot_restarts_converges(ros, launch):
 
         robot.signal(signal.SIGKILL)
         robot.process.wait(10.0)
-        time.sleep(3.0)  # with the 1 s below, longer than robot_state_timeout + tool_pose_timeout
-        restarted = launch("lwr_sim", "lwr_sim", params=ROBOT, args=CONFIG)
-        count = len(joints)
-        time.sleep(1.0)
-        assert len(joints) == count, "the restarted robot came up within 1 s: the goal would not wait for it"
+        time.sleep(3.0)  # longer than robot_state_timeout + tool_pose_timeout: the robot is silent
+        # The goal is sent while no robot runs and the robot is started a second later: the goal
+        # must wait for it rather than count the silence before it as a failure.
+        outcome: dict = {}
+        sender = threading.Thread(target=lambda: outcome.update(result=client.send_goal(
+            IterativeTargeting, contract.ITERATIVE_TARGETING, goal((-5, 10, 0), 2.0), timeout=90.0).result))
         sent = time.monotonic()
-        outcome = client.send_goal(IterativeTargeting, contract.ITERATIVE_TARGETING, goal((-5, 10, 0), 2.0),
-                                   timeout=90.0)
-        assert outcome.result.status == Result.CONVERGED, outcome.result.message
+        sender.start()
+        time.sleep(1.0)
+        count = len(joints)
+        restarted = launch("lwr_sim", "lwr_sim", params=ROBOT, args=CONFIG)
+        sender.join(100.0)
+        assert "result" in outcome, "the goal sent before the restart got no result"
+        assert outcome["result"].status == Result.CONVERGED, outcome["result"].message
         assert len(joints) > count and time.monotonic() - sent < 60.0
     except BaseException:
         print("---- targeting log ----\n" + targeting.log()[-4000:])

@@ -765,17 +765,22 @@ class TargetingNode(Node):
                                    f"robot silent: no {contract.JOINT_STATES} for {silent:.1f} s (is /lwr_sim running?)")
 
     def _wait_for_robot(self, handle) -> None:
-        """A goal that starts while the robot is silent (restarting, say) waits up to
-        robot_server_timeout for its joint states: the silence before the goal is not the robot's
-        failure, and the goal goes on as soon as they flow again."""
+        """A goal that starts while the robot is silent (restarting, say) or before its first
+        state reached this node (just started) waits up to robot_server_timeout for its joint
+        states and flange pose: the silence before the goal is not the robot's failure, and the
+        goal goes on as soon as they flow."""
         limit = float(self.get_parameter("robot_state_timeout").value)
         wait = float(self.get_parameter("robot_server_timeout").value)
         deadline = time.monotonic() + wait
+
+        def silent() -> bool:
+            return time.monotonic() - self._joint_received > limit or self._base_T_tcp is None
+
         with self._lock:
-            if time.monotonic() - self._joint_received > limit:
+            if silent():
                 self.get_logger().info(f"robot silent for {time.monotonic() - self._joint_received:.1f} s: "
                                        f"waiting up to {wait:g} s for {contract.JOINT_STATES}")
-            while time.monotonic() - self._joint_received > limit:
+            while silent():
                 self._check_cancel(handle)
                 if time.monotonic() > deadline:
                     self._check_robot_alive()
