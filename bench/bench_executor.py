@@ -5,11 +5,14 @@ run, against one publisher of five PoseStamped streams at 100 Hz: a subscriber p
 subscriptions a MultiThreadedExecutor spins (the node's executor, with the services every
 node carries), one whose SingleThreadedExecutor spins them, and one that takes them with
 ``targeting_core.ros_node.PolledSubscriptions``. Each reports its own CPU time per message
-received (user + system, ``resource.getrusage``) and the rate it received.
+received (user + system, ``resource.getrusage``) and the rate it received. Every subscriber has
+the nodes' queue of 100 (``targeting_node.STREAM_DEPTH``): sensor data's 5 lose messages to a
+poll that a busy machine delays by 50 ms.
 """
 
 from __future__ import annotations
 
+import copy
 import json
 import os
 import subprocess
@@ -37,6 +40,7 @@ def _subscriber(mode: str, seconds: float) -> dict:
 
     from targeting_core.ros_conversions import pose_stamped_to_matrix
     from targeting_core.ros_node import PolledSubscriptions, tune_interpreter
+    from targeting_core.targeting_node import STREAM_DEPTH
 
     tune_interpreter()
     rclpy.init()
@@ -49,14 +53,16 @@ def _subscriber(mode: str, seconds: float) -> dict:
 
     for i in range(10):  # a node's usual load of services besides its streams
         node.create_service(Trigger, f"~/service_{i}", lambda _req, res: res)
+    qos = copy.copy(qos_profile_sensor_data)
+    qos.depth = STREAM_DEPTH
     executor = SingleThreadedExecutor() if mode == "single_threaded" else MultiThreadedExecutor(num_threads=4)
     executor.add_node(node)
     if mode == "polled":
         polled = PolledSubscriptions(node, f"bench_executor_{mode}_inputs",
-                                     [(PoseStamped, topic, on_pose, qos_profile_sensor_data) for topic in TOPICS])
+                                     [(PoseStamped, topic, on_pose, qos) for topic in TOPICS])
     else:
         for topic in TOPICS:
-            node.create_subscription(PoseStamped, topic, on_pose, qos_profile_sensor_data)
+            node.create_subscription(PoseStamped, topic, on_pose, qos)
     thread = threading.Thread(target=executor.spin, daemon=True)
     thread.start()
     time.sleep(2.0)  # matched and flowing
