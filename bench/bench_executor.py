@@ -6,13 +6,12 @@ subscriptions a MultiThreadedExecutor spins (the node's executor, with the servi
 node carries), one whose SingleThreadedExecutor spins them, and one that takes them with
 ``targeting_core.ros_node.PolledSubscriptions``. Each reports its own CPU time per message
 received (user + system, ``resource.getrusage``) and the rate it received. Every subscriber has
-the nodes' queue of 100 (``targeting_node.STREAM_DEPTH``): sensor data's 5 lose messages to a
-poll that a busy machine delays by 50 ms.
+the polled streams' queue of 100 (``ros_node.POLLED_DEPTH``): sensor data's 5 lose messages to
+a poll that a busy machine delays by 50 ms.
 """
 
 from __future__ import annotations
 
-import copy
 import json
 import os
 import subprocess
@@ -39,8 +38,7 @@ def _subscriber(mode: str, seconds: float) -> dict:
     from std_srvs.srv import Trigger
 
     from targeting_core.ros_conversions import pose_stamped_to_matrix
-    from targeting_core.ros_node import PolledSubscriptions, tune_interpreter
-    from targeting_core.targeting_node import STREAM_DEPTH
+    from targeting_core.ros_node import PolledSubscriptions, deepened, tune_interpreter
 
     tune_interpreter()
     rclpy.init()
@@ -53,8 +51,7 @@ def _subscriber(mode: str, seconds: float) -> dict:
 
     for i in range(10):  # a node's usual load of services besides its streams
         node.create_service(Trigger, f"~/service_{i}", lambda _req, res: res)
-    qos = copy.copy(qos_profile_sensor_data)
-    qos.depth = STREAM_DEPTH
+    qos = deepened(qos_profile_sensor_data)
     executor = SingleThreadedExecutor() if mode == "single_threaded" else MultiThreadedExecutor(num_threads=4)
     executor.add_node(node)
     if mode == "polled":

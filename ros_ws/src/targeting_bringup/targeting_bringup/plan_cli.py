@@ -5,7 +5,8 @@ trajectory and the field. Then, for each trajectory in order, the guide retreats
 axis until its tip is ``--clearance-mm`` outside the head, goes around the head to the
 approach point on the next line (that far outside the head, no straight move through it) and
 along the line to ``--final-approach-mm`` before the tip's standoff place with MoveToPose, and
-an AlignTrajectory goal (``name`` = the trajectory's) puts the guide on the line. One live line per trajectory, a table at the end; ``--json`` writes per trajectory the
+an AlignTrajectory goal (``name`` = the trajectory's) puts the guide on the line. One live line
+per trajectory, a table at the end; ``--json`` writes per trajectory the
 AlignTrajectory result fields plus ``name``, ``time_s`` and — when ground truth is on the graph
 (``/lwr/ground_truth/tcp_pose`` and the scene file) — ``true_entry_error_mm``,
 ``true_target_error_mm``, ``true_angle_error_deg``, and the truth check says whether every
@@ -285,7 +286,7 @@ class PlanRunner:
         approach = ln.tip_pose_on_line(line, roll)
         approach[:3, 3] = pl.approach_point(line, self.plan.head, self.clearance_m)
         waypoints = pl.transition_poses(frame_T_tip, approach, self.plan.head, self.clearance_m)
-        closer = ln.tip_pose_on_line(line, roll)
+        closer = approach.copy()
         closer[:3, 3] = line.tip_position - self.final_approach_m * line.direction
         if (line.tip_position - approach[:3, 3]) @ line.direction > self.final_approach_m:
             waypoints.append(closer)  # along the line, from outside: the closed loop makes the last stretch

@@ -55,6 +55,11 @@ class Alignment:
     angle_tolerance_deg: float
     depth_tolerance_mm: float
 
+    @property
+    def target_lever_mm(self) -> float:
+        """How far ahead of the tip the target point lies (standoff + depth) [mm]."""
+        return (self.line.standoff_m + self.line.depth_m) * 1e3
+
     def pose_tolerances(self) -> tuple[float, float]:
         """``(tolerance_mm, tolerance_deg)`` of the tip pose that imply the line's tolerances.
 
@@ -64,8 +69,8 @@ class Alignment:
         ``‖t‖ < distance_tolerance − (standoff + depth) sin(angle_tolerance)`` (the target point
         is the farthest), ``‖t‖ < depth_tolerance`` and ``angle < angle_tolerance`` give every
         line error within its tolerance."""
-        lever_mm = (self.line.standoff_m + self.line.depth_m) * 1e3
-        tolerance_mm = min(self.distance_tolerance_mm - lever_mm * math.sin(math.radians(self.angle_tolerance_deg)),
+        tolerance_mm = min(self.distance_tolerance_mm
+                           - self.target_lever_mm * math.sin(math.radians(self.angle_tolerance_deg)),
                            self.depth_tolerance_mm)
         return tolerance_mm, self.angle_tolerance_deg
 
@@ -86,7 +91,7 @@ class Alignment:
         sin_a = math.sin(math.radians(min(pose_bounds.rotation_upper_deg, 90.0)))
         standoff_mm = self.line.standoff_m * 1e3
         return dataclasses.replace(direct, entry_upper_mm=t_mm + standoff_mm * sin_a,
-                                   target_upper_mm=t_mm + (standoff_mm + self.line.depth_m * 1e3) * sin_a,
+                                   target_upper_mm=t_mm + self.target_lever_mm * sin_a,
                                    angle_upper_deg=pose_bounds.rotation_upper_deg, depth_upper_mm=t_mm,
                                    alpha=pose_bounds.alpha)
 
@@ -119,7 +124,7 @@ def alignment_from_goal(entry_frame: str, entry_m: Sequence[float], target_frame
     tolerance_mm, _ = alignment.pose_tolerances()
     if tolerance_mm <= 0.0:
         raise invalid(f"distance_tolerance_mm {alignment.distance_tolerance_mm:g} leaves no room at the target point "
-                      f"{(line.standoff_m + line.depth_m) * 1e3:.0f} mm from the tip for an angle of "
+                      f"{alignment.target_lever_mm:.0f} mm from the tip for an angle of "
                       f"{alignment.angle_tolerance_deg:g} deg")
     return alignment
 

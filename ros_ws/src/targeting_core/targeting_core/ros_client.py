@@ -13,7 +13,6 @@ Every failure is a :class:`GraphError` that says what did not answer.
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import threading
 import time
@@ -27,15 +26,11 @@ from rcl_interfaces.srv import SetParameters
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy
 
 from targeting_core import contract
 from targeting_core.ros_actions import SafeActionClient
 from targeting_core.ros_node import PolledSubscriptions, RCLError, qos_profile, tune_interpreter
 
-POLLED_DEPTH = 100
-"""Least queue of a polled subscription: a second of a 100 Hz stream, so a poll that a busy
-machine delays loses nothing."""
 SERVICE_MATCH_S = 0.2
 """Pause before a new service or action client's first request, for the server to match its
 response readers: when the request topic is discovered first, the response of a request sent
@@ -94,7 +89,7 @@ class GraphClient:
     SingleThreadedExecutor: callbacks run on the spinning thread itself, one thread hop less
     per message. Topic subscriptions are ``polled`` by default
     (:class:`targeting_core.ros_node.PolledSubscriptions`: a sixth of the executor's CPU per
-    message, queues of at least :data:`POLLED_DEPTH`, callbacks on the polling thread up to a
+    message, queues of at least ``ros_node.POLLED_DEPTH``, callbacks on the polling thread up to a
     poll period late); ``polled=False`` has the executor spin them, for receivers that measure
     latency or arrival times. Use it as a context manager, or call :meth:`close`.
     """
@@ -296,9 +291,6 @@ class GraphClient:
         with self._inputs_lock:  # not self._lock: latest() holds it while it subscribes
             if self._inputs is None:
                 self._inputs = PolledSubscriptions(self.node, f"{self.node.get_name()}_inputs", [])
-        if profile.history == HistoryPolicy.KEEP_LAST and profile.depth < POLLED_DEPTH:
-            profile = copy.copy(profile)
-            profile.depth = POLLED_DEPTH
         return self._inputs.add(msg_type, topic, callback, profile)
 
     def publish(self, msg_type, topic: str, msg, subscribers: int = 0, timeout: float = 10.0, qos=None) -> None:
@@ -349,4 +341,4 @@ class GraphClient:
         return qos_profile(qos) if isinstance(qos, str) else qos
 
 
-__all__ = ["POLLED_DEPTH", "SERVICE_MATCH_S", "GoalOutcome", "GoalRejected", "GraphClient", "GraphError", "parameter_value"]
+__all__ = ["SERVICE_MATCH_S", "GoalOutcome", "GoalRejected", "GraphClient", "GraphError", "parameter_value"]

@@ -15,6 +15,7 @@ ExternalShutdownException. Once the context is down that is a normal stop.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import pathlib
 import sys
@@ -222,6 +223,20 @@ class OnDemandSubscriptions:
                 self._subscriptions = []
 
 
+POLLED_DEPTH = 100
+"""Least queue of a polled stream: a second of frames at 100 Hz."""
+
+
+def deepened(qos: QoSProfile, depth: int = POLLED_DEPTH) -> QoSProfile:
+    """``qos`` with a keep-last queue of at least ``depth`` (a copy: rclpy's predefined
+    profiles are shared objects)."""
+    if qos.history != HistoryPolicy.KEEP_LAST or qos.depth >= depth:
+        return qos
+    deep = copy.copy(qos)
+    deep.depth = depth
+    return deep
+
+
 class PolledSubscriptions:
     """High-rate streams taken by polling (the recorder's way, for typed messages).
 
@@ -229,9 +244,9 @@ class PolledSubscriptions:
     every queued message each ``period_s`` and hands it to its callback, in the order of the
     specs. rclpy's executor spends about a millisecond per message on its wait set and task
     machinery (``bench/bench_executor.py``); a poll costs the take (deserialisation) alone,
-    and adds at most a period of latency. Give the specs' QoS a queue deep enough to cover a
-    poll delayed by a busy machine. :meth:`add` adds a stream later; ``close()`` stops the
-    thread and the helper node.
+    and adds at most a period of latency. Each stream's queue is at least :data:`POLLED_DEPTH`
+    (:func:`deepened`), so a poll that a busy machine delays loses nothing. :meth:`add` adds a
+    stream later; ``close()`` stops the thread and the helper node.
     """
 
     MAX_PER_POLL = 500
@@ -251,7 +266,7 @@ class PolledSubscriptions:
 
     def add(self, msg_type, topic: str, callback: Callable[[Any], None], qos: QoSProfile):
         """One more stream (any time); returns its subscription."""
-        subscription = self._inputs.create_subscription(msg_type, topic, _ignore, qos)
+        subscription = self._inputs.create_subscription(msg_type, topic, _ignore, deepened(qos))
         with self._lock:
             self._streams = [*self._streams, (subscription, callback)]
         return subscription
@@ -285,5 +300,5 @@ def _ignore(_msg) -> None:
     """The callback of a polled subscription: never called (no executor spins its node)."""
 
 
-__all__ = ["GIL_SWITCH_INTERVAL_S", "OnDemandSubscriptions", "PolledSubscriptions", "Param", "RCLError", "declare_parameters",
-           "qos_profile", "run_node", "topic_qos", "tune_interpreter"]
+__all__ = ["GIL_SWITCH_INTERVAL_S", "POLLED_DEPTH", "OnDemandSubscriptions", "Param", "PolledSubscriptions", "RCLError",
+           "declare_parameters", "deepened", "qos_profile", "run_node", "topic_qos", "tune_interpreter"]

@@ -9,7 +9,6 @@ outcome onto ``/targeting/result`` so that recordings hold the whole history.
 from __future__ import annotations
 
 import collections
-import copy
 import dataclasses
 import functools
 import math
@@ -24,7 +23,6 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.action import CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 
 from targeting_core import adaptive, contract, law, line, se3
@@ -75,16 +73,6 @@ from targeting_interfaces.srv import CheckReach
 DEFAULT_TOOL = line.load_tool_definition()
 """The default tool (targeting_core/config/default_tool.yaml): the parameters' defaults."""
 REFERENCE_TOPICS = {BASE_DRF: contract.TRACKER_BASE_DRF_POSE, PATIENT_DRF: contract.TRACKER_PATIENT_DRF_POSE}
-STREAM_DEPTH = 100
-"""Queue of each polled input stream: a second of frames at 100 Hz."""
-
-
-def _deep(qos: QoSProfile) -> QoSProfile:
-    """A copy of ``qos`` with the :data:`STREAM_DEPTH` queue."""
-    deep = copy.copy(qos)
-    deep.depth = STREAM_DEPTH
-    return deep
-
 """The DRFs a target may be held in, or whose stillness a localizer target relies on."""
 
 PARAMETERS = (
@@ -174,10 +162,9 @@ class TargetingNode(Node):
                    (TrackerStatus, contract.TRACKER_STATUS, self._on_tracker_status),
                    (PoseStamped, contract.LWR_TCP_POSE, self._on_tcp_pose),
                    (JointState, contract.JOINT_STATES, self._on_joint_state)]
-        # Polled, not spun (six 100 Hz streams cost the executor most of a core); queues deeper
-        # than sensor data's 5, so a poll late on a busy machine loses no frame.
+        # Polled, not spun: six 100 Hz streams cost the executor most of a core.
         self._streams = PolledSubscriptions(self, f"{self.get_name()}_inputs",
-                                            [(t, topic, cb, _deep(topic_qos(topic))) for t, topic, cb in streams])
+                                            [(t, topic, cb, topic_qos(topic)) for t, topic, cb in streams])
         # A deeper queue than the contract's 10: a burst of iterations must not drop one.
         self._iteration_pub = self.create_publisher(TargetingIteration, contract.TARGETING_ITERATION, 100)
         self._result_pub = self.create_publisher(TargetingResult, contract.TARGETING_RESULT,
