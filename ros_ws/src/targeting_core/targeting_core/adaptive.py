@@ -192,7 +192,8 @@ class HandEyeEstimator:
         rot_var = sigma_rot ** 2 + np.sum(b * b, -1) * self.prior_rot ** 2
         dir_res = t_a + np.einsum("nij,nj->ni", ra_i, t_p) - np.einsum("nij,nj->ni", r_p, t_b)
         dir_var = sigma_t ** 2 + (angle * self.prior_t) ** 2 + np.sum(t_b * t_b, -1) * self.prior_rot ** 2
-        contradicts = (np.sum(rot_res ** 2, -1) > GATE ** 2 * rot_var) | (np.sum(dir_res ** 2, -1) > GATE ** 2 * dir_var)
+        contradicts = ((np.sum(rot_res ** 2, -1) > GATE ** 2 * rot_var)
+                       | (np.sum(dir_res ** 2, -1) > GATE ** 2 * dir_var))
         self.demoted |= ok & contradicts
 
         w_rot = np.where(ok & (np.linalg.norm(b, axis=-1) >= SWAMPED * sigma_rot), 1.0 / sigma_rot ** 2, 0.0)
@@ -388,11 +389,11 @@ class AdaptiveLaw:
 
     ``probe_mm`` / ``probe_deg`` (None: no limit) bound every correction made before a motion
     pair was learnt from (the first, normally): its screw is scaled so the residual it acts on
-    is at most that long and that large. Whatever the calibration error, such a move takes the tool at most that far from
-    where it was (N rotates the move, it does not lengthen it), so a caller with a safety
+    is at most that long and that large. Whatever the calibration error, such a move takes the
+    tool at most that far from where it was (N rotates the move, it does not lengthen it), so a caller with a safety
     envelope of that size around the path keeps the tool inside it while X̂ is learnt."""
 
-    name = contract.Law.ADAPTIVE.name.lower()
+    law = contract.Law.ADAPTIVE
 
     def __init__(self, tcp_T_tool_hat: np.ndarray, prior_rotation_deg: float = DEFAULT_PRIOR_DEG,
                  prior_translation_mm: float = DEFAULT_PRIOR_MM, estimator: str = HandEyeEstimator.name,
@@ -405,8 +406,8 @@ class AdaptiveLaw:
         self._probe = (math.inf if probe_mm is None else probe_mm * 1e-3,
                        math.inf if probe_deg is None else math.radians(probe_deg))
         se3.validate_pose(tcp_T_tool_hat, "calibration tcp_T_tool")
-        self._state = AdaptiveCorrection(np.asarray(tcp_T_tool_hat, dtype=float)[None], math.radians(prior_rotation_deg),
-                                         prior_translation_mm * 1e-3, estimator)
+        self._state = AdaptiveCorrection(np.asarray(tcp_T_tool_hat, dtype=float)[None],
+                                         math.radians(prior_rotation_deg), prior_translation_mm * 1e-3, estimator)
 
     @property
     def tcp_T_tool_hat(self) -> np.ndarray:

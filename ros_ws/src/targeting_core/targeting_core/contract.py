@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import math
 
 # ---------------------------------------------------------------------------------- frames
 
@@ -153,13 +154,42 @@ class Status(enum.IntEnum):
 
 
 class Law(enum.IntEnum):
-    """The correction law of a goal; values equal the IterativeTargeting.Goal ``LAW_``
-    constants (a test checks them)."""
+    """The correction law of a goal, one representation from the goal's ``law`` field to the
+    recorded outcome; values equal the IterativeTargeting.Goal ``LAW_`` constants (a test
+    checks them). Text (command-line options, the ``default_law`` parameter, the sweep's
+    ``law=``) meets it only through :attr:`label` and :meth:`from_label`."""
 
     DEFAULT = 0
     """The /targeting parameter ``default_law``."""
     PAPER = 1
     ADAPTIVE = 2
+
+    @property
+    def label(self) -> str:
+        """The law's name in text: ``"default"``, ``"paper"``, ``"adaptive"``."""
+        return self.name.lower()
+
+    @classmethod
+    def from_label(cls, label: str, allow_default: bool = True) -> Law:
+        """The law a text names; ValueError naming the choices for anything else."""
+        choices = [law for law in cls if allow_default or law != cls.DEFAULT]
+        for law in choices:
+            if label == law.label:
+                return law
+        raise ValueError(f"law {label!r} is none of {', '.join(repr(law.label) for law in choices)}")
+
+    @classmethod
+    def from_code(cls, code: int) -> Law:
+        """The law of a message's ``law`` field; ValueError naming the constants for anything else."""
+        try:
+            return cls(int(code))
+        except ValueError:
+            raise ValueError(f"law {code} is none of "
+                             f"{', '.join(f'LAW_{law.name}={law.value}' for law in cls)}") from None
+
+
+LAW_LABELS = tuple(law.label for law in Law if law != Law.DEFAULT)
+"""The laws a goal can run, by name ("paper", "adaptive")."""
 
 
 def status_name(code: int) -> str:
@@ -195,6 +225,24 @@ MAX_ITERATIONS = 100
 GAIN = 1.0
 CONFIDENCE = 0.95
 """Confidence of the CONVERGED claim: both true errors within tolerance."""
+CONFIDENCE_RANGE = (0.5, 0.9999)
+"""A goal's or parameter's confidence lies in this half-open range (lower end excluded)."""
+
+
+def confidence_problem(confidence: float) -> str:
+    """Why a confidence is outside :data:`CONFIDENCE_RANGE` (or NaN), or '' when it is valid."""
+    low, high = CONFIDENCE_RANGE
+    return "" if math.isfinite(confidence) and low < confidence <= high else \
+        f"confidence must be in ({low}, {high}], got {confidence}"
+
+
+def resolve_confidence(value: float, default: float = CONFIDENCE) -> float:
+    """A goal's ``confidence`` field: 0 means ``default``; ValueError outside
+    :data:`CONFIDENCE_RANGE`. The one place the default is applied."""
+    confidence = float(default if value == 0 else value)
+    if problem := confidence_problem(confidence):
+        raise ValueError(problem)
+    return confidence
 SETTLE_SAMPLES = 10
 """Fewest fresh tool frames in a measurement (the /targeting parameter's default)."""
 MAX_SAMPLES = 320
@@ -204,4 +252,5 @@ SAMPLES_LIMIT = 10000
 
 
 __all__ = [name for name in dir() if name.isupper() or name in (
-    "TopicSpec", "Status", "Law", "DrfVisibility", "status_name", "action_status_topic", "set_parameters_service")]
+    "TopicSpec", "Status", "Law", "DrfVisibility", "status_name", "action_status_topic", "set_parameters_service",
+    "resolve_confidence", "confidence_problem")]

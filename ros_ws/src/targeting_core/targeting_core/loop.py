@@ -103,14 +103,15 @@ class LoopConfig:
     def validate(self) -> None:
         """Raise TargetingAborted(INVALID_GOAL) naming the first bad value."""
         checks = [
-            (math.isfinite(self.tolerance_mm) and self.tolerance_mm > 0, f"translation tolerance must be > 0 mm, got {self.tolerance_mm}"),
-            (math.isfinite(self.tolerance_deg) and self.tolerance_deg > 0, f"rotation tolerance must be > 0 deg, got {self.tolerance_deg}"),
+            (math.isfinite(self.tolerance_mm) and self.tolerance_mm > 0,
+             f"translation tolerance must be > 0 mm, got {self.tolerance_mm}"),
+            (math.isfinite(self.tolerance_deg) and self.tolerance_deg > 0,
+             f"rotation tolerance must be > 0 deg, got {self.tolerance_deg}"),
             (math.isfinite(self.gain) and 0.0 < self.gain <= 1.0, f"gain must be in (0, 1], got {self.gain}"),
             (self.max_iterations >= 1, f"max_iterations must be >= 1, got {self.max_iterations}"),
             (self.max_correction_mm > 0 and self.max_correction_deg > 0, "correction limits must be > 0"),
             (self.divergence_window >= 1, f"divergence_window must be >= 1, got {self.divergence_window}"),
-            (math.isfinite(self.confidence) and 0.5 < self.confidence <= 0.9999,
-             f"confidence must be in (0.5, 0.9999], got {self.confidence}"),
+            (not contract.confidence_problem(self.confidence), contract.confidence_problem(self.confidence)),
             (1 <= self.min_samples <= contract.SAMPLES_LIMIT,
              f"settle_samples must be in 1..{contract.SAMPLES_LIMIT}, got {self.min_samples}"),
             (self.min_samples <= self.max_samples <= contract.SAMPLES_LIMIT,
@@ -123,15 +124,21 @@ class LoopConfig:
 
 
 def config_from_goal(translation_tolerance_mm: float, rotation_tolerance_deg: float,
-                     max_iterations: int, gain: float, confidence: float = 0.0, **limits) -> LoopConfig:
+                     max_iterations: int, gain: float, confidence: float = 0.0,
+                     default_confidence: float = contract.CONFIDENCE, **limits) -> LoopConfig:
     """LoopConfig from the action goal's fields, where 0 means the default
-    (``docs/design.md`` §"Graph contract")."""
+    (``docs/design.md`` §"Graph contract"; a 0 confidence is ``default_confidence``,
+    :func:`contract.resolve_confidence`)."""
+    try:
+        confidence = contract.resolve_confidence(confidence, default_confidence)
+    except ValueError as exc:
+        raise TargetingAborted(Status.INVALID_GOAL, str(exc)) from None
     config = LoopConfig(
         tolerance_mm=translation_tolerance_mm if translation_tolerance_mm != 0 else contract.TOLERANCE_MM,
         tolerance_deg=rotation_tolerance_deg if rotation_tolerance_deg != 0 else contract.TOLERANCE_DEG,
         max_iterations=int(max_iterations) if max_iterations != 0 else contract.MAX_ITERATIONS,
         gain=gain if gain != 0 else contract.GAIN,
-        confidence=confidence if confidence != 0 else contract.CONFIDENCE, **limits)
+        confidence=confidence, **limits)
     config.validate()
     return config
 
@@ -208,8 +215,8 @@ class Outcome:
     """Tracker frames in the final measurement."""
     frames: int = 0
     """Tracker frames over the whole goal."""
-    law: str = contract.Law.PAPER.name.lower()
-    """The correction law's name (:class:`PaperLaw`, ``targeting_core.adaptive.AdaptiveLaw``)."""
+    law: contract.Law = contract.Law.PAPER
+    """The correction law the goal ran (:class:`PaperLaw`, ``targeting_core.adaptive.AdaptiveLaw``)."""
     calibration_correction_deg: float = 0.0
     """Rotation between the X̂ the goal started with and the one it ended with [deg]."""
     tcp_T_tool_hat: np.ndarray | None = None
@@ -222,7 +229,7 @@ class PaperLaw:
     ``observe`` each measurement (the tool pose, the reported flange pose, the covariance of
     the measurement, whether the error surely grew since the last one), then ``correction``."""
 
-    name = contract.Law.PAPER.name.lower()
+    law = contract.Law.PAPER
 
     def __init__(self, tcp_T_tool_hat: np.ndarray) -> None:
         self.tcp_T_tool_hat = np.asarray(tcp_T_tool_hat, dtype=float)
@@ -403,7 +410,7 @@ def run_targeting(loc_T_target: np.ndarray | TargetHook, tcp_T_tool_hat: np.ndar
                        history_mm, history_deg, clock() - started,
                        final.bounds.translation_upper_mm if final else math.nan,
                        final.bounds.rotation_upper_deg if final else math.nan,
-                       config.confidence, final.samples if final else 0, frames_total, correction_law.name,
+                       config.confidence, final.samples if final else 0, frames_total, correction_law.law,
                        float(correction_law.calibration_correction_deg),
                        None if estimate is None else np.array(estimate))
 
@@ -412,9 +419,7 @@ def run_targeting(loc_T_target: np.ndarray | TargetHook, tcp_T_tool_hat: np.ndar
         if not callable(loc_T_target):
             se3.validate_pose(loc_T_target, "target")
         se3.validate_pose(tcp_T_tool_hat, "calibration tcp_T_tool")
-        lower: list[float] = []
-        upper: list[float] = []
-        growing = 0
+        divergence = _Divergence(config)
         for j in range(config.max_iterations + 1):
             if should_cancel is not None and should_cancel():
                 raise TargetingAborted(Status.CANCELED, f"canceled before measurement {j}")
@@ -427,28 +432,12 @@ def run_targeting(loc_T_target: np.ndarray | TargetHook, tcp_T_tool_hat: np.ndar
             last[:] = [it]
             history_mm.append(it.translation_error_mm)
             history_deg.append(it.rotation_error_deg)
-            grew = bool(upper) and _normalised(bounds.translation_lower_mm, bounds.rotation_lower_deg,
-                                               config) > upper[-1]
-            correction_law.observe(it.loc_T_tool, base_T_tcp, it.covariance, grew)
+            correction_law.observe(it.loc_T_tool, base_T_tcp, it.covariance, divergence.grew(bounds))
             it.tcp_T_tool_hat = np.array(correction_law.tcp_T_tool_hat)
-
-            if converged:
+            stop = _stop(it, converged, moves, divergence, config, history_mm, history_deg)
+            if stop is not None:
                 _notify(on_iteration, it)
-                return outcome(Status.CONVERGED,
-                               f"converged after {moves} corrective move(s): {_describe(it, config)}")
-            lower.append(_normalised(bounds.translation_lower_mm, bounds.rotation_lower_deg, config))
-            upper.append(_normalised(bounds.translation_upper_mm, bounds.rotation_upper_deg, config))
-            growing = growing + 1 if len(lower) > 1 and lower[-1] > upper[-2] else 0
-            if growing >= config.divergence_window and lower[-1] > upper[0]:
-                _notify(on_iteration, it)
-                return outcome(Status.DIVERGED,
-                               f"error grew beyond its confidence bounds for {growing} consecutive iterations "
-                               f"({history_mm[0]:.2f} -> {it.translation_error_mm:.2f} mm, "
-                               f"{history_deg[0]:.3f} -> {it.rotation_error_deg:.3f} deg)")
-            if j == config.max_iterations:
-                _notify(on_iteration, it)
-                return outcome(Status.MAX_ITERATIONS,
-                               f"not within tolerance after {moves} corrective moves ({_describe(it, config)})")
+                return outcome(*stop)
 
             tcp_T_tcp_next = correction_law.correction(tool_T_target, config.gain)
             tcp_T_tcp_next, clamped = law.clamp_correction(
@@ -465,6 +454,45 @@ def run_targeting(loc_T_target: np.ndarray | TargetHook, tcp_T_tool_hat: np.ndar
         return outcome(exc.status, exc.message)
     except se3.PoseError as exc:
         return outcome(Status.INVALID_GOAL, str(exc))
+
+
+class _Divergence:
+    """The normalised error ``max(t / tol_mm, r / tol_deg)``'s bounds per measurement, and for how
+    many consecutive measurements it surely grew (its lower bound above the previous upper)."""
+
+    def __init__(self, config: LoopConfig) -> None:
+        self._config = config
+        self.lower: list[float] = []
+        self.upper: list[float] = []
+        self.growing = 0
+
+    def grew(self, bounds: ErrorBounds) -> bool:
+        """Whether ``bounds`` surely exceed the last measurement's (before :meth:`add`)."""
+        return bool(self.upper) and _normalised(bounds.translation_lower_mm, bounds.rotation_lower_deg,
+                                                self._config) > self.upper[-1]
+
+    def add(self, bounds: ErrorBounds) -> bool:
+        """Record a measurement that did not converge; True when the goal diverged."""
+        self.lower.append(_normalised(bounds.translation_lower_mm, bounds.rotation_lower_deg, self._config))
+        self.upper.append(_normalised(bounds.translation_upper_mm, bounds.rotation_upper_deg, self._config))
+        self.growing = self.growing + 1 if len(self.lower) > 1 and self.lower[-1] > self.upper[-2] else 0
+        return self.growing >= self._config.divergence_window and self.lower[-1] > self.upper[0]
+
+
+def _stop(it: Iteration, converged: bool, moves: int, divergence: _Divergence, config: LoopConfig,
+          history_mm: list[float], history_deg: list[float]) -> tuple[Status, str] | None:
+    """The status and message that end the goal at this measurement, or None to correct."""
+    if converged:
+        return Status.CONVERGED, f"converged after {moves} corrective move(s): {_describe(it, config)}"
+    if divergence.add(it.bounds):
+        return (Status.DIVERGED,
+                f"error grew beyond its confidence bounds for {divergence.growing} consecutive iterations "
+                f"({history_mm[0]:.2f} -> {it.translation_error_mm:.2f} mm, "
+                f"{history_deg[0]:.3f} -> {it.rotation_error_deg:.3f} deg)")
+    if it.index == config.max_iterations:
+        return (Status.MAX_ITERATIONS,
+                f"not within tolerance after {moves} corrective moves ({_describe(it, config)})")
+    return None
 
 
 def _describe(it: Iteration, config: LoopConfig) -> str:

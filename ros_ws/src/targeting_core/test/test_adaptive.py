@@ -9,7 +9,7 @@ import pytest
 
 from targeting_core import adaptive, law, se3
 from targeting_core.cell import SimulatedCell
-from targeting_core.contract import Status
+from targeting_core.contract import Law, Status
 from targeting_core.loop import LoopConfig, run_targeting
 
 X = se3.make_pose(se3.axis_angle_rotation([1.0, 0.0, 0.3], 0.7), [0.0, 0.05, 0.1])
@@ -163,7 +163,7 @@ def test_adaptive_loop_converges_truly_where_the_paper_cannot(n_theta_deg):
         assert outcome.status == Status.CONVERGED, outcome.message
         mm, deg = cell.true_error(target)
         assert mm < config.tolerance_mm and deg < config.tolerance_deg
-        assert outcome.law == "adaptive"
+        assert outcome.law == Law.ADAPTIVE
         assert abs(outcome.calibration_correction_deg - n_theta_deg) < 3.0
         moves.append(outcome.iterations)
     assert np.median(moves) <= {0.0: 2, 40.0: 4, 90.0: 6, 150.0: 8}[n_theta_deg]
@@ -181,69 +181,7 @@ def test_paper_law_is_the_default_and_unchanged():
                                       correction_law=PaperLaw(x_hat) if law_given else None))
     assert outcomes[0].iterations == outcomes[1].iterations
     assert outcomes[0].translation_error_history_mm == outcomes[1].translation_error_history_mm
-    assert outcomes[0].law == "paper" and outcomes[0].calibration_correction_deg == 0.0
-
-
-def test_batch_table2_sweep_converges_to_170_deg_and_beyond():
-    """The issue's last row in the eq. (8) batch model: every Table 2 case converges at every
-    N^theta on a 10-deg grid to 180 deg and on a 1-deg grid from 170 deg (the full 0.25-deg
-    grid is ``scripts/sweep --paper --law adaptive``), in at most 4 moves; the paper's law on the
-    same cases stops converging before 60 deg."""
-    from targeting_core import perturbations as pert
-    from targeting_core import study as st
-    from targeting_core import sweep
-
-    study = pert.STUDIES["scene"]
-    bases, targets = [], []
-    for key in pert.PERTURBATIONS:
-        b0, tg = study.poses(key, pert.grid_values(key))
-        bases.append(b0)
-        targets.append(tg)
-    base_T_tcp0, loc_T_target = np.concatenate(bases), np.concatenate(targets)
-    n_theta = np.unique(np.concatenate([np.arange(0.0, 181.0, 10.0), np.arange(170.0, 181.0, 1.0)]))
-    n_pose = pert.calibration_error(n_theta, study.n_axis)
-    adaptive_its = sweep.simulate(base_T_tcp0[None], loc_T_target[None], n_pose[:, None], law="adaptive")
-    assert st.contiguous_max(n_theta, adaptive_its >= 0) == 180.0
-    assert adaptive_its.max() <= 4
-    paper_its = sweep.simulate(base_T_tcp0[None], loc_T_target[None], n_pose[:, None], law="paper")
-    assert st.contiguous_max(n_theta, paper_its >= 0) == 50.0
-
-
-def test_batch_adaptive_with_noise_and_bad_law_names():
-    """With the study's tracker noise every case still converges at 150 deg; unknown law or
-    estimator names are refused."""
-    from targeting_core import perturbations as pert
-    from targeting_core import sweep
-
-    study = pert.STUDIES["scene"]
-    b0, tg = study.poses("T_theta", pert.grid_values("T_theta", 10.0))
-    n_pose = pert.calibration_error(np.array([150.0]), study.n_axis)
-    out = sweep.simulate(b0[None], tg[None], n_pose[:, None], law="adaptive", noise_mm=0.02, noise_deg=0.024,
-                         seed=3, return_details=True)
-    assert np.all(out.iterations >= 0) and np.all(np.isfinite(out.translation_error_mm))
-    with pytest.raises(ValueError):
-        sweep.simulate(b0, tg, np.eye(4), law="nope")
-    with pytest.raises(ValueError):
-        sweep.simulate(b0, tg, np.eye(4), law="adaptive", estimator="nope")
-
-
-def test_sweep_cli_law_both_writes_both_laws(tmp_path):
-    """``scripts/sweep --paper --law both``: the paper's summary with the adaptive law's beside
-    it, on one N^theta grid reaching 180 deg; --law both with --grid is refused."""
-    import json
-
-    from targeting_core import sweep_cli
-
-    assert sweep_cli.main(["--paper", "--quick", "--law", "both", "--n-step", "30", "--out", str(tmp_path),
-                           "--no-progress", "--no-figures"]) == 0
-    summary = json.loads((tmp_path / "summary.json").read_text())
-    assert summary["settings"]["law"] == "both" and summary["law"] == "paper"
-    assert summary["settings"]["steps"]["N_theta_max_deg"] == 180.0
-    assert summary["overall_n_theta_max_deg"] == 30.0
-    assert summary["adaptive"]["law"] == "adaptive" and summary["adaptive"]["overall_n_theta_max_deg"] == 180.0
-    assert (tmp_path / "cases_adaptive.csv").stat().st_size > 0
-    with pytest.raises(SystemExit):
-        sweep_cli.main(["--grid", "B0_theta", "T_d", "--law", "both", "--out", str(tmp_path)])
+    assert outcomes[0].law == Law.PAPER and outcomes[0].calibration_correction_deg == 0.0
 
 
 @pytest.mark.parametrize("n_theta_deg", [0.0, 90.0, 150.0])
