@@ -80,7 +80,8 @@ def residual_table(path: str | pathlib.Path) -> str:
     rejected = set(calibration.rejected_samples)
     lines = [f"{'sample':>6}  {'translation mm':>14}  {'rotation deg':>12}  {'tool spread mm':>14}  note",
              f"{'-' * 6}  {'-' * 14}  {'-' * 12}  {'-' * 14}  ----"]
-    for i, (t_mm, r_deg) in enumerate(zip(calibration.translation_residuals_mm, calibration.rotation_residuals_deg, strict=True)):
+    residuals = zip(calibration.translation_residuals_mm, calibration.rotation_residuals_deg, strict=True)
+    for i, (t_mm, r_deg) in enumerate(residuals):
         spread = samples[i].tool_spread_mm if i < len(samples) else float("nan")
         lines.append(f"{i:6d}  {t_mm:14.3f}  {r_deg:12.4f}  {spread:14.3f}  {'rejected' if i in rejected else ''}")
     c = calibration

@@ -148,6 +148,72 @@ def _skipped_text(skipped: list[Skip], prefix: str) -> str:
     return f"{prefix}{'; '.join(str(s) for s in skipped[:REPORTED_SKIPS])}" if skipped else ""
 
 
+def _plan(base_T_tcp_start: np.ndarray | None, config: ProcedureConfig) -> tuple[np.ndarray, list[str]]:
+    """The poses to visit, or (nothing and) why the goal allows no plan."""
+    problems = []
+    if config.method.lower() not in solvers.METHODS:
+        problems.append(f"unknown method '{config.method}' (choose {', '.join(solvers.METHODS)})")
+    if base_T_tcp_start is None:
+        problems.append(f"no recent {contract.LWR_TCP_POSE}: is lwr_sim running?")
+    if problems:
+        return np.empty((0, 4, 4)), problems
+    try:
+        return planning.plan_poses(base_T_tcp_start, config.pose_count, config.rotation_range_deg,
+                                   config.translation_range_mm, config.seed, config.workspace), []
+    except ValueError as exc:           # se3.PoseError included: a malformed start pose
+        return np.empty((0, 4, 4)), [str(exc)]
+
+
+@dataclasses.dataclass
+class _Visits:
+    """The visits of one procedure: the outcome they fill and the progress they report."""
+
+    outcome: Outcome
+    on_progress: Callable[[Progress], None] | None
+
+    def progress(self, index: int, state: str, message: str = "") -> None:
+        if self.on_progress is not None:
+            o = self.outcome
+            self.on_progress(Progress(index, o.poses_planned, len(o.samples), len(o.skipped), state, message))
+
+    def skip(self, index: int, reason: str) -> None:
+        self.outcome.skipped.append(Skip(index, reason))
+        self.progress(index, "skipped", reason)
+
+    def visit(self, index: int, base_T_tcp: np.ndarray, move: Callable[[np.ndarray], None],
+              sample: Callable[[], storage.Sample]) -> None:
+        """Move to pose ``index`` (the first one without a motion) and sample there, or skip it."""
+        if index > 0:
+            self.progress(index, "moving")
+            try:
+                move(base_T_tcp)
+            except MotionFailed as exc:
+                self.skip(index, str(exc))
+                return
+        self.progress(index, "sampling")
+        try:
+            taken = sample()
+        except sampling.SamplingError as exc:
+            self.skip(index, str(exc))
+            return
+        self.outcome.samples.append(taken)
+        self.progress(index, "sampled", f"tool spread {taken.tool_spread_mm:.3f} mm")
+
+
+def _solved(outcome: Outcome, config: ProcedureConfig) -> Outcome:
+    """``outcome`` with the solution of its samples, or why there is none."""
+    samples, skipped = outcome.samples, outcome.skipped
+    try:
+        outcome.result = solve(samples, config.method, config.solver)
+    except solvers.CalibrationError as exc:
+        outcome.message = (f"calibration failed with {len(samples)} samples ({len(skipped)} poses skipped): "
+                           f"{exc}" + _skipped_text(skipped, "; skipped: "))
+        return outcome
+    outcome.status = Status.SUCCEEDED
+    outcome.message = outcome.result.summary() + _skipped_text(skipped, f"; {len(skipped)} skipped: ")
+    return outcome
+
+
 def auto_calibrate(base_T_tcp_start: np.ndarray | None, config: ProcedureConfig,
                    move: Callable[[np.ndarray], None],
                    sample: Callable[[], storage.Sample],
@@ -161,66 +227,22 @@ def auto_calibrate(base_T_tcp_start: np.ndarray | None, config: ProcedureConfig,
     goes on; the solver decides whether the remaining samples determine X and Y. With
     ``config.return_to_start`` the robot goes back to the start pose before solving.
     """
-    problems = []
-    if config.method.lower() not in solvers.METHODS:
-        problems.append(f"unknown method '{config.method}' (choose {', '.join(solvers.METHODS)})")
-    if base_T_tcp_start is None:
-        problems.append(f"no recent {contract.LWR_TCP_POSE}: is lwr_sim running?")
-    if not problems:
-        try:
-            plan = planning.plan_poses(base_T_tcp_start, config.pose_count, config.rotation_range_deg,
-                                       config.translation_range_mm, config.seed, config.workspace)
-        except ValueError as exc:           # se3.PoseError included: a malformed start pose
-            problems.append(str(exc))
+    plan, problems = _plan(base_T_tcp_start, config)
     if problems:
         return Outcome(Status.INVALID_GOAL, "invalid goal: " + "; ".join(problems))
-
-    outcome = Outcome(Status.FAILED, "", poses_planned=len(plan))
-    samples, skipped = outcome.samples, outcome.skipped
-
-    def progress(index: int, state: str, message: str = "") -> None:
-        if on_progress is not None:
-            on_progress(Progress(index, len(plan), len(samples), len(skipped), state, message))
-
-    def skip(index: int, reason: str) -> None:
-        skipped.append(Skip(index, reason))
-        progress(index, "skipped", reason)
-
+    visits = _Visits(Outcome(Status.FAILED, "", poses_planned=len(plan)), on_progress)
     try:
         for index, base_T_tcp in enumerate(plan):
             if should_cancel is not None and should_cancel():
                 raise Canceled()
-            if index > 0:
-                progress(index, "moving")
-                try:
-                    move(base_T_tcp)
-                except MotionFailed as exc:
-                    skip(index, str(exc))
-                    continue
-            progress(index, "sampling")
-            try:
-                taken = sample()
-            except sampling.SamplingError as exc:
-                skip(index, str(exc))
-                continue
-            samples.append(taken)
-            progress(index, "sampled", f"tool spread {taken.tool_spread_mm:.3f} mm")
+            visits.visit(index, base_T_tcp, move, sample)
         if config.return_to_start and len(plan) > 1:
             try:
                 move(plan[0])
             except MotionFailed as exc:
-                outcome.return_problem = str(exc)
+                visits.outcome.return_problem = str(exc)
     except Canceled:
-        outcome.status, outcome.message = Status.CANCELED, "canceled"
-        return outcome
-
-    progress(len(plan) - 1, "computing")
-    try:
-        outcome.result = solve(samples, config.method, config.solver)
-    except solvers.CalibrationError as exc:
-        outcome.message = (f"calibration failed with {len(samples)} samples ({len(skipped)} poses skipped): "
-                           f"{exc}" + _skipped_text(skipped, "; skipped: "))
-        return outcome
-    outcome.status = Status.SUCCEEDED
-    outcome.message = outcome.result.summary() + _skipped_text(skipped, f"; {len(skipped)} skipped: ")
-    return outcome
+        visits.outcome.status, visits.outcome.message = Status.CANCELED, "canceled"
+        return visits.outcome
+    visits.progress(len(plan) - 1, "computing")
+    return _solved(visits.outcome, config)

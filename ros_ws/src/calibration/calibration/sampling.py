@@ -7,7 +7,7 @@ import numpy as np
 from calibration.storage import Sample
 from targeting_core import se3
 
-__all__ = ["SamplingError", "pair_by_stamp", "spread", "average_sample", "is_still", "visibility_problem"]
+__all__ = ["SamplingError", "pair_by_stamp", "spread", "average_sample", "is_still", "since", "visibility_problem"]
 
 
 class SamplingError(ValueError):
@@ -90,6 +90,21 @@ def is_still(joint_states: list[tuple[float, np.ndarray, np.ndarray]], now: floa
     span = window[-1][0] - window[0][0]
     drift = np.max(np.abs(positions[-1] - positions[0])) if len(positions) > 1 else 0.0
     return bool(drift <= velocity_threshold * max(span, 1e-3))
+
+
+def since(buffer, t_start: float, receipt: int, older: int = 0) -> list:
+    """The entries of ``buffer`` (tuples in receipt order, the receipt time at index ``receipt``)
+    received at or after ``t_start``, plus the ``older`` ones before them: walks back from the
+    newest, so a wait costs the window only."""
+    taken = []
+    for entry in reversed(buffer):
+        if entry[receipt] < t_start:
+            if older <= 0:
+                break
+            older -= 1
+        taken.append(entry)
+    taken.reverse()
+    return taken
 
 
 def visibility_problem(statuses: list, consecutive: int) -> str | None:

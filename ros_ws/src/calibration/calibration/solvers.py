@@ -18,17 +18,17 @@ Methods (``METHODS``):
 * ``"tsai"``, ``"park"``, ``"daniilidis"`` -- classic AX = XB solvers on the relative motions
   ``B_j^-1 B_i X = X A_j^-1 A_i`` (Tsai & Lenz 1989, Park & Martin 1994, Daniilidis 1999);
   Y is then the average of ``A_i X^-1 B_i^-1``.
-* ``"refined"`` -- Levenberg-Marquardt over X and Y on SE(3) (right perturbations), started
-  from the better of shah / li. The residual of sample i is ``log(inv(Y B_i X) @ A_i)``,
-  expressed in the tool frame, and it is whitened with the covariance that the noise
-  actually gives it (:mod:`calibration.noise`): body-frame noise of the tool DRF plus the
-  base DRF's body-frame noise carried over its lever arm (``Ad(inv(A_i))``), plus the
-  robot's. Residuals in the localizer frame would instead multiply the rotation noise by the
-  ~2 m camera distance. The noise model is estimated from the residuals (REML variance
-  components, alternated with the solution, starting from the configured model and kept
-  where the data cannot tell), so a wrong configured model costs little accuracy; with
-  ``calibrate(..., estimate_noise=False)`` it stays fixed. An optional robust loss (Huber,
-  Cauchy) down-weights bad samples.
+* ``"refined"`` -- Levenberg-Marquardt over X and Y on SE(3) (right perturbations,
+  :mod:`calibration.refinement`), started from the better of shah / li. The residual of
+  sample i is ``log(inv(Y B_i X) @ A_i)``, expressed in the tool frame, and it is whitened
+  with the covariance that the noise actually gives it (:mod:`calibration.noise`):
+  body-frame noise of the tool DRF plus the base DRF's body-frame noise carried over its
+  lever arm (``Ad(inv(A_i))``), plus the robot's. Residuals in the localizer frame would
+  instead multiply the rotation noise by the ~2 m camera distance. The noise model is
+  estimated from the residuals (REML variance components, alternated with the solution,
+  starting from the configured model and kept where the data cannot tell), so a wrong
+  configured model costs little accuracy; with ``calibrate(..., estimate_noise=False)`` it
+  stays fixed. An optional robust loss (Huber, Cauchy) down-weights bad samples.
 
 :func:`solve_axyb` is the plain API of the design; :func:`calibrate` adds per-sample
 residuals, uncertainty, outlier rejection and a conditioning score.
@@ -41,7 +41,7 @@ import math
 
 import numpy as np
 
-from calibration import noise as noise_blocks
+from calibration import refinement
 from calibration.errors import CalibrationError
 from calibration.noise import NOISE_BLOCKS, NoiseModel
 from targeting_core import se3
@@ -67,11 +67,6 @@ MIN_PAIR_ROTATION_DEG = 0.5
 """AX = XB methods ignore relative motions rotating less than this (axis undefined)."""
 _CHI6_MEDIAN = 2.3126
 """Median of a chi distribution with 6 degrees of freedom (whitened 6-D residual norm)."""
-MAX_NOISE_ROUNDS = 10
-"""Rounds of (estimate the noise model, re-solve X and Y) at most in "refined"."""
-NOISE_TOLERANCE = 0.01
-"""The rounds end once no block's 1-sigma moves by more than this fraction of its kind's total
-(weights 1 % off change X and Y by far less than their uncertainty)."""
 
 
 @dataclasses.dataclass
@@ -399,124 +394,6 @@ def _daniilidis(motion_m: np.ndarray, motion_n: np.ndarray) -> np.ndarray:
 _AXXB = {"tsai": _tsai, "park": _park, "daniilidis": _daniilidis}
 
 
-# --------------------------------------------------------------------------- refinement
-
-def _residual_twists(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base) -> np.ndarray:
-    """``log(inv(Y B_i X) @ A_i)`` per sample, (n, 6) (v [m], omega [rad]) in the tool frame."""
-    predicted = drf_T_base @ base_T_tcp @ tcp_T_tool
-    return se3.se3_log(se3.inverse(predicted) @ drf_T_tool)
-
-
-def _information(drf_T_tool, tcp_T_tool, noise: NoiseModel) -> np.ndarray:
-    """Per-sample inverse covariance (n, 6, 6) of the tool-frame residual twist."""
-    return np.linalg.inv(noise.residual_covariance(drf_T_tool, tcp_T_tool))
-
-
-def _jacobian(base_T_tcp, tcp_T_tool) -> np.ndarray:
-    """(n, 6, 12) derivative of the residuals by right perturbations X exp(dx), Y exp(dy):
-    to first order the residual moves by ``-dx - Ad(inv(B_i X)) dy``."""
-    jac = np.zeros((len(base_T_tcp), 6, 12))
-    jac[:, :, :6] = -np.eye(6)
-    jac[:, :, 6:] = -se3.adjoint(se3.inverse(base_T_tcp @ tcp_T_tool))
-    return jac
-
-
-def _normal_equations(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base, info, weights):
-    """Gauss-Newton normal equations for right perturbations of X and Y."""
-    res = _residual_twists(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base)
-    jac = _jacobian(base_T_tcp, tcp_T_tool)
-    weighted_jac = (info * weights[:, None, None]) @ jac
-    stacked_jac = jac.reshape(-1, 12)
-    hessian = stacked_jac.T @ weighted_jac.reshape(-1, 12)
-    gradient = weighted_jac.reshape(-1, 12).T @ res.reshape(-1)
-    return res, hessian, gradient
-
-
-def _mahalanobis(res: np.ndarray, info: np.ndarray) -> np.ndarray:
-    return np.sqrt(np.maximum(np.einsum("ni,nij,nj->n", res, info, res), 0.0))
-
-
-def _robust(d: np.ndarray, loss: str | None, scale: float) -> tuple[np.ndarray, np.ndarray]:
-    """Per-sample ``(rho(d), IRLS weight)`` of whitened residual norms ``d``."""
-    if loss is None:
-        return 0.5 * d ** 2, np.ones_like(d)
-    if loss == "huber":
-        inside = d <= scale
-        rho = np.where(inside, 0.5 * d ** 2, scale * (d - 0.5 * scale))
-        return rho, np.where(inside, 1.0, scale / np.maximum(d, 1e-300))
-    rho = 0.5 * scale ** 2 * np.log1p((d / scale) ** 2)       # cauchy
-    return rho, 1.0 / (1.0 + (d / scale) ** 2)
-
-
-def _refine(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base, noise: NoiseModel,
-            robust_loss: str | None, robust_scale: float, max_iterations: int = 50):
-    """Levenberg-Marquardt on SE(3) x SE(3); returns (X, Y, iterations)."""
-    info = _information(drf_T_tool, tcp_T_tool, noise)
-
-    def cost_of(x_pose, y_pose):
-        d = _mahalanobis(_residual_twists(drf_T_tool, base_T_tcp, x_pose, y_pose), info)
-        return float(np.sum(_robust(d, robust_loss, robust_scale)[0]))
-
-    cost = cost_of(tcp_T_tool, drf_T_base)
-    damping = 1e-4
-    iterations = 0
-    for iteration in range(1, max_iterations + 1):
-        iterations = iteration
-        res = _residual_twists(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base)
-        weights = _robust(_mahalanobis(res, info), robust_loss, robust_scale)[1]
-        _, hessian, gradient = _normal_equations(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base,
-                                                 info, weights)
-        improved = False
-        for _ in range(10):
-            lhs = hessian + damping * np.diag(np.diag(hessian))
-            step = -np.linalg.solve(lhs, gradient)
-            x_new = tcp_T_tool @ se3.se3_exp(step[:6])
-            y_new = drf_T_base @ se3.se3_exp(step[6:])
-            new_cost = cost_of(x_new, y_new)
-            if new_cost <= cost:
-                improved = True
-                break
-            damping *= 10.0
-        if not improved:
-            break
-        relative_drop = (cost - new_cost) / max(cost, 1e-300)
-        tcp_T_tool, drf_T_base, cost = x_new, y_new, new_cost
-        damping = max(damping / 10.0, 1e-9)
-        if relative_drop < 1e-10 or np.max(np.abs(step)) < 1e-12:
-            break
-    return tcp_T_tool, drf_T_base, iterations
-
-
-def _refine_noise(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base, noise: NoiseModel,
-                  robust_loss: str | None, robust_scale: float):
-    """"refined" with the noise model estimated: REML block variances at the current X and Y
-    (from the closed-form start on; robust weights scale each sample's covariance), X and Y
-    re-solved with them, until the estimate no longer moves. Returns (X, Y, LM iterations,
-    estimated model)."""
-    model, iterations = None, 0
-    for _ in range(MAX_NOISE_ROUNDS):
-        res = _residual_twists(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base)
-        weights = None if robust_loss is None else _robust(
-            _mahalanobis(res, _information(drf_T_tool, tcp_T_tool, model or noise)), robust_loss, robust_scale)[1]
-        estimate = noise_blocks.estimate(noise, model or noise, res, _jacobian(base_T_tcp, tcp_T_tool),
-                                         drf_T_tool, tcp_T_tool, weights, test_zero_blocks=model is None)
-        if model is not None and _settled(model, estimate):
-            break           # X and Y are already solved with (nearly) this model
-        model = estimate
-        tcp_T_tool, drf_T_base, more = _refine(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base, model,
-                                               robust_loss, robust_scale)
-        iterations += more
-    return tcp_T_tool, drf_T_base, iterations, model
-
-
-def _settled(before: NoiseModel, after: NoiseModel) -> bool:
-    """No block's 1-sigma moved by more than NOISE_TOLERANCE of its kind's (translation,
-    rotation) total."""
-    old, new = np.sqrt(before.block_variances()), after.block_variances()
-    total = np.array([math.sqrt(new[0])] + [math.sqrt(new[1:].sum())] * 3)
-    return bool(np.max(np.abs(np.sqrt(new) - old) / total) < NOISE_TOLERANCE)
-
-
 # --------------------------------------------------------------------------- public API
 
 def _solve(drf_T_tool, base_T_tcp, method, noise, robust_loss, robust_scale, estimate_noise=True):
@@ -529,7 +406,11 @@ def _solve(drf_T_tool, base_T_tcp, method, noise, robust_loss, robust_scale, est
         motion_m, motion_n = _relative_motions(drf_T_tool, base_T_tcp)
         tcp_T_tool = _AXXB[method](motion_m, motion_n)
         return tcp_T_tool, _recover_y(drf_T_tool, base_T_tcp, tcp_T_tool), 0, noise
-    # refined: start from the closed form with the lower weighted cost
+    return _refined(drf_T_tool, base_T_tcp, noise, robust_loss, robust_scale, estimate_noise)
+
+
+def _refined(drf_T_tool, base_T_tcp, noise, robust_loss, robust_scale, estimate_noise):
+    """"refined", started from the closed form (shah or li) with the lower weighted cost."""
     starts, errors = [], []
     for start in (_shah, _li):
         try:
@@ -538,13 +419,13 @@ def _solve(drf_T_tool, base_T_tcp, method, noise, robust_loss, robust_scale, est
             errors.append(str(exc))
     if not starts:
         raise CalibrationError(errors[0])
-    info = _information(drf_T_tool, starts[0][0], noise)
-    costs = [np.sum(_mahalanobis(_residual_twists(drf_T_tool, base_T_tcp, x, y), info) ** 2)
+    info = refinement.information(drf_T_tool, starts[0][0], noise)
+    costs = [np.sum(refinement.mahalanobis(refinement.residual_twists(drf_T_tool, base_T_tcp, x, y), info) ** 2)
              for x, y in starts]
     x0, y0 = starts[int(np.argmin(costs))]
     if estimate_noise:
-        return _refine_noise(drf_T_tool, base_T_tcp, x0, y0, noise, robust_loss, robust_scale)
-    return (*_refine(drf_T_tool, base_T_tcp, x0, y0, noise, robust_loss, robust_scale), noise)
+        return refinement.refine_noise(drf_T_tool, base_T_tcp, x0, y0, noise, robust_loss, robust_scale)
+    return (*refinement.refine(drf_T_tool, base_T_tcp, x0, y0, noise, robust_loss, robust_scale), noise)
 
 
 def _check_method(method: str, robust_loss) -> str:
@@ -572,25 +453,6 @@ def sample_residuals(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base) -> tuple[np
     drf_T_tool = np.asarray(drf_T_tool, dtype=float).reshape(-1, 4, 4)
     base_T_tcp = np.asarray(base_T_tcp, dtype=float).reshape(-1, 4, 4)
     return se3.distance_mm_deg(drf_T_base @ base_T_tcp @ tcp_T_tool, drf_T_tool)
-
-
-def _covariance(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base, configured: NoiseModel,
-                used: NoiseModel, estimated: bool) -> tuple[np.ndarray, float]:
-    """First-order covariance of (X, Y) twists under the ``used`` model, and the a-posteriori
-    noise factor sqrt(chi2 / dof) of the ``configured`` one, which scales the covariance
-    unless the model was estimated (then it already fits the residuals)."""
-    n = len(drf_T_tool)
-    dof = 6 * n - 12
-    res = _residual_twists(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base)
-    chi2 = float(np.sum(_mahalanobis(res, _information(drf_T_tool, tcp_T_tool, configured)) ** 2))
-    noise_scale = math.sqrt(chi2 / dof) if dof > 0 else float("nan")
-    _, hessian, _ = _normal_equations(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base,
-                                      _information(drf_T_tool, tcp_T_tool, used), np.ones(n))
-    try:
-        cov = np.linalg.inv(hessian)
-    except np.linalg.LinAlgError:
-        return np.full((12, 12), np.nan), noise_scale
-    return cov * (noise_scale ** 2 if dof > 0 and not estimated else 1.0), noise_scale
 
 
 def calibrate(drf_T_tool, base_T_tcp, method: str = "refined", noise: NoiseModel | None = None,
@@ -626,8 +488,7 @@ def calibrate(drf_T_tool, base_T_tcp, method: str = "refined", noise: NoiseModel
 
     def whitened(solution):
         tcp_T_tool, drf_T_base, _, model = solution
-        info = _information(drf_T_tool, tcp_T_tool, model)
-        return _mahalanobis(_residual_twists(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base), info)
+        return refinement.whitened_norms(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base, model)
 
     solution = solve(used)
     while True:
@@ -654,8 +515,8 @@ def calibrate(drf_T_tool, base_T_tcp, method: str = "refined", noise: NoiseModel
 
     tcp_T_tool, drf_T_base, iterations, model = solution
     trans_mm, rot_deg = sample_residuals(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base)
-    cov, noise_scale = _covariance(drf_T_tool[used], base_T_tcp[used], tcp_T_tool, drf_T_base, noise, model,
-                                   estimating)
+    cov, noise_scale = refinement.covariance(drf_T_tool[used], base_T_tcp[used], tcp_T_tool, drf_T_base,
+                                             noise, model, estimating)
     std = np.sqrt(np.maximum(np.diag(cov), 0.0))
     return CalibrationResult(
         tcp_T_tool=tcp_T_tool, drf_T_base=drf_T_base, method=name, sample_count=n,

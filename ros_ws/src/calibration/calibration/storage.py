@@ -287,8 +287,9 @@ def _one_line(exc: Exception) -> str:
     return " ".join(str(exc).split())
 
 
-def _read_document(path: pathlib.Path):
-    """The parsed YAML of ``path``; StorageError (without the file's name) says why not."""
+def _read_text(path: pathlib.Path) -> str:
+    """The UTF-8 text of ``path`` (at most MAX_FILE_BYTES); StorageError (without the file's
+    name) says why not."""
     if not path.is_file():
         raise StorageError("cannot read: not a regular file" if path.exists() else "cannot read: no such file")
     try:
@@ -299,18 +300,29 @@ def _read_document(path: pathlib.Path):
     if len(data) > MAX_FILE_BYTES:
         raise StorageError(f"larger than {MAX_FILE_BYTES} bytes: not a calibration file")
     try:
-        text = data.decode("utf-8")
+        return data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise StorageError(f"not UTF-8 text (byte 0x{data[exc.start]:02x} at offset {exc.start})") from None
+
+
+def _check_depth(text: str) -> None:
+    """Refuse YAML nested deeper than MAX_DEPTH, from the parser's events: the parser keeps a
+    stack, the composer recurses."""
+    depth = 0
+    for event in yaml.parse(text, Loader=_LOADER):
+        if isinstance(event, (yaml.SequenceStartEvent, yaml.MappingStartEvent)):
+            depth += 1
+            if depth > MAX_DEPTH:
+                raise StorageError(f"not a calibration file: nested too deeply (over {MAX_DEPTH} levels)")
+        elif isinstance(event, (yaml.SequenceEndEvent, yaml.MappingEndEvent)):
+            depth -= 1
+
+
+def _read_document(path: pathlib.Path):
+    """The parsed YAML of ``path``; StorageError (without the file's name) says why not."""
+    text = _read_text(path)
     try:
-        depth = 0
-        for event in yaml.parse(text, Loader=_LOADER):  # the parser keeps a stack, the composer recurses
-            if isinstance(event, (yaml.SequenceStartEvent, yaml.MappingStartEvent)):
-                depth += 1
-                if depth > MAX_DEPTH:
-                    raise StorageError(f"not a calibration file: nested too deeply (over {MAX_DEPTH} levels)")
-            elif isinstance(event, (yaml.SequenceEndEvent, yaml.MappingEndEvent)):
-                depth -= 1
+        _check_depth(text)
         return yaml.load(text, Loader=_LOADER)  # noqa: S506 - a safe loader
     except yaml.YAMLError as exc:
         if "maximum nesting depth" in str(exc):  # libyaml's own limit, met while scanning ahead

@@ -12,13 +12,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import pathlib
 
 import numpy as np
 
-from calibration import procedure, sampling, storage
+from calibration import planning, procedure, sampling, solvers, storage
 from targeting_core import se3
 
-__all__ = ["SimulatedCell", "SyntheticDataset", "default_cell", "look_at", "make_dataset"]
+__all__ = ["SimulatedCell", "SyntheticDataset", "default_cell", "look_at", "make_dataset", "saved_calibration"]
 
 READY_POSITION_M = np.array([0.55, 0.0, 0.45])
 """Flange position at the robot's ready pose in lwr_base [m]."""
@@ -179,3 +180,16 @@ class SimulatedCell:
 
     def _frames_of(self, loc_T_x: np.ndarray) -> np.ndarray:
         return loc_T_x @ _body_noise(self.rng, self.frames, self.frame_noise_mm, self.frame_noise_deg)
+
+
+def saved_calibration(path: str | pathlib.Path, sample_count: int, seed: int,
+                      method: str = "shah") -> tuple[pathlib.Path, solvers.CalibrationResult]:
+    """A calibration file as the node saves it, and the result in it: ``sample_count`` samples
+    of a :class:`SimulatedCell` (``seed``) at the planned poses, solved by ``method``."""
+    cell = SimulatedCell(seed)
+    samples = []
+    for base_T_tcp in planning.plan_poses(cell.base_T_tcp, sample_count, seed=seed):
+        cell.move(base_T_tcp)
+        samples.append(cell.sample())
+    result = procedure.solve(samples, method)
+    return storage.save(path, storage.StoredCalibration.from_result(result, 1.0e9), samples), result

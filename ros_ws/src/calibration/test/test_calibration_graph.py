@@ -8,11 +8,10 @@ import time
 import numpy as np
 import pytest
 from action_msgs.msg import GoalStatus
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from calibration import cli
 from targeting_core import contract, se3
-from targeting_core.ros_client import GraphClient, GraphError
+from targeting_core.ros_client import GraphError
 from targeting_core.ros_conversions import pose_msg_to_matrix
 from targeting_interfaces.action import AutoCalibrate
 from targeting_interfaces.msg import HandEyeCalibration
@@ -32,47 +31,27 @@ def _errors(estimate, truth):
             float(se3.rotation_angle_deg(se3.inverse(truth) @ estimate)))
 
 
-_CLIENTS = {}
-
-
-def _call(ros, node, srv_type, name, request, timeout=10.0):
-    """Call a service; clients are made once, and a request is re-sent once if its response
-    was lost (DDS may drop the first responses to a client the server has not matched yet)."""
-    import time
-    key = (id(node), name)
-    if key not in _CLIENTS:
-        client = node.create_client(srv_type, name)
-        assert client.wait_for_service(timeout_sec=10.0), f"{name} not available"
-        time.sleep(0.3)
-        _CLIENTS[key] = client
-    for attempt in range(2):
-        try:
-            return ros.wait(_CLIENTS[key].call_async(request), timeout)
-        except TimeoutError:
-            if attempt == 1:
-                raise
-
-
 def test_auto_calibrate_recovers_scene(ros, launch, tmp_path):
-    _CLIENTS.clear()
     scene = load_scene()
     robot = launch("lwr_sim", "lwr_sim", params={"time_scale": 0.03, "kinematic_error.position_mm": 0.0,
                                                   "kinematic_error.orientation_deg": 0.0})
     tracker = launch("tracker_sim", "tracker_sim", params={"seed": 3})
     calib = launch("calibration", "calibration", params={"frames_per_sample": 10, "motion_timeout": 4.0})
-    node = ros.node("calibration_graph_test")
     try:
-        _scenario(ros, node, scene, robot, tracker, calib, tmp_path)
+        _scenario(ros, scene, robot, tracker, calib, tmp_path)
     except BaseException:
         print("---- calibration log ----\n" + calib.log()[-6000:])
         raise
 
 
-def _scenario(ros, node, scene, robot, tracker, calib, tmp_path):
+def _scenario(ros, scene, robot, tracker, calib, tmp_path):
+    client = ros.client
+
     def first_sample():
         try:
-            return _call(ros, node, AddSample, "/calibration/add_sample", AddSample.Request(frames=5, timeout=2.0)).success
-        except TimeoutError:      # discovery still settling on a loaded machine
+            request = AddSample.Request(frames=5, timeout=2.0)
+            return client.call(AddSample, contract.CALIBRATION_ADD_SAMPLE, request).success
+        except GraphError:      # discovery still settling on a loaded machine
             return False
 
     ros.wait_until(first_sample, timeout=40.0, what="a first sample (graph up, DRFs visible)")
@@ -104,27 +83,28 @@ def _scenario(ros, node, scene, robot, tracker, calib, tmp_path):
     assert "np." not in "\n".join(table) and table[-2].startswith("X = tcp_T_tool: translation [")
 
     # Late joiners get the calibration (transient local).
-    qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    received = ros.collect(node, HandEyeCalibration, "/calibration/hand_eye", qos)
-    ros.wait_until(lambda: received, timeout=10.0, what="/calibration/hand_eye")
+    received = client.collect(HandEyeCalibration, contract.CALIBRATION_HAND_EYE)
+    ros.wait_until(lambda: received, timeout=10.0, what=contract.CALIBRATION_HAND_EYE)
     assert received[-1].method == "refined"
 
     # Bad requests: the node answers with reasons and keeps serving.
-    bad = _call(ros, node, ComputeCalibration, "/calibration/compute", ComputeCalibration.Request(method="nope"))
+    bad = client.call(ComputeCalibration, contract.CALIBRATION_COMPUTE, ComputeCalibration.Request(method="nope"))
     assert not bad.success and "unknown method" in bad.message
-    few = _call(ros, node, ComputeCalibration, "/calibration/compute", ComputeCalibration.Request(clear_samples=False))
+    few = client.call(ComputeCalibration, contract.CALIBRATION_COMPUTE, ComputeCalibration.Request(clear_samples=False))
     assert few.success      # the auto_calibrate samples are stored and can be recomputed
-    missing = _call(ros, node, LoadCalibration, "/calibration/load", LoadCalibration.Request(path=str(tmp_path / "no.yaml")))
+    missing = client.call(LoadCalibration, contract.CALIBRATION_LOAD,
+                          LoadCalibration.Request(path=str(tmp_path / "no.yaml")))
     assert not missing.success and "cannot read" in missing.message
 
     # Recompute the stored samples with another method, then load the saved file back.
-    shah = _call(ros, node, ComputeCalibration, "/calibration/compute", ComputeCalibration.Request(method="shah"))
+    shah = client.call(ComputeCalibration, contract.CALIBRATION_COMPUTE, ComputeCalibration.Request(method="shah"))
     assert shah.success and len(shah.translation_residuals_mm) == result.poses_sampled
-    loaded = _call(ros, node, LoadCalibration, "/calibration/load", LoadCalibration.Request(path=str(save_path)))
+    loaded = client.call(LoadCalibration, contract.CALIBRATION_LOAD, LoadCalibration.Request(path=str(save_path)))
     assert loaded.success and loaded.calibration.method == "refined"
     ros.wait_until(lambda: received[-1].method == "refined" and len(received) >= 3, timeout=10.0,
                    what="the loaded calibration published")
-    saved = _call(ros, node, SaveCalibration, "/calibration/save", SaveCalibration.Request(path=str(tmp_path / "b.yaml")))
+    saved = client.call(SaveCalibration, contract.CALIBRATION_SAVE,
+                        SaveCalibration.Request(path=str(tmp_path / "b.yaml")))
     assert saved.success and (tmp_path / "b.yaml").exists()
 
     # Canceled once the robot moves: CANCELED within moments, the stored samples kept.
@@ -135,12 +115,11 @@ def _scenario(ros, node, scene, robot, tracker, calib, tmp_path):
             canceled.append(handles[0].cancel_goal_async())
 
     started = time.monotonic()
-    with GraphClient("calibration_cancel_test") as client:
-        outcome = client.send_goal(AutoCalibrate, contract.AUTO_CALIBRATE, AutoCalibrate.Goal(pose_count=14),
-                                   timeout=60.0, on_feedback=cancel_when_moving, on_accepted=handles.append)
+    outcome = client.send_goal(AutoCalibrate, contract.AUTO_CALIBRATE, AutoCalibrate.Goal(pose_count=14),
+                               timeout=60.0, on_feedback=cancel_when_moving, on_accepted=handles.append)
     assert outcome.status == GoalStatus.STATUS_CANCELED and outcome.result.message == "canceled", outcome
     assert time.monotonic() - started < 20.0
-    kept = _call(ros, node, ComputeCalibration, "/calibration/compute", ComputeCalibration.Request(method="shah"))
+    kept = client.call(ComputeCalibration, contract.CALIBRATION_COMPUTE, ComputeCalibration.Request(method="shah"))
     assert kept.success and len(kept.translation_residuals_mm) == result.poses_sampled
     for proc in (robot, tracker, calib):
         assert proc.returncode is None, proc.log()[-2000:]

@@ -8,7 +8,7 @@ import math
 import pytest
 import yaml
 
-from calibration import planning, procedure, storage, synthetic
+from calibration import storage, synthetic
 from targeting_core import contract
 from targeting_interfaces.msg import HandEyeCalibration, TrackerStatus
 from targeting_interfaces.srv import AddSample, LoadCalibration, SaveCalibration
@@ -16,22 +16,12 @@ from targeting_interfaces.srv import AddSample, LoadCalibration, SaveCalibration
 pytestmark = pytest.mark.graph
 
 
-def _good_file(path):
-    cell = synthetic.SimulatedCell(5)
-    samples = []
-    for base_T_tcp in planning.plan_poses(cell.base_T_tcp, 5, seed=5):
-        cell.move(base_T_tcp)
-        samples.append(cell.sample())
-    result = procedure.solve(samples, "shah")
-    return storage.save(path, storage.StoredCalibration.from_result(result, 1.0e9), samples)
-
-
 def test_bad_files_and_a_too_short_timeout_are_refused_and_the_node_serves_on(ros, launch, tmp_path):
     robot = launch("lwr_sim", "lwr_sim", params={"time_scale": 0.05})
     tracker = launch("tracker_sim", "tracker_sim", params={"seed": 3})
     calib = launch("calibration", "calibration", params={"frames_per_sample": 10})
     client = ros.client
-    good = _good_file(tmp_path / "good.yaml")
+    good, _ = synthetic.saved_calibration(tmp_path / "good.yaml", 5, seed=5)
     text = good.read_text()
     doc = yaml.safe_load(text)
     doc["calibration"]["method"] = [1, 2]

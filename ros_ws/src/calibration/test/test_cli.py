@@ -6,19 +6,13 @@ from types import SimpleNamespace
 
 import pytest
 
-from calibration import cli, planning, procedure, storage, synthetic
+from calibration import cli, synthetic
 
 
 @pytest.fixture
 def saved(tmp_path):
-    """A calibration file of 12 simulated samples, the way the node saves it."""
-    cell = synthetic.SimulatedCell(2)
-    samples = []
-    for base_T_tcp in planning.plan_poses(cell.base_T_tcp, 12, seed=2):
-        cell.move(base_T_tcp)
-        samples.append(cell.sample())
-    result = procedure.solve(samples, "refined")
-    return storage.save(tmp_path / "cal.yaml", storage.StoredCalibration.from_result(result, 1.0e9), samples), result
+    """A calibration file of 12 simulated samples, the way the node saves it, and its result."""
+    return synthetic.saved_calibration(tmp_path / "cal.yaml", 12, seed=2, method="refined")
 
 
 def test_main_prints_progress_result_and_residual_table(monkeypatch, capsys, saved):

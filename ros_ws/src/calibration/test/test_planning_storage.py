@@ -56,3 +56,12 @@ def test_average_sample_and_stillness():
     assert sampling.is_still(still, 0.5, 0.2, 1e-3)
     moving = [(0.01 * k, np.full(7, 0.01 * k), np.full(7, 1.0)) for k in range(50)]
     assert not sampling.is_still(moving, 0.5, 0.2, 1e-3)
+
+
+def test_since_takes_the_window_and_the_older_entries_asked_for():
+    buffer = [(t, f"entry {t}") for t in (0.0, 1.0, 2.0, 3.0, 4.0)]   # receipt time first
+    assert sampling.since(buffer, 2.5, receipt=0) == buffer[3:]
+    assert sampling.since(buffer, 2.5, receipt=0, older=1) == buffer[2:]
+    assert sampling.since(buffer, 2.0, receipt=0) == buffer[2:]        # at t_start counts
+    assert sampling.since(buffer, 9.0, receipt=0, older=2) == buffer[3:]
+    assert sampling.since([], 0.0, receipt=0, older=1) == []

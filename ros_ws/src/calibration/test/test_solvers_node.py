@@ -1,11 +1,11 @@
 """The /calibration node's noise-model parameters and the noise fields it publishes with a
-result (pure functions of calibration_node: no graph)."""
+result (pure functions of calibration_node and ros_messages: no graph)."""
 
 import math
 
 import pytest
 
-from calibration import calibration_node, solvers, storage, synthetic
+from calibration import calibration_node, ros_messages, solvers, storage, synthetic
 from calibration.noise import NOISE_BLOCKS, NoiseModel
 
 DEFAULTS = {param.name: param.typed_default() for param in calibration_node.PARAMS}
@@ -42,7 +42,7 @@ def test_published_noise_fields():
     data = synthetic.make_dataset(3)
     result = solvers.calibrate(data.drf_T_tool, data.base_T_tcp)
     stored = storage.StoredCalibration.from_result(result, 0.0)
-    msg = calibration_node.calibration_msg(stored, calibration_node.HandEyeCalibration().header.stamp, result)
+    msg = ros_messages.calibration_msg(stored, ros_messages.HandEyeCalibration().header.stamp, result)
     assert msg.method == "refined" and msg.noise_estimated
     model = result.noise
     assert (msg.tracker_noise_mm, msg.tracker_noise_deg) == (model.tracker_translation_mm, model.tracker_rotation_deg)
@@ -51,7 +51,7 @@ def test_published_noise_fields():
     assert msg.noise_scale == result.noise_scale
     for block in NOISE_BLOCKS:
         assert getattr(msg, f"{block}_noise_scale") == pytest.approx(result.noise_scales[block], nan_ok=True)
-    loaded = calibration_node.calibration_msg(stored, msg.header.stamp)      # from a file: no noise model
+    loaded = ros_messages.calibration_msg(stored, msg.header.stamp)      # from a file: no noise model
     assert not loaded.noise_estimated
     assert all(math.isnan(getattr(loaded, f"{block}_noise_scale")) for block in NOISE_BLOCKS)
     assert math.isnan(loaded.tracker_noise_mm) and math.isnan(loaded.noise_scale)

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from calibration import noise, solvers, synthetic
+from calibration import noise, refinement, solvers, synthetic
 from calibration.noise import NOISE_BLOCKS, NoiseModel
 from targeting_core import se3
 
@@ -89,7 +89,7 @@ def test_residual_covariance_is_what_the_perturbation_gives():
     for i in range(3):
         drf_T_tool, base_T_tcp = model.perturb(np.repeat(exact.drf_T_tool[i:i + 1], draws, axis=0),
                                                np.repeat(exact.base_T_tcp[i:i + 1], draws, axis=0), rng)
-        res = solvers._residual_twists(drf_T_tool, base_T_tcp, exact.tcp_T_tool, exact.drf_T_base)
+        res = refinement.residual_twists(drf_T_tool, base_T_tcp, exact.tcp_T_tool, exact.drf_T_base)
         cov = model.residual_covariance(exact.drf_T_tool[i], exact.tcp_T_tool)[0]
         whitening = np.linalg.inv(np.linalg.cholesky(cov))
         white = res @ whitening.T
@@ -103,8 +103,8 @@ def test_reml_terms_match_the_dense_formulas():
     the log-likelihood."""
     exact, drf_T_tool, base_T_tcp = _noisy(NoiseModel(0.3, 0.1, 0.2, 0.05), 3, n_poses=6)
     tcp_T_tool, drf_T_base = solvers.solve_axyb(drf_T_tool, base_T_tcp, "li")
-    res = solvers._residual_twists(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base)
-    jac = solvers._jacobian(base_T_tcp, tcp_T_tool)
+    res = refinement.residual_twists(drf_T_tool, base_T_tcp, tcp_T_tool, drf_T_base)
+    jac = refinement.jacobian(base_T_tcp, tcp_T_tool)
     blocks = noise.block_matrices(drf_T_tool, tcp_T_tool)
     theta, prior, prior_dof = np.array([0.03, 0.002, 0.001, 0.0005]), np.array([0.02, 0.003, 0.002, 0.0]), 6.0
     size = 6 * len(res)
@@ -182,8 +182,8 @@ def test_estimated_noise_recovers_the_true_blocks(name):
     result = solvers.calibrate(drf_T_tool, base_T_tcp, noise=configured)
     assert result.noise_estimated and list(result.noise_scales) == list(NOISE_BLOCKS)
     # The test's size: the REML information at the truth predicts each 1-sigma's spread.
-    res = solvers._residual_twists(drf_T_tool, base_T_tcp, exact.tcp_T_tool, exact.drf_T_base)
-    jac = solvers._jacobian(base_T_tcp, exact.tcp_T_tool)
+    res = refinement.residual_twists(drf_T_tool, base_T_tcp, exact.tcp_T_tool, exact.drf_T_base)
+    jac = refinement.jacobian(base_T_tcp, exact.tcp_T_tool)
     true_var = truth.block_variances()
     present = true_var > 0
     _, information, _ = noise.estimate_block_variances(

@@ -8,20 +8,13 @@ import math
 import pytest
 import yaml
 
-from calibration import planning, procedure, storage, synthetic
+from calibration import storage, synthetic
 
 
 @pytest.fixture(scope="module")
 def saved_doc(tmp_path_factory):
     """A calibration file of 6 simulated samples, as the node saves it, and its YAML text."""
-    cell = synthetic.SimulatedCell(4)
-    samples = []
-    for base_T_tcp in planning.plan_poses(cell.base_T_tcp, 6, seed=4):
-        cell.move(base_T_tcp)
-        samples.append(cell.sample())
-    result = procedure.solve(samples, "shah")
-    path = storage.save(tmp_path_factory.mktemp("saved") / "cal.yaml",
-                        storage.StoredCalibration.from_result(result, 1.0e9), samples)
+    path, _ = synthetic.saved_calibration(tmp_path_factory.mktemp("saved") / "cal.yaml", 6, seed=4)
     return path.read_text()
 
 
