@@ -17,7 +17,10 @@ may drive anything below or beside it):
   nor any message package, not even through other project modules;
 * no import anywhere in the project is guarded (``try: import X`` / ``except ImportError``):
   a dependency is declared and imported, so a broken one fails loudly instead of silently
-  dropping a feature.
+  dropping a feature;
+* no installed module imports the test support of test/ (:data:`TEST_SUPPORT`, e.g. the graph
+  harness ``graph_harness``): what ships must not need the tests;
+* no Python module of the project is longer than :data:`MAX_MODULE_LINES`.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from __future__ import annotations
 import fnmatch
 import pathlib
 import sys
+import xml.etree.ElementTree as ET
 
 import pytest
 
@@ -38,6 +42,7 @@ LAYERS = {
     "tracker_sim": 2,
     "lwr_sim": 2,
     "calibration": 2,
+    "targeting_study": 2,
     "targeting_bag": 3,
     "targeting_bringup": 4,
 }
@@ -46,23 +51,30 @@ LAYERS = {
 RCLPY_GLUE = ("*_node.py", "ros_*.py")
 RCLPY_ALLOWED = {
     "targeting_bag/replay.py": "the replayer is itself a node: it publishes the bag's messages and /clock",
-    "targeting_core/testing.py": "the graph-test harness makes the tests' own nodes in its GraphClient's context",
 }
 """Modules that may import rclpy although their name does not say so, each with its reason."""
 
 ROS_FREE = {
-    "targeting_core": ("contract", "se3", "law", "loop", "adaptive", "sweep", "perturbations", "study", "study_figures",
-                       "line", "plan", "reference", "safety", "alignment"),
+    "targeting_core": ("contract", "se3", "law", "loop", "adaptive", "sweep", "line", "plan", "reference", "safety",
+                       "alignment", "share_files", "domains"),
+    "targeting_study": ("perturbations", "study", "study_figures", "sweep_cli"),
     "tracker_sim": ("optotrak", "scene", "camera"),
     "lwr_sim": ("kinematics", "trajectory", "urdf_tree"),
-    "calibration": ("solvers", "planning", "sampling", "storage", "synthetic", "procedure"),
+    "calibration": ("solvers", "refinement", "planning", "sampling", "storage", "synthetic", "procedure"),
     "targeting_bag": ("analysis", "bagfile", "playback", "report", "synthetic", "topics", "tf_tree", "cell_view",
-                      "browser"),
+                      "browser", "records", "summary", "truth"),
     "targeting_bringup": ("graph_protocol", "graph_report", "graph_figures", "plan_check"),
 }
 """Modules that must reach neither rclpy nor a message package, directly or transitively."""
 
 PYTHON_PACKAGES = sorted(p for p in LAYERS if pi.package_modules(p))
+
+TEST_SUPPORT = frozenset({"graph_harness", "conftest", "test",
+                          *(path.stem for path in (pi.ROOT / "test").glob("*.py"))})
+"""Top-level names under which test/ is imported (its modules sit on the tests' sys.path)."""
+
+MAX_MODULE_LINES = 600
+"""Longest Python module of the project, in lines: a longer one holds more than one concern."""
 
 
 def _fail_on(problems: list[str], what: str) -> None:
@@ -72,7 +84,9 @@ def _fail_on(problems: list[str], what: str) -> None:
 
 def test_every_package_has_a_layer():
     assert set(pi.ros_packages()) == set(LAYERS), "place every package of ros_ws/src in LAYERS"
-    assert len(PYTHON_PACKAGES) == 6 and "targeting_interfaces" not in PYTHON_PACKAGES
+    python = {name for name, directory in pi.ros_packages().items()
+              if ET.parse(directory / "package.xml").getroot().findtext("export/build_type") == "ament_python"}
+    assert set(PYTHON_PACKAGES) == python, "the checks read exactly the modules of the ament_python packages"
 
 
 def _imports_of(package: str) -> list[pi.Import]:
@@ -105,11 +119,12 @@ def test_rclpy_only_in_ros_glue(package):
 
 
 def test_rclpy_allowlist_is_current():
-    for relative, reason in RCLPY_ALLOWED.items():
+    for relative in RCLPY_ALLOWED:
         path = pi.SRC / relative.split("/")[0] / relative
         assert path.is_file(), f"RCLPY_ALLOWED names {relative}, which does not exist"
         assert any(imp.is_rclpy for imp in pi.imports(path)), f"{relative} no longer imports rclpy: drop it"
-        assert reason
+        assert not any(fnmatch.fnmatch(path.name, pattern) for pattern in RCLPY_GLUE), \
+            f"{relative} is ROS glue by its name already: drop it from RCLPY_ALLOWED"
 
 
 def _module_graph():
@@ -148,6 +163,23 @@ def test_pure_modules_reach_no_ros():
     missing = [name for name in names if name not in graph]
     assert not missing, f"ROS_FREE names modules that do not exist: {missing}"
     _fail_on([chain for name in names if (chain := _path_to_ros(graph, name))], "ROS-free modules that reach ROS")
+
+
+def imports_of_test_support(imports) -> list[str]:
+    """The imports among ``imports`` that reach the test support of test/."""
+    return [f"{imp.where}: {imp.module}" for imp in imports if imp.top in TEST_SUPPORT]
+
+
+@pytest.mark.parametrize("package", PYTHON_PACKAGES)
+def test_installed_modules_import_no_test_support(package):
+    _fail_on(imports_of_test_support(_imports_of(package)), "installed modules importing test/ (move what they need "
+             "into the package, or the code into test/)")
+
+
+def test_no_module_is_too_long():
+    lengths = {path: len(path.read_text().splitlines()) for path in pi.project_python_files()}
+    _fail_on([f"{path.relative_to(pi.ROOT)}: {n} lines" for path, n in lengths.items() if n > MAX_MODULE_LINES],
+             f"modules over {MAX_MODULE_LINES} lines (split them by concern)")
 
 
 def test_no_guarded_imports():
@@ -212,8 +244,18 @@ def test_a_cycle_and_a_sideways_import_are_violations():
                                                   fake("targeting_bag.bagfile"), fake("numpy")])
 
 
+def test_an_import_of_the_test_support_is_found():
+    def fake(module):
+        return pi.Import(module, (), pi.SRC / "a" / "a" / "m.py", 1, False)
+
+    assert TEST_SUPPORT >= {"graph_harness", "project_imports", "test_layers"}
+    assert len(imports_of_test_support([fake("graph_harness"), fake("test.graph_harness"), fake("conftest")])) == 3
+    assert not imports_of_test_support([fake("targeting_core.testing_tools"), fake("pytest"), fake("harness")])
+
+
 def test_pure_module_reaching_ros_through_a_helper_is_found():
     imp = pi.Import("geometry_msgs.msg", ("Pose",), pi.SRC / "a" / "a" / "glue.py", 3, False)
     graph = {"a.pure": ({"a.helper"}, []), "a.helper": ({"a.glue"}, []), "a.glue": (set(), [imp])}
-    assert _path_to_ros(graph, "a.pure") == "a.pure -> a.helper -> a.glue -> geometry_msgs.msg (ros_ws/src/a/a/glue.py:3)"
+    assert _path_to_ros(graph, "a.pure") == ("a.pure -> a.helper -> a.glue -> geometry_msgs.msg"
+                                             " (ros_ws/src/a/a/glue.py:3)")
     assert _path_to_ros(graph, "a.pure") and _path_to_ros({"b": (set(), [])}, "b") is None

@@ -106,7 +106,8 @@ def test_cancel_stops_the_arm_and_a_second_goal_is_busy(robot):
     assert result.status == Result.CANCELED and "stopped" in result.message
     assert 0.0 < result.duration < 9.0
     stopped = np.array(result.final_joint_positions)
-    time.sleep(0.2)
+    after = len(joints)
+    ros.wait_until(lambda: len(joints) >= after + 20, timeout=5.0, what="20 joint states after the stop")
     np.testing.assert_allclose(joints[-1].position, stopped, atol=1e-12)  # it stays there
     assert np.max(np.abs(joints[-1].velocity)) == 0.0
     position_mm, _ = kin.pose_difference(pose_stamped_to_matrix(tcp[-1]), target)

@@ -11,6 +11,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
 from targeting_bag import bagfile, synthetic
+from targeting_core import contract
 from targeting_interfaces.msg import HandEyeCalibration, TargetingIteration, TargetingResult
 
 pytestmark = pytest.mark.graph
@@ -37,14 +38,13 @@ def test_replay_republishes_every_message(ros, recorded):
     reliable = QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE)
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    received = {
-        "/tracker/tool/pose": ros.collect(node, PoseStamped, "/tracker/tool/pose", best_effort),
-        "/tracker/base_drf/pose": ros.collect(node, PoseStamped, "/tracker/base_drf/pose", best_effort),
-        "/lwr/ground_truth/tcp_pose": ros.collect(node, PoseStamped, "/lwr/ground_truth/tcp_pose", reliable),
-        "/targeting/iteration": ros.collect(node, TargetingIteration, "/targeting/iteration", reliable),
-        "/targeting/result": ros.collect(node, TargetingResult, "/targeting/result", reliable),
-        "/calibration/hand_eye": ros.collect(node, HandEyeCalibration, "/calibration/hand_eye", latched),
-    }
+    subscriptions = ((contract.TRACKER_TOOL_POSE, PoseStamped, best_effort),
+                     (contract.TRACKER_BASE_DRF_POSE, PoseStamped, best_effort),
+                     (contract.LWR_GROUND_TRUTH_TCP_POSE, PoseStamped, reliable),
+                     (contract.TARGETING_ITERATION, TargetingIteration, reliable),
+                     (contract.TARGETING_RESULT, TargetingResult, reliable),
+                     (contract.CALIBRATION_HAND_EYE, HandEyeCalibration, latched))
+    received = {topic: ros.collect(node, msg_class, topic, qos) for topic, msg_class, qos in subscriptions}
     clock = ros.collect(node, Clock, "/clock", QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT))
     assert set(received) == set(counts)
     done = subprocess.run([sys.executable, "-m", "targeting_bag.replay", str(bag), "--rate", "4",
@@ -54,7 +54,7 @@ def test_replay_republishes_every_message(ros, recorded):
     ros.wait_until(lambda: all(len(received[t]) >= n for t, n in counts.items()), timeout=10.0,
                    what="every replayed message")
     assert {t: len(msgs) for t, msgs in received.items()} == counts
-    assert [m.iteration for m in received["/targeting/iteration"]][:3] == [0, 1, 0]
+    assert [m.iteration for m in received[contract.TARGETING_ITERATION]][:3] == [0, 1, 0]
     stamps = [m.clock.sec * 1_000_000_000 + m.clock.nanosec for m in clock]
     assert stamps and stamps == sorted(stamps)
     assert stamps[0] >= T0_NS and stamps[-1] == pytest.approx(end_ns, abs=1e6)
@@ -63,13 +63,13 @@ def test_replay_republishes_every_message(ros, recorded):
 def test_replay_of_selected_topics_and_errors(ros, recorded, tmp_path):
     bag, counts, _ = recorded
     node = ros.node("replay_test_selected")
-    results = ros.collect(node, TargetingResult, "/targeting/result", 10)
-    iterations = ros.collect(node, TargetingIteration, "/targeting/iteration", 10)
+    results = ros.collect(node, TargetingResult, contract.TARGETING_RESULT, 10)
+    iterations = ros.collect(node, TargetingIteration, contract.TARGETING_ITERATION, 10)
     done = subprocess.run([sys.executable, "-m", "targeting_bag.replay", str(bag), "--rate", "50",
-                           "--delay", "3", "--topics", "/targeting/result"],
+                           "--delay", "3", "--topics", contract.TARGETING_RESULT],
                           env=dict(os.environ), capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
-    ros.wait_until(lambda: len(results) == counts["/targeting/result"], timeout=10.0, what="the results")
+    ros.wait_until(lambda: len(results) == counts[contract.TARGETING_RESULT], timeout=10.0, what="the results")
     assert iterations == []
 
     missing = subprocess.run([sys.executable, "-m", "targeting_bag.replay", str(bag), "--topics", "/nope"],
@@ -83,16 +83,19 @@ def test_replay_of_selected_topics_and_errors(ros, recorded, tmp_path):
     assert "Traceback" not in bad.stderr
 
 
-def test_loop_replays_until_interrupted(recorded, ros_domain):
+def test_loop_replays_until_interrupted(ros, recorded):
     import signal
-    import time
 
     bag, counts, _ = recorded
+    results = ros.collect(ros.node("replay_test_loop"), TargetingResult, contract.TARGETING_RESULT,
+                          QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
     proc = subprocess.Popen([sys.executable, "-m", "targeting_bag.replay", str(bag), "--rate", "40",
                              "--loop", "--delay", "0.2"], env=dict(os.environ),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        time.sleep(6.0)
+        one_pass = counts[contract.TARGETING_RESULT]
+        ros.wait_until(lambda: len(results) > one_pass or proc.poll() is not None, timeout=60.0,
+                       what="results of a second pass")
         assert proc.poll() is None, "--loop stopped by itself"
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=30)

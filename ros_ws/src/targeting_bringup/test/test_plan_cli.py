@@ -31,7 +31,8 @@ def test_help_names_the_options(capsys):
 
 @pytest.mark.parametrize("change, words", [
     (lambda d: d.update(frame="camera"), "frame: unknown frame 'camera'"),
-    (lambda d: d["trajectories"][3].update(entry_mm=[0.0, float("nan"), 0.0]), "trajectory 'R-AMY': entry_mm contains NaN"),
+    (lambda d: d["trajectories"][3].update(entry_mm=[0.0, float("nan"), 0.0]),
+     "trajectory 'R-AMY': entry_mm contains NaN"),
     (lambda d: d["trajectories"][1].pop("target_mm"), "trajectory 'R-HIPP': missing field 'target_mm'"),
 ])
 def test_bad_plan_is_refused_before_the_graph(tmp_path, capsys, change, words):

@@ -52,7 +52,8 @@ def test_bad_goals_are_invalid_with_the_reason(changes, words):
 
 def test_defaults_and_the_pose_tolerances():
     alignment = _alignment()
-    assert (alignment.distance_tolerance_mm, alignment.angle_tolerance_deg, alignment.depth_tolerance_mm) == (0.8, 0.05, 2.0)
+    tolerances = (alignment.distance_tolerance_mm, alignment.angle_tolerance_deg, alignment.depth_tolerance_mm)
+    assert tolerances == (0.8, 0.05, 2.0)
     tolerance_mm, tolerance_deg = alignment.pose_tolerances()
     lever_mm = 10.0 + math.hypot(10.0, 60.0)
     assert tolerance_mm == pytest.approx(0.8 - lever_mm * math.sin(math.radians(0.05)))

@@ -1,7 +1,8 @@
 """SafeActionClient.wait and PromptActionServer over the real middleware (one process, two
-nodes): results arrive whether they are asked for before or after the goal ends, expired
-goals are forgotten without errors, and a goal whose execute callback raises ends aborted
-with the server's failure result."""
+nodes): results arrive whether they are asked for before or after the goal ends, a goal's
+result is no longer served once result_timeout has passed since it ended (and the server
+goes on serving), and a goal whose execute callback raises ends aborted with the server's
+failure result. The tests wait on what the server reports, never on the clock."""
 
 import threading
 import time
@@ -16,19 +17,58 @@ from targeting_interfaces.action import MoveToPose
 
 pytestmark = pytest.mark.graph
 
+RESULT_TIMEOUT_S = 1
+
 
 def _failure(message):
     return MoveToPose.Result(status=MoveToPose.Result.CANCELED, message=message)
 
 
+class _GoalEvents:
+    """What the server did with one accepted goal."""
+
+    def __init__(self) -> None:
+        self.ended = threading.Event()  # its result is ready
+        self.expired = threading.Event()  # result_timeout passed: the server forgot it
+        self.expired_at = None  # time.monotonic() of the expiry
+
+
+class _ObservedServer(PromptActionServer):
+    """A PromptActionServer that reports, through rclpy's own hooks, when each accepted
+    goal's result is ready (its result future is done), when a result request has been
+    handled, and when a goal expired (its result future is removed)."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        self.goals: list[_GoalEvents] = []  # in the order the goals were accepted
+        self._futures = []
+        self.result_requested = threading.Event()
+        super().__init__(*args, **kwargs)
+
+    def add_future(self, future) -> None:  # called with each accepted goal's result future
+        super().add_future(future)
+        events = _GoalEvents()
+        self.goals.append(events)
+        self._futures.append(future)
+        future.add_done_callback(lambda _future: events.ended.set())
+
+    def remove_future(self, future) -> None:  # called when the goal expires
+        super().remove_future(future)
+        events = self.goals[self._futures.index(future)]
+        events.expired_at = time.monotonic()
+        events.expired.set()
+
+    async def execute(self, taken_data):
+        await super().execute(taken_data)
+        if "result" in taken_data:
+            self.result_requested.set()
+
+
 @pytest.fixture
 def pair(ros):
-    """A PromptActionServer whose goals end when ``release`` is set, and a client."""
+    """An _ObservedServer whose goals end when ``release`` is set, and a client."""
     release = threading.Event()
-    executed = []
 
     def execute(handle):
-        executed.append(handle.request.duration_scale)
         if not release.wait(10.0):
             handle.abort()
             return MoveToPose.Result(status=MoveToPose.Result.CANCELED, message="never released")
@@ -38,72 +78,78 @@ def pair(ros):
         handle.succeed()
         return MoveToPose.Result(status=MoveToPose.Result.REACHED, message=f"done {handle.request.duration_scale}")
 
-    server_node = ros.node("prompt_server")
-    PromptActionServer(server_node, MoveToPose, "/probe/move", execute_callback=execute,
-                       goal_callback=lambda _g: GoalResponse.ACCEPT,
-                       cancel_callback=lambda _h: CancelResponse.ACCEPT,
-                       handle_accepted_callback=lambda h: h.execute(),
-                       callback_group=ReentrantCallbackGroup(), result_timeout=1, failure_result=_failure)
+    server = _ObservedServer(ros.node("prompt_server"), MoveToPose, "/probe/move", execute_callback=execute,
+                             goal_callback=lambda _g: GoalResponse.ACCEPT,
+                             cancel_callback=lambda _h: CancelResponse.ACCEPT,
+                             handle_accepted_callback=lambda h: h.execute(),
+                             callback_group=ReentrantCallbackGroup(), result_timeout=RESULT_TIMEOUT_S,
+                             failure_result=_failure)
     client = SafeActionClient(ros.node("prompt_client"), MoveToPose, "/probe/move")
     assert client.wait_for_server(timeout_sec=20.0)
-    return client, release, executed
+    return client, server, release
+
+
+def _accepted(client, scale):
+    send = client.send_goal_async(MoveToPose.Goal(duration_scale=scale))
+    assert client.wait(send, 10.0) and send.result().accepted
+    return send.result()
+
+
+def _result(client, handle):
+    """The get_result response for ``handle`` (a new request each call)."""
+    future = handle.get_result_async()
+    assert client.wait(future, 10.0)
+    return future.result()
 
 
 def test_result_asked_for_before_the_goal_ends(pair):
-    client, release, _ = pair
-    send = client.send_goal_async(MoveToPose.Goal(duration_scale=1.0))
-    assert client.wait(send, 10.0) and send.result().accepted
-    result = send.result().get_result_async()
-    assert not client.wait(result, 0.3)  # the goal is still running: wait must time out
+    client, server, release = pair
+    handle = _accepted(client, 1.0)
+    result = handle.get_result_async()
+    assert server.result_requested.wait(10.0)
+    assert not server.goals[0].ended.is_set() and not result.done()  # the request waits for the goal
     release.set()
     assert client.wait(result, 10.0)
     assert result.result().result.message == "done 1.0"
 
 
 def test_result_asked_for_after_the_goal_ended(pair):
-    client, release, executed = pair
+    client, server, release = pair
     release.set()
-    send = client.send_goal_async(MoveToPose.Goal(duration_scale=2.0))
-    assert client.wait(send, 10.0)
-    deadline = time.monotonic() + 10.0
-    while executed != [2.0] and time.monotonic() < deadline:
-        time.sleep(0.01)
-    time.sleep(0.2)  # the goal has ended; its result future is done before anyone asks
-    result = send.result().get_result_async()
-    assert client.wait(result, 10.0)
-    assert result.result().result.message == "done 2.0"
+    handle = _accepted(client, 2.0)
+    assert server.goals[0].ended.wait(10.0)  # its result is ready before anyone asks
+    assert not server.result_requested.is_set()
+    assert _result(client, handle).result.message == "done 2.0"
 
 
 def test_many_goals_and_expiry(pair):
-    """Sequential goals each get their own result; after result_timeout (1 s) the server
-    forgets them (remove_future must not raise) and keeps serving."""
-    client, release, _ = pair
+    """Sequential goals each get their own result; result_timeout after a goal, the server
+    forgets it: a result request for it is answered STATUS_UNKNOWN (remove_future must not
+    raise), and the server keeps serving new goals."""
+    client, server, release = pair
     release.set()
+    handles, sent_at = [], []
     for i in range(5):
-        send = client.send_goal_async(MoveToPose.Goal(duration_scale=float(i)))
-        assert client.wait(send, 10.0)
-        result = send.result().get_result_async()
-        assert client.wait(result, 10.0)
-        assert result.result().result.message == f"done {float(i)}"
-    time.sleep(2.5)  # past the result timeout: the server expires the five goals
-    send = client.send_goal_async(MoveToPose.Goal(duration_scale=9.0))
-    assert client.wait(send, 10.0)
-    result = send.result().get_result_async()
-    assert client.wait(result, 10.0)
-    assert result.result().result.message == "done 9.0"
+        sent_at.append(time.monotonic())  # before the server stamps the goal and ends it
+        handles.append(_accepted(client, float(i)))
+        response = _result(client, handles[-1])
+        assert response.status == GoalStatus.STATUS_SUCCEEDED and response.result.message == f"done {float(i)}"
+    for events, sent in zip(server.goals, sent_at, strict=True):
+        assert events.expired.wait(10.0), "a finished goal never expired"
+        assert events.expired_at - sent >= RESULT_TIMEOUT_S, "a goal expired before result_timeout"
+    for handle in handles:
+        assert _result(client, handle).status == GoalStatus.STATUS_UNKNOWN
+    assert _result(client, _accepted(client, 9.0)).result.message == "done 9.0"
 
 
 def test_cancel_through_wait(pair):
-    client, release, _ = pair
-    send = client.send_goal_async(MoveToPose.Goal(duration_scale=3.0))
-    assert client.wait(send, 10.0)
-    cancel = send.result().cancel_goal_async()
+    client, _, release = pair
+    handle = _accepted(client, 3.0)
+    cancel = handle.cancel_goal_async()
     assert client.wait(cancel, 10.0)
     assert len(cancel.result().goals_canceling) == 1
     release.set()
-    result = send.result().get_result_async()
-    assert client.wait(result, 10.0)
-    assert result.result().result.message == "canceled"
+    assert _result(client, handle).result.message == "canceled"
 
 
 def test_a_raising_execute_callback_ends_the_goal_with_the_failure_result(ros):

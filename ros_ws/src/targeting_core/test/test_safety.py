@@ -94,7 +94,8 @@ def test_bad_envelopes_and_absurd_targets():
         Envelope(START, sheared, 30.0, 20.0)
     assert target_distance_problem(pose([0, 0, 1], 0.0, [0.3, 0.4, 0.0]), 2000.0) == ""
     assert "farther than the robot" in target_distance_problem(pose([0, 0, 1], 0.0, [1e300, 0.0, 0.0]), 2000.0)
-    assert target_distance_problem(pose([0, 0, 1], 0.0, [3.0, 0.0, 0.0]), 2000.0).startswith("target 3000 mm from the tool")
+    far_pose = pose([0, 0, 1], 0.0, [3.0, 0.0, 0.0])
+    assert target_distance_problem(far_pose, 2000.0).startswith("target 3000 mm from the tool")
     assert "from the origin of base_drf" in target_distance_problem(pose([0, 0, 1], 0.0, [3.0, 0.0, 0.0]), 2000.0,
                                                                    "the origin of base_drf")
 
