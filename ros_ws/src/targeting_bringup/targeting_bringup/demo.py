@@ -194,7 +194,7 @@ def main(argv: list[str] | None = None) -> int:
                 expected = goal_law == contract.Law.PAPER and abs(injected) > PAPER_LIMIT_DEG
                 for index, loc_T_target in goals:
                     graph.check_alive()
-                    print(f"target {index} with N = {injected:g} deg, law {goal_law.name.lower()}"
+                    print(f"target {index} with N = {injected:g} deg, law {goal_law.label}"
                           + (" (expected to fail: beyond the paper's limit)" if expected else "") + " ...", flush=True)
                     status, result = send_goal(client, loc_T_target, timeout=300.0, law=goal_law)
                     true_mm, true_deg = true_tool_error(loc_T_target, ground_truth(client), scene)
@@ -202,7 +202,7 @@ def main(argv: list[str] | None = None) -> int:
                                     result.translation_error_mm, result.translation_error_bound_mm,
                                     result.rotation_error_deg, result.rotation_error_bound_deg,
                                     true_mm, true_deg, result.frames, result.confidence,
-                                    goal_law.name.lower(), expected, result.calibration_correction_deg))
+                                    goal_law.label, expected, result.calibration_correction_deg))
     except (NodeDied, TimeoutError, RuntimeError) as exc:
         print(f"demo: {exc}", file=sys.stderr)
         graph.stop()

@@ -72,7 +72,8 @@ class TrajectoryCheck:
         if best is None:
             why = "no roll reachable" if not self.reachable else "no reachable roll keeps the tool in view"
             return f"{self.name}: infeasible ({why})"
-        return (f"{self.name}: roll {math.degrees(best.roll_rad):6.1f} deg, view margin {best.view_margin_deg:5.1f} deg, "
+        return (f"{self.name}: roll {math.degrees(best.roll_rad):6.1f} deg, "
+                f"view margin {best.view_margin_deg:5.1f} deg, "
                 f"joint margin {best.joint_margin_deg:5.1f} deg; fixed roll "
                 f"{'in view' if self.fixed.feasible else 'LOSES the tool' if self.fixed.reachable else 'unreachable'}"
                 f" ({self.fixed.view_margin_deg:5.1f} deg)")

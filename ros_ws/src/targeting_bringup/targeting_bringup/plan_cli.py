@@ -70,7 +70,6 @@ RESULT_FIELDS = ("status", "message", "iterations", "entry_error_mm", "target_er
 
 TRUE_FIELDS = ("true_entry_error_mm", "true_target_error_mm", "true_angle_error_deg")
 
-LAWS = {"default": contract.Law.DEFAULT, "paper": contract.Law.PAPER, "adaptive": contract.Law.ADAPTIVE}
 
 
 def default_plan_path() -> pathlib.Path:
@@ -82,6 +81,13 @@ def default_plan_path() -> pathlib.Path:
     return pathlib.Path(get_package_share_directory("targeting_bringup")) / "config" / "seeg_plan.yaml"
 
 
+def _law(text: str) -> contract.Law:
+    try:
+        return contract.Law.from_label(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="scripts/plan", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -89,7 +95,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="plan YAML (default: the default SEEG plan, config/seeg_plan.yaml)")
     parser.add_argument("--json", type=pathlib.Path, default=None, metavar="OUT",
                         help="write the per-trajectory records to this JSON file")
-    parser.add_argument("--law", choices=sorted(LAWS), default="default",
+    parser.add_argument("--law", type=_law, metavar="{" + ",".join(law.label for law in contract.Law) + "}",
+                        default=contract.Law.DEFAULT,
                         help="correction law (default: the targeting node's default_law)")
     parser.add_argument("--fixed-roll", action="store_true",
                         help="keep the roll the guide arrives with instead of choosing it (baseline)")
@@ -141,7 +148,8 @@ def live_line(record: dict) -> str:
     head = f"{record['name']:>8s} {record.get('status', 'RUNNING'):16s}"
     if record.get("status") not in (None, contract.Status.CONVERGED.name) and not record.get("samples"):
         return f"{head} {record.get('message', '')}"
-    text = (f"{head} it {record.get('iterations', record.get('iteration', 0)):3d}  entry {record['entry_error_mm']:6.3f}"
+    iterations = record.get("iterations", record.get("iteration", 0))
+    text = (f"{head} it {iterations:3d}  entry {record['entry_error_mm']:6.3f}"
             f"  target {record['target_error_mm']:6.3f} mm  angle {record['angle_error_deg']:7.4f} deg"
             f"  depth {record['depth_error_mm']:+6.2f} mm  roll {record['roll_deg']:6.1f} deg")
     if "time_s" in record:
@@ -161,7 +169,8 @@ def table(records: list[dict]) -> list[str]:
     lines = [TABLE_HEADER, "".join("+" if c == "|" else "-" for c in TABLE_HEADER)]
     for r in records:
         true = ("   n/a     |     n/a     |    n/a" if r.get("true_entry_error_mm") is None else
-                f"{r['true_entry_error_mm']:10.3f} | {r['true_target_error_mm']:11.3f} | {r['true_angle_error_deg']:10.4f}")
+                f"{r['true_entry_error_mm']:10.3f} | {r['true_target_error_mm']:11.3f} | "
+                f"{r['true_angle_error_deg']:10.4f}")
         lines.append(f"{r['name']:10s} | {r['status']:16s} | {r['iterations']:2d} | "
                      f"{r['entry_error_mm']:6.3f} ({r['entry_error_bound_mm']:6.3f}) | "
                      f"{r['target_error_mm']:6.3f} ({r['target_error_bound_mm']:6.3f})  | "
@@ -329,7 +338,7 @@ class PlanRunner:
 def run_plan(client, plan: pl.Plan, tool: ln.ToolDefinition, args: argparse.Namespace, scene=None,
              out=sys.stdout) -> list[dict]:
     """Every selected trajectory of ``plan`` in order; prints one live line per trajectory."""
-    runner = PlanRunner(client, plan, tool, args.clearance_mm * 1e-3, LAWS[args.law], args.fixed_roll,
+    runner = PlanRunner(client, plan, tool, args.clearance_mm * 1e-3, args.law, args.fixed_roll,
                         args.confidence, (args.distance_tolerance_mm, args.angle_tolerance_deg), args.timeout, scene,
                         args.final_approach_mm * 1e-3)
     live = out.isatty()

@@ -123,7 +123,8 @@ def main(argv: list[str] | None = None) -> int:
             status, result = send_goal(
                 client, loc_T_target, tol_mm=args.tol_mm, tol_deg=args.tol_deg,
                 max_iterations=args.max_iterations, gain=args.gain, settle_samples=args.settle_samples,
-                max_samples=args.max_samples, confidence=args.confidence, timeout=args.timeout, server_timeout=args.server_timeout, on_feedback=on_feedback)
+                max_samples=args.max_samples, confidence=args.confidence, timeout=args.timeout,
+                server_timeout=args.server_timeout, on_feedback=on_feedback)
     except GraphError as exc:
         print(f"target: {exc}", file=sys.stderr)
         return 2

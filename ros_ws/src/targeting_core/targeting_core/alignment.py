@@ -226,8 +226,8 @@ class LineTarget:
         reachable = [s for s in scores if s.joint_margin_deg is not None]
         if not reachable:
             reasons = sorted({s.reason for s in scores if s.reason})
-            return Status.INVALID_GOAL, (f"line out of the robot's reach: no roll about it is reachable ({len(scores)} tried)"
-                                         + (f": {'; '.join(reasons[:3])}" if reasons else ""))
+            return Status.INVALID_GOAL, ("line out of the robot's reach: no roll about it is reachable "
+                                         f"({len(scores)} tried)" + (f": {'; '.join(reasons[:3])}" if reasons else ""))
         best = max(s.visibility_margin_deg for s in reachable)
         return Status.TOOL_NOT_VISIBLE, (f"no roll about the line keeps the tool DRF in view: best visibility margin "
                                          f"{best:.1f} deg of {len(reachable)} reachable rolls (at least "

@@ -6,8 +6,8 @@ pose noise of covariance ``frame_covariance`` of which ``correlated_fraction`` i
 process of ``correlation_time_s`` (drift that averaging a short window does not remove).
 It knows the truth, so a test judges the loop's claim against it, never against what the
 loop measured. :class:`ReferencedCell` adds a patient DRF, the base DRF and a camera that can be
-bumped (targets held in a DRF frame, REFERENCE_MOVED). The marker-level tracker model is :mod:`tracker_sim.optotrak`; this one works
-on the pose directly, fast enough for 10,000 goals.
+bumped (targets held in a DRF frame, REFERENCE_MOVED). The marker-level tracker model is
+:mod:`tracker_sim.optotrak`; this one works on the pose directly, fast enough for 10,000 goals.
 """
 
 from __future__ import annotations
@@ -197,4 +197,5 @@ class ReferencedCell(SimulatedCell):
         return float(error_mm), float(error_deg)
 
 
-__all__ = ["BUMP_DEG", "BUMP_MM", "CERTUS_TOOL_FRAME_SIGMA", "ReferencedCell", "SimulatedCell", "StopTrials", "stop_trials"]
+__all__ = ["BUMP_DEG", "BUMP_MM", "CERTUS_TOOL_FRAME_SIGMA", "ReferencedCell", "SimulatedCell", "StopTrials",
+           "stop_trials"]
