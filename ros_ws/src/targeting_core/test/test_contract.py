@@ -49,3 +49,35 @@ def test_params_declare_their_type_and_range():
     assert isinstance(Param("noise_mm", 0, "noise", 0.0, 1.0).typed_default(), float)
     with pytest.raises(ValueError, match="range"):
         Param("name", "x", "text", 0, 1).descriptor()
+
+
+def test_law_labels_and_codes_round_trip_and_refuse_the_rest():
+    for law in contract.Law:
+        assert contract.Law.from_label(law.label) is law
+        assert contract.Law.from_code(int(law)) is law
+    assert contract.LAW_LABELS == ("paper", "adaptive")
+    with pytest.raises(ValueError, match="'paper', 'adaptive'"):
+        contract.Law.from_label("default", allow_default=False)
+    with pytest.raises(ValueError, match="LAW_DEFAULT=0, LAW_PAPER=1, LAW_ADAPTIVE=2"):
+        contract.Law.from_code(7)
+    with pytest.raises(ValueError, match="'Paper'"):
+        contract.Law.from_label("Paper")
+
+
+@pytest.mark.parametrize(("value", "default", "expected"), [(0.0, 0.95, 0.95), (0.0, 0.9, 0.9), (0.99, 0.9, 0.99),
+                                                            (0.9999, 0.95, 0.9999)])
+def test_a_zero_confidence_is_the_default_and_a_valid_one_is_kept(value, default, expected):
+    assert contract.resolve_confidence(value, default) == expected
+
+
+@pytest.mark.parametrize("value", [0.5, 0.3, 1.0, 0.99995, -0.9, float("nan"), float("inf")])
+def test_a_confidence_outside_its_one_range_is_refused(value):
+    low, high = contract.CONFIDENCE_RANGE
+    with pytest.raises(ValueError, match=rf"confidence must be in \({low}, {high}\]"):
+        contract.resolve_confidence(value)
+    assert contract.confidence_problem(value)
+
+
+def test_a_bad_default_confidence_is_refused_too():
+    with pytest.raises(ValueError):
+        contract.resolve_confidence(0.0, 0.5)
