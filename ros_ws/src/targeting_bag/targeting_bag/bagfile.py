@@ -420,6 +420,43 @@ def _salvage(mcap_path: pathlib.Path, valid_end: int, dest: pathlib.Path) -> Non
         dst.write(_PROVISIONAL_END)
 
 
+def _mcap_of(path: pathlib.Path) -> tuple[pathlib.Path, dict | None]:
+    """The MCAP file of a bag directory or an ``.mcap`` path, and the directory's metadata
+    (None without a readable ``metadata.yaml``). BagError for what is not one bag."""
+    if path.is_file():
+        return path, None
+    if not path.is_dir():
+        raise BagError(f"{path}: not a file or directory")
+    metadata = _read_metadata(path)
+    mcaps = sorted(path.glob("*.mcap"))
+    if metadata is not None:
+        if metadata.get("storage_identifier") != "mcap":
+            raise BagError(f"{path}: storage {metadata.get('storage_identifier')!r} is not "
+                           "supported (MCAP bags only)")
+        named = [path / pathlib.PurePath(p).name for p in metadata.get("relative_file_paths", [])]
+        mcaps = [p for p in named if p.is_file()] or mcaps
+    if not mcaps:
+        raise BagError(f"{path}: not a bag (no metadata.yaml and no .mcap file)"
+                       if metadata is None else f"{path}: the bag's .mcap file is missing")
+    if len(mcaps) > 1:
+        raise BagError(f"{path}: bags split over several files are not supported")
+    return mcaps[0], metadata
+
+
+def _cut_short_reasons(scan: _Scan, custom: dict, without_metadata: bool) -> list[str]:
+    """Why a bag is not as a closing recorder leaves it (empty: it is)."""
+    reasons = [scan.reason] if scan.reason else []
+    if not scan.complete:
+        reasons.append("the MCAP file has no footer")
+    elif scan.summary_start == 0:
+        reasons.append("the recorder did not close the bag (no MCAP summary)")
+    if custom.get(STATE_KEY) == "recording" and not reasons:
+        reasons.append("metadata says the recorder was still recording")
+    if without_metadata:
+        reasons.append("no metadata.yaml")
+    return reasons
+
+
 def open_bag(path: str | os.PathLike) -> OpenBag:
     """Open a rosbag2 directory or an ``.mcap`` file for reading.
 
@@ -429,43 +466,13 @@ def open_bag(path: str | os.PathLike) -> OpenBag:
     path = pathlib.Path(path)
     if not path.exists():
         raise BagError(f"{path}: no such file or directory")
-    metadata = None
-    if path.is_dir():
-        metadata = _read_metadata(path)
-        mcaps = sorted(path.glob("*.mcap"))
-        if metadata is not None:
-            if metadata.get("storage_identifier") != "mcap":
-                raise BagError(f"{path}: storage {metadata.get('storage_identifier')!r} is not "
-                               "supported (MCAP bags only)")
-            named = [path / pathlib.PurePath(p).name for p in metadata.get("relative_file_paths", [])]
-            mcaps = [p for p in named if p.is_file()] or mcaps
-        if not mcaps:
-            raise BagError(f"{path}: not a bag (no metadata.yaml and no .mcap file)"
-                           if metadata is None else f"{path}: the bag's .mcap file is missing")
-        if len(mcaps) > 1:
-            raise BagError(f"{path}: bags split over several files are not supported")
-        mcap_path = mcaps[0]
-    elif path.is_file():
-        mcap_path = path
-    else:
-        raise BagError(f"{path}: not a file or directory")
+    mcap_path, metadata = _mcap_of(path)
     try:
         scan = scan_mcap(mcap_path)
     except OSError as exc:
         raise BagError(f"{mcap_path}: cannot read ({exc.strerror})") from None
     custom = dict((metadata or {}).get("custom_data") or {})
-    reasons = []
-    if scan.reason:
-        reasons.append(scan.reason)
-    if not scan.complete:
-        reasons.append("the MCAP file has no footer")
-    elif scan.summary_start == 0:
-        reasons.append("the recorder did not close the bag (no MCAP summary)")
-    if custom.get(STATE_KEY) == "recording" and not reasons:
-        reasons.append("metadata says the recorder was still recording")
-    if path.is_dir() and metadata is None:
-        reasons.append("no metadata.yaml")
-    cut_short = "; ".join(reasons)
+    cut_short = "; ".join(_cut_short_reasons(scan, custom, path.is_dir() and metadata is None))
     if not cut_short:
         return OpenBag(path, path if path.is_dir() else mcap_path, "", custom, None)
     tmpdir = tempfile.TemporaryDirectory(prefix="targeting_bag_salvage_")

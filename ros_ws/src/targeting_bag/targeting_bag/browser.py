@@ -1,13 +1,14 @@
 """Load a report in a real headless Chromium with the network off and say what the page did
 (ROS-free, standard library only; Debian's ``chromium``).
 
-:class:`Browser` (or :func:`render`, for one page) starts Chromium with a throw-away profile, every connection sent to a closed
-local port (``--proxy-server``) and host names unresolvable, and drives it over the DevTools
-protocol on a pipe (``--remote-debugging-pipe``: JSON messages separated by NUL on file
-descriptors 3 and 4, so no port and no websocket). It records every request the page makes,
-every console message and uncaught exception, the size and place of each ``<img>``, and
-screenshots of the images asked for. ``python -m targeting_bag.browser REPORT.html --image
-cell --out shot.png`` saves one such screenshot (the README's figure of the 3-D view).
+:class:`Browser` (or :func:`render`, for one page) starts Chromium with a throw-away profile,
+every connection sent to a closed local port (``--proxy-server``) and host names unresolvable,
+and drives it over the DevTools protocol on a pipe (``--remote-debugging-pipe``: JSON messages
+separated by NUL on file descriptors 3 and 4, so no port and no websocket). It records every
+request the page makes, every console message and uncaught exception, the size and place of
+each ``<img>``, and screenshots of the images asked for.
+``python -m targeting_bag.browser REPORT.html --image cell --out shot.png`` saves one such
+screenshot (the README's figure of the 3-D view).
 """
 
 from __future__ import annotations

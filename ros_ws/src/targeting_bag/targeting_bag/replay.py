@@ -100,72 +100,95 @@ def main(argv: list[str] | None = None) -> int:
         return 1
 
 
-def _play(args, plans, stop: _StopFlag) -> int:
-    import rclpy
-    from rclpy.duration import Duration
-    from rclpy.node import Node
+class _ClockPublisher:
+    """``/clock`` at the bag's time, at most every ``1/clock_hz`` of wall time (none at 0 Hz)."""
+
+    def __init__(self, node, clock_hz: float) -> None:
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from rosgraph_msgs.msg import Clock
+
+        self._clock_class = Clock
+        self._pub = node.create_publisher(Clock, "/clock", QoSProfile(
+            depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)) if clock_hz > 0 else None
+        self.period = 1.0 / clock_hz if clock_hz > 0 else float("inf")
+        self.last = -float("inf")
+        """Wall time (monotonic) of the last /clock published."""
+
+    def publish(self, stamp_ns: int) -> None:
+        if self._pub is not None:
+            msg = self._clock_class()
+            msg.clock.sec, msg.clock.nanosec = divmod(int(stamp_ns), 1_000_000_000)
+            self._pub.publish(msg)
+            self.last = time.monotonic()
+
+    def due(self, now: float) -> bool:
+        return now - self.last >= self.period
+
+
+def _publishers(node, plans) -> dict:
+    """A publisher per planned topic whose type is installed, with the QoS it was recorded with."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-    from rclpy.signals import SignalHandlerOptions
-    from rosgraph_msgs.msg import Clock
 
-    from targeting_bag.bagfile import open_bag
-    from targeting_bag.playback import Pacer
-
-    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    node = Node("replay")
-    log = node.get_logger()
     publishers = {}
     for plan in plans:
         try:
             msg_class = _message_class(plan.msgtype)
         except (ImportError, AttributeError, ValueError):
-            log.warning(f"{plan.name}: type {plan.msgtype} is not installed; not replayed")
+            node.get_logger().warning(f"{plan.name}: type {plan.msgtype} is not installed; not replayed")
             continue
         qos = QoSProfile(
             history=HistoryPolicy.KEEP_LAST, depth=max(plan.depth, 10 if not plan.transient_local else 1),
             reliability=ReliabilityPolicy.RELIABLE if plan.reliable else ReliabilityPolicy.BEST_EFFORT,
             durability=DurabilityPolicy.TRANSIENT_LOCAL if plan.transient_local else DurabilityPolicy.VOLATILE)
         publishers[plan.name] = node.create_publisher(msg_class, plan.name, qos)
-    clock_pub = node.create_publisher(Clock, "/clock", QoSProfile(
-        depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)) if args.clock_hz > 0 else None
-    clock_period = 1.0 / args.clock_hz if args.clock_hz > 0 else float("inf")
+    return publishers
+
+
+def _play_once(args, publishers: dict, counts: dict[str, int], clock: _ClockPublisher, stop: _StopFlag) -> None:
+    """The bag once through, each message at its recorded time scaled by ``1/rate``."""
+    from targeting_bag.bagfile import open_bag
+    from targeting_bag.playback import Pacer
+
+    with open_bag(args.bag) as bag:
+        pacer = None
+        for conn, stamp_ns, raw in bag.raw_messages(list(publishers)):
+            if pacer is None:
+                pacer = Pacer(args.rate, stamp_ns, time.monotonic())
+                clock.publish(stamp_ns)
+            due = pacer.due(stamp_ns)
+            while (now := time.monotonic()) < due:
+                if clock.due(now):
+                    clock.publish(pacer.bag_time_ns(now))
+                stop.sleep(min(due - now, clock.period, 0.05))
+            if clock.due(time.monotonic()):
+                clock.publish(stamp_ns)
+            stop.check()
+            publishers[conn.topic].publish(bytes(raw))
+            counts[conn.topic] += 1
+        if pacer is not None:
+            clock.publish(stamp_ns)
+
+
+def _play(args, plans, stop: _StopFlag) -> int:
+    import rclpy
+    from rclpy.duration import Duration
+    from rclpy.node import Node
+    from rclpy.qos import ReliabilityPolicy
+    from rclpy.signals import SignalHandlerOptions
+
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    node = Node("replay")
+    publishers = _publishers(node, plans)
+    clock = _ClockPublisher(node, args.clock_hz)
     counts = {name: 0 for name in publishers}
-    log.info(f"replaying {args.bag} at rate {args.rate:g}: "
-             f"{', '.join(f'{p.name} ({p.count})' for p in plans if p.name in publishers)}")
+    node.get_logger().info(f"replaying {args.bag} at rate {args.rate:g}: "
+                           f"{', '.join(f'{p.name} ({p.count})' for p in plans if p.name in publishers)}")
     started = time.monotonic()
     try:
         stop.sleep(args.delay)
-        while True:
-            with open_bag(args.bag) as bag:
-                pacer = None
-                last_clock = -float("inf")
-
-                def publish_clock(stamp_ns: int) -> None:
-                    nonlocal last_clock
-                    if clock_pub is not None:
-                        msg = Clock()
-                        msg.clock.sec, msg.clock.nanosec = divmod(int(stamp_ns), 1_000_000_000)
-                        clock_pub.publish(msg)
-                        last_clock = time.monotonic()
-
-                for conn, stamp_ns, raw in bag.raw_messages(list(publishers)):
-                    if pacer is None:
-                        pacer = Pacer(args.rate, stamp_ns, time.monotonic())
-                        publish_clock(stamp_ns)
-                    due = pacer.due(stamp_ns)
-                    while (now := time.monotonic()) < due:
-                        if now - last_clock >= clock_period:
-                            publish_clock(pacer.bag_time_ns(now))
-                        stop.sleep(min(due - now, clock_period, 0.05))
-                    if time.monotonic() - last_clock >= clock_period:
-                        publish_clock(stamp_ns)
-                    stop.check()
-                    publishers[conn.topic].publish(bytes(raw))
-                    counts[conn.topic] += 1
-                if pacer is not None:
-                    publish_clock(stamp_ns)
-            if not args.loop:
-                break
+        _play_once(args, publishers, counts, clock, stop)
+        while args.loop:
+            _play_once(args, publishers, counts, clock, stop)
         # Give reliable subscribers time to receive the last messages before the publishers go.
         for pub in publishers.values():
             if pub.qos_profile.reliability == ReliabilityPolicy.RELIABLE:

@@ -13,15 +13,18 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from targeting_bag import analysis as an  # noqa: E402
 from targeting_bag.cell_view import plot_cell  # noqa: E402
-from targeting_bag.plan_view import PLAN_COLUMNS, plan_rows, plot_plan  # noqa: E402
+from targeting_bag.plan_view import PLAN_COLUMNS, PlanView, plan_rows, plot_plan  # noqa: E402
+from targeting_bag.records import Analysis, GoalRecord  # noqa: E402
+from targeting_bag.summary import SUMMARY_COLUMNS, number_text, summary_rows, to_json  # noqa: E402
+from targeting_bag.truth import TruthCheck  # noqa: E402
+from targeting_core import contract  # noqa: E402
 
 _FLOOR = 1e-4
 """Errors are drawn no lower than this on the log axes (an exact zero has no logarithm)."""
 
 
-def _label(goal: an.GoalRecord) -> str:
+def _label(goal: GoalRecord) -> str:
     n = goal.injected_calibration_error_deg
     return f"G{goal.index + 1}" + (f" N={n:.0f}°" if n is not None else "")
 
@@ -31,7 +34,7 @@ def _colors(count: int):
     return [cmap(i if count <= 10 else i / max(1, count - 1)) for i in range(count)]
 
 
-def plot_errors(result: an.Analysis, path: pathlib.Path) -> pathlib.Path:
+def plot_errors(result: Analysis, path: pathlib.Path) -> pathlib.Path:
     """Translation and rotation error vs iteration, log scale, one line per goal (solid: as the
     tracker saw it; dashed: true; bars up to the upper confidence bound where the bag has
     it), tolerances drawn."""
@@ -87,7 +90,7 @@ def plot_errors(result: an.Analysis, path: pathlib.Path) -> pathlib.Path:
     return path
 
 
-def plot_paths(result: an.Analysis, path: pathlib.Path) -> pathlib.Path:
+def plot_paths(result: Analysis, path: pathlib.Path) -> pathlib.Path:
     """The tool's path towards the target: its position in the target frame [mm] per
     iteration (3-D, target at the origin) and its distance to the target over time."""
     fig = plt.figure(figsize=(11, 4.6), constrained_layout=True)
@@ -150,13 +153,11 @@ def _interval(lower: float | None, upper: float | None, digits: int) -> str:
     """``lower .. upper`` of a confidence interval, ``-`` when the bag has neither."""
     if lower is None and upper is None:
         return "-"
-    return f"{an._fmt(lower, digits)} .. {an._fmt(upper, digits)}"
+    return f"{number_text(lower, digits)} .. {number_text(upper, digits)}"
 
 
-def write_html(result: an.Analysis, images: list[pathlib.Path], path: pathlib.Path) -> pathlib.Path:
-    """A self-contained HTML report: the bag's metadata, the summary and per-goal tables and
-    the plots (embedded)."""
-    f = an._fmt
+def _bag_parts(result: Analysis) -> list[str]:
+    """The page's head, the bag and what the analysis could not do."""
     parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>Targeting run analysis</title>"
              f"<style>{_CSS}</style></head><body>",
              "<h1>Targeting run analysis</h1>",
@@ -172,79 +173,121 @@ def write_html(result: an.Analysis, images: list[pathlib.Path], path: pathlib.Pa
                      f"{html.escape(result.scene)}</code>.</p>")
     if result.cell_note:
         parts.append(f"<p class='warn'>3-D view of the cell: {html.escape(result.cell_note)}.</p>")
-    parts.append("<h2>Summary</h2>")
-    parts.append(_html_table(an.SUMMARY_COLUMNS, an.summary_rows(result)))
-    check = result.truth_check
-    parts.append("<h2>Truth check</h2>")
+    return parts
+
+
+def _truth_parts(check: TruthCheck) -> list[str]:
     style = "" if check.ok else " class='warn'"
-    parts.append(f"<p{style}>{html.escape(check.summary())}. For every CONVERGED goal: is its true "
-                 "error (the ground truth through the scene's true frames) within its tolerances?</p>")
+    parts = ["<h2>Truth check</h2>",
+             f"<p{style}>{html.escape(check.summary())}. For every CONVERGED goal: is its true "
+             "error (the ground truth through the scene's true frames) within its tolerances?</p>"]
     if check.outside:
         parts.append("<ul>" + "".join(f"<li>{html.escape(o)}</li>" for o in check.outside) + "</ul>")
-    if result.plan is not None:
-        parts.append(f"<h2>Plan</h2><p>{len(result.plan.trajectories)} trajectories in "
-                     f"<code>{html.escape(result.plan.frame)}</code>, the last AlignTrajectory goal of each; "
-                     "bounds: upper confidence bounds" + (f"; {html.escape(result.plan.note)}" if result.plan.note
-                                                          else "") + ".</p>")
-        parts.append(_html_table(PLAN_COLUMNS, plan_rows(result.plan)))
-    for image in images:
-        parts.append(f"<p><img alt='{html.escape(image.stem)}' "
-                     f"src='data:image/png;base64,{_png_base64(image)}'></p>")
+    return parts
+
+
+def _plan_parts(plan: PlanView | None) -> list[str]:
+    if plan is None:
+        return []
+    note = f"; {html.escape(plan.note)}" if plan.note else ""
+    return [f"<h2>Plan</h2><p>{len(plan.trajectories)} trajectories in <code>{html.escape(plan.frame)}</code>, "
+            f"the last AlignTrajectory goal of each; bounds: upper confidence bounds{note}.</p>",
+            _html_table(PLAN_COLUMNS, plan_rows(plan))]
+
+
+def _true_error_text(goal: GoalRecord) -> str:
+    f = number_text
+    verdict = ("" if goal.truly_within is None else
+               " (within tolerance)" if goal.truly_within else " (OUTSIDE tolerance)")
+    return f"{f(goal.true_translation_error_mm, 3)} mm, {f(goal.true_rotation_error_deg, 4)} deg" + verdict
+
+
+def _goal_facts(goal: GoalRecord) -> list[tuple[str, str]]:
+    """A goal's outcome, one ``(what, value)`` row each."""
+    f = number_text
+    target = ", ".join(f"{v:.2f}" for v in goal.target_mm) if goal.target_mm else "-"
+    return [("message", goal.message or "-"), ("target [mm, localizer]", target),
+            ("injected N [deg]", f(goal.injected_calibration_error_deg, 2)),
+            ("N axis", ", ".join(f"{v:g}" for v in goal.injected_calibration_error_axis)
+             if goal.injected_calibration_error_axis else "-"),
+            ("gain", f(goal.gain, 3)),
+            ("tolerances", f"{f(goal.translation_tolerance_mm, 3)} mm, "
+                           f"{f(goal.rotation_tolerance_deg, 4)} deg"),
+            ("final error, upper bound", f"{f(goal.translation_error_mm, 3)} mm (<= "
+                                         f"{f(goal.translation_error_bound_mm, 3)}), "
+                                         f"{f(goal.rotation_error_deg, 4)} deg (<= "
+                                         f"{f(goal.rotation_error_bound_deg, 4)})"),
+            ("confidence", f"{goal.confidence:.2%}" if goal.confidence is not None else "-"),
+            ("true error", _true_error_text(goal)),
+            ("tracker frames", "-" if goal.frames is None else
+             f"{goal.frames} ({goal.samples if goal.samples is not None else '-'} in the final measurement)"),
+            ("duration [s]", f(goal.duration_s, 2))]
+
+
+def _calibration_facts(goal: GoalRecord) -> list[tuple[str, str]]:
+    """The calibration in force when the goal started, against the scene's truth."""
+    f = number_text
+    cal = goal.calibration
+    if cal is None:
+        return [("calibration in force", f"not on {contract.CALIBRATION_HAND_EYE} before the goal")]
+    return [("calibration in force", f"{cal.method}, {cal.sample_count} samples, "
+                                     f"RMS {cal.translation_rms_mm:.3f} mm / {cal.rotation_rms_deg:.4f} deg"),
+            ("X_hat vs true X", f"{f(cal.x_error_mm, 3)} mm, {f(cal.x_error_deg, 4)} deg"),
+            ("Y_hat vs true Y", f"{f(cal.y_error_mm, 3)} mm, {f(cal.y_error_deg, 4)} deg")]
+
+
+_ITERATION_COLUMNS = ("j", "t [s]", "tracker mm", "bounds mm", "tracker deg", "bounds deg", "true mm", "true deg",
+                      "frames", "clamped", "spread mm", "since prev. [s]", "measure [s]", "move [s]")
+
+
+def _iteration_rows(goal: GoalRecord) -> list[list[str]]:
+    f = number_text
+    return [[str(h.iteration), f(h.time_s, 2), f(h.translation_error_mm, 4),
+             _interval(h.translation_error_lower_mm, h.translation_error_bound_mm, 4),
+             f(h.rotation_error_deg, 5), _interval(h.rotation_error_lower_deg, h.rotation_error_bound_deg, 5),
+             f(h.true_translation_error_mm, 4), f(h.true_rotation_error_deg, 5),
+             "-" if h.samples is None else str(h.samples),
+             "yes" if h.clamped else "", f(h.tool_samples_spread_mm, 4), f(h.interval_s, 3),
+             f(h.measure_time_s, 3), f(h.move_time_s, 3)] for h in goal.history]
+
+
+def _goal_parts(goal: GoalRecord) -> list[str]:
+    return [f"<h3>G{goal.index + 1}: {html.escape(goal.status)} "
+            f"<small>({html.escape(goal.goal_id)})</small></h3>",
+            _html_table(("", ""), _goal_facts(goal) + _calibration_facts(goal)),
+            "<details><summary>iterations</summary>" + _html_table(_ITERATION_COLUMNS, _iteration_rows(goal))
+            + "</details>"]
+
+
+def _recording_parts(result: Analysis) -> list[str]:
+    """The bag's metadata and its messages per topic."""
+    meta = {k: v for k, v in result.metadata.items() if v}
+    parts = ["<h2>Recording</h2>"] if meta else []
+    for key, value in meta.items():
+        parts.append(f"<p><b>{html.escape(key)}</b></p><pre>{html.escape(value)}</pre>")
+    return parts + ["<h3>Messages per topic</h3>",
+                    _html_table(("topic", "messages"), sorted(result.message_counts.items()))]
+
+
+def write_html(result: Analysis, images: list[pathlib.Path], path: pathlib.Path) -> pathlib.Path:
+    """A self-contained HTML report: the bag's metadata, the summary and per-goal tables and
+    the plots (embedded)."""
+    parts = _bag_parts(result)
+    parts += ["<h2>Summary</h2>", _html_table(SUMMARY_COLUMNS, summary_rows(result))]
+    parts += _truth_parts(result.truth_check)
+    parts += _plan_parts(result.plan)
+    parts += [f"<p><img alt='{html.escape(image.stem)}' src='data:image/png;base64,{_png_base64(image)}'></p>"
+              for image in images]
     parts.append("<h2>Goals</h2>")
     for goal in result.goals:
-        parts.append(f"<h3>G{goal.index + 1}: {html.escape(goal.status)} "
-                     f"<small>({html.escape(goal.goal_id)})</small></h3>")
-        target = ", ".join(f"{v:.2f}" for v in goal.target_mm) if goal.target_mm else "-"
-        facts = [("message", goal.message or "-"), ("target [mm, localizer]", target),
-                 ("injected N [deg]", f(goal.injected_calibration_error_deg, 2)),
-                 ("N axis", ", ".join(f"{v:g}" for v in goal.injected_calibration_error_axis)
-                  if goal.injected_calibration_error_axis else "-"),
-                 ("gain", f(goal.gain, 3)),
-                 ("tolerances", f"{f(goal.translation_tolerance_mm, 3)} mm, "
-                                f"{f(goal.rotation_tolerance_deg, 4)} deg"),
-                 ("final error, upper bound", f"{f(goal.translation_error_mm, 3)} mm (<= "
-                                              f"{f(goal.translation_error_bound_mm, 3)}), "
-                                              f"{f(goal.rotation_error_deg, 4)} deg (<= "
-                                              f"{f(goal.rotation_error_bound_deg, 4)})"),
-                 ("confidence", f"{goal.confidence:.2%}" if goal.confidence is not None else "-"),
-                 ("true error", f"{f(goal.true_translation_error_mm, 3)} mm, {f(goal.true_rotation_error_deg, 4)} deg"
-                                + ("" if goal.truly_within is None else
-                                   " (within tolerance)" if goal.truly_within else " (OUTSIDE tolerance)")),
-                 ("tracker frames", "-" if goal.frames is None else
-                  f"{goal.frames} ({goal.samples if goal.samples is not None else '-'} in the final measurement)"),
-                 ("duration [s]", f(goal.duration_s, 2))]
-        cal = goal.calibration
-        if cal is not None:
-            facts += [("calibration in force", f"{cal.method}, {cal.sample_count} samples, "
-                                               f"RMS {cal.translation_rms_mm:.3f} mm / {cal.rotation_rms_deg:.4f} deg"),
-                      ("X_hat vs true X", f"{f(cal.x_error_mm, 3)} mm, {f(cal.x_error_deg, 4)} deg"),
-                      ("Y_hat vs true Y", f"{f(cal.y_error_mm, 3)} mm, {f(cal.y_error_deg, 4)} deg")]
-        else:
-            facts.append(("calibration in force", "not on /calibration/hand_eye before the goal"))
-        parts.append(_html_table(("", ""), facts))
-        rows = [[str(h.iteration), f(h.time_s, 2), f(h.translation_error_mm, 4),
-                 _interval(h.translation_error_lower_mm, h.translation_error_bound_mm, 4),
-                 f(h.rotation_error_deg, 5), _interval(h.rotation_error_lower_deg, h.rotation_error_bound_deg, 5),
-                 f(h.true_translation_error_mm, 4), f(h.true_rotation_error_deg, 5),
-                 "-" if h.samples is None else str(h.samples),
-                 "yes" if h.clamped else "", f(h.tool_samples_spread_mm, 4), f(h.interval_s, 3),
-                 f(h.measure_time_s, 3), f(h.move_time_s, 3)] for h in goal.history]
-        parts.append("<details><summary>iterations</summary>" + _html_table(
-            ("j", "t [s]", "tracker mm", "bounds mm", "tracker deg", "bounds deg", "true mm", "true deg",
-             "frames", "clamped", "spread mm", "since prev. [s]", "measure [s]", "move [s]"), rows) + "</details>")
-    meta = {k: v for k, v in result.metadata.items() if v}
-    if meta:
-        parts.append("<h2>Recording</h2>")
-        for key, value in meta.items():
-            parts.append(f"<p><b>{html.escape(key)}</b></p><pre>{html.escape(value)}</pre>")
-    parts.append("<h3>Messages per topic</h3>")
-    parts.append(_html_table(("topic", "messages"), sorted(result.message_counts.items())))
+        parts += _goal_parts(goal)
+    parts += _recording_parts(result)
     parts.append("</body></html>")
     path.write_text("\n".join(parts), encoding="utf-8")
     return path
 
 
-def write_report(result: an.Analysis, out_dir: pathlib.Path) -> dict[str, pathlib.Path]:
+def write_report(result: Analysis, out_dir: pathlib.Path) -> dict[str, pathlib.Path]:
     """Write ``errors.png``, ``plan.png`` (the plan in the head's frame, when the bag has
     AlignTrajectory goals), ``path.png``, ``cell.png`` (the 3-D view of the cell, when the bag
     has /tf), ``report.html`` and ``analysis.json`` into ``out_dir``."""
@@ -260,6 +303,6 @@ def write_report(result: an.Analysis, out_dir: pathlib.Path) -> dict[str, pathli
         images.append(files["cell"])
     files["html"] = write_html(result, images, out_dir / "report.html")
     json_path = out_dir / "analysis.json"
-    json_path.write_text(an.to_json(result) + "\n", encoding="utf-8")
+    json_path.write_text(to_json(result) + "\n", encoding="utf-8")
     files["json"] = json_path
     return files

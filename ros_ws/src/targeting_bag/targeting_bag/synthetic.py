@@ -21,8 +21,6 @@ import numpy as np
 from targeting_bag import bagfile, topics
 from targeting_core import contract, se3
 
-STATUS = {"CONVERGED": 0, "MAX_ITERATIONS": 1}
-
 BOUND_MARGIN_MM = 0.05
 BOUND_MARGIN_DEG = 0.006
 """Upper (lower) confidence bound = error plus (minus) this: about three standard deviations
@@ -70,15 +68,20 @@ def message(typestore, msgtype: str, **fields):
 
 def _stamp(typestore, t_s: float):
     sec = int(np.floor(t_s))
-    return message(typestore, "builtin_interfaces/msg/Time", sec=sec, nanosec=int(round((t_s - sec) * 1e9)) % 1_000_000_000)
+    return message(typestore, "builtin_interfaces/msg/Time", sec=sec,
+                   nanosec=int(round((t_s - sec) * 1e9)) % 1_000_000_000)
+
+
+def _components(typestore, msgtype: str, names: str, values):
+    """A message of float fields named by the letters of ``names`` (a Point, a Quaternion...)."""
+    return message(typestore, msgtype, **dict(zip(names, map(float, values), strict=True)))
 
 
 def pose_msg(typestore, a_T_b: np.ndarray):
     xyz, quat = se3.xyz_quat_from_pose(a_T_b)
     return message(typestore, "geometry_msgs/msg/Pose",
-                   position=message(typestore, "geometry_msgs/msg/Point", x=float(xyz[0]), y=float(xyz[1]), z=float(xyz[2])),
-                   orientation=message(typestore, "geometry_msgs/msg/Quaternion", x=float(quat[0]), y=float(quat[1]),
-                                       z=float(quat[2]), w=float(quat[3])))
+                   position=_components(typestore, "geometry_msgs/msg/Point", "xyz", xyz),
+                   orientation=_components(typestore, "geometry_msgs/msg/Quaternion", "xyzw", quat))
 
 
 def pose_stamped(typestore, a_T_b: np.ndarray, frame_id: str, t_s: float):
@@ -146,7 +149,8 @@ class GoalTruth:
 
 def simulate_run(goals: list[GoalSpec], truth: Truth | None = None, seed: int = 7,
                  tracker_rate_hz: float = 0.0, tol_mm: float = 0.8, tol_deg: float = 0.05,
-                 typestore=None, transforms: bool = False) -> tuple[list[tuple[str, float, object]], list[GoalTruth], Truth]:
+                 typestore=None, transforms: bool = False
+                 ) -> tuple[list[tuple[str, float, object]], list[GoalTruth], Truth]:
     """Messages ``(topic, time_s, msg)`` of a run of ``goals`` and what really happened.
 
     With ``tracker_rate_hz`` > 0 the tracker's pose topics are also filled at that rate (for
@@ -159,15 +163,16 @@ def simulate_run(goals: list[GoalSpec], truth: Truth | None = None, seed: int = 
     rng = np.random.default_rng(seed)
     base_T_tcp_ready = se3.make_pose(se3.axis_angle_rotation([1.0, 0.0, 0.0], np.pi), [0.55, 0.0, 0.45])
     # The robot's absolute error: its true flange pose differs from the reported one.
-    reported_T_true = se3.make_pose(se3.axis_angle_rotation([0.3, 0.2, 1.0], np.radians(0.08)), [0.0008, -0.0005, 0.0004])
+    reported_T_true = se3.make_pose(se3.axis_angle_rotation([0.3, 0.2, 1.0], np.radians(0.08)),
+                                    [0.0008, -0.0005, 0.0004])
     out: list[tuple[str, float, object]] = []
     t = 0.5
     calibration = message(
         ts, "targeting_interfaces/msg/HandEyeCalibration",
-        header=message(ts, "std_msgs/msg/Header", stamp=_stamp(ts, t), frame_id="base_drf"),
+        header=message(ts, "std_msgs/msg/Header", stamp=_stamp(ts, t), frame_id=contract.BASE_DRF),
         tcp_t_tool=pose_msg(ts, truth.tcp_T_tool), drf_t_base=pose_msg(ts, truth.drf_T_base),
         method="refined", sample_count=20, translation_rms_mm=0.1, rotation_rms_deg=0.01)
-    out.append(("/calibration/hand_eye", t, calibration))
+    out.append((contract.CALIBRATION_HAND_EYE, t, calibration))
     if transforms:
         out.append((contract.TF_STATIC, t, tf_message(ts, t, [
             (contract.BASE_DRF, contract.LWR_BASE, truth.drf_T_base),
@@ -175,7 +180,8 @@ def simulate_run(goals: list[GoalSpec], truth: Truth | None = None, seed: int = 
     records: list[GoalTruth] = []
 
     def ground_truth(time_s: float, base_T_tcp_true: np.ndarray) -> None:
-        out.append(("/lwr/ground_truth/tcp_pose", time_s, pose_stamped(ts, base_T_tcp_true, "lwr_base", time_s)))
+        out.append((contract.LWR_GROUND_TRUTH_TCP_POSE, time_s,
+                    pose_stamped(ts, base_T_tcp_true, contract.LWR_BASE, time_s)))
 
     for k, spec in enumerate(goals):
         goal_id = f"{k:02d}" + rng.bytes(15).hex()
@@ -185,7 +191,7 @@ def simulate_run(goals: list[GoalSpec], truth: Truth | None = None, seed: int = 
         base_T_tcp = base_T_tcp_ready @ se3.make_pose(
             se3.axis_angle_rotation(rng.normal(size=3), np.radians(spec.start_tilt_deg)),
             np.asarray(spec.start_offset_mm) * 1e-3)
-        record = GoalTruth(goal_id, "MAX_ITERATIONS", 0, [], [], [], [], [], [])
+        record = GoalTruth(goal_id, contract.Status.MAX_ITERATIONS.name, 0, [], [], [], [], [], [])
         bias = se3.make_pose(se3.axis_angle_rotation([0.0, 1.0, 0.0], np.radians(spec.tracker_bias_deg)))
         t_goal = t
         for j in range(spec.max_iterations + 1):
@@ -204,8 +210,10 @@ def simulate_run(goals: list[GoalSpec], truth: Truth | None = None, seed: int = 
             if tracker_rate_hz > 0:
                 for i in range(int(tracker_rate_hz * 0.2)):
                     ti = t + 0.05 + i / tracker_rate_hz
-                    out.append(("/tracker/tool/pose", ti, pose_stamped(ts, loc_T_tool, "localizer", ti)))
-                    out.append(("/tracker/base_drf/pose", ti, pose_stamped(ts, truth.loc_T_drf, "localizer", ti)))
+                    out.append((contract.TRACKER_TOOL_POSE, ti,
+                                pose_stamped(ts, loc_T_tool, contract.LOCALIZER, ti)))
+                    out.append((contract.TRACKER_BASE_DRF_POSE, ti,
+                                pose_stamped(ts, truth.loc_T_drf, contract.LOCALIZER, ti)))
             tool_T_target = se3.inverse(loc_T_tool) @ loc_T_target
             mm, deg = se3.distance_mm_deg(tool_T_target)
             true_mm, true_deg = se3.distance_mm_deg(loc_T_tool_true, loc_T_target)
@@ -222,39 +230,39 @@ def simulate_run(goals: list[GoalSpec], truth: Truth | None = None, seed: int = 
             t_it = t + 0.3
             it = message(
                 ts, "targeting_interfaces/msg/TargetingIteration",
-                header=message(ts, "std_msgs/msg/Header", stamp=_stamp(ts, t_it), frame_id="localizer"),
+                header=message(ts, "std_msgs/msg/Header", stamp=_stamp(ts, t_it), frame_id=contract.LOCALIZER),
                 goal_id=goal_id, iteration=j, translation_error_mm=record.tracker_mm[-1],
                 rotation_error_deg=record.tracker_deg[-1],
-                target=pose_stamped(ts, loc_T_target, "localizer", t_it),
-                measured_tool_pose=pose_stamped(ts, loc_T_tool, "localizer", t_it),
-                reported_tcp_pose=pose_stamped(ts, base_T_tcp, "lwr_base", t_it),
-                commanded_tcp_pose=pose_stamped(ts, base_T_tcp_next, "lwr_base", t_it),
+                target=pose_stamped(ts, loc_T_target, contract.LOCALIZER, t_it),
+                measured_tool_pose=pose_stamped(ts, loc_T_tool, contract.LOCALIZER, t_it),
+                reported_tcp_pose=pose_stamped(ts, base_T_tcp, contract.LWR_BASE, t_it),
+                commanded_tcp_pose=pose_stamped(ts, base_T_tcp_next, contract.LWR_BASE, t_it),
                 injected_calibration_error_deg=float(spec.injected_deg), gain=1.0,
                 tool_samples_spread_mm=0.02, samples=spec.samples,
                 translation_error_bound_mm=record.bound_mm[-1], rotation_error_bound_deg=record.bound_deg[-1],
                 translation_error_lower_mm=max(float(mm) - BOUND_MARGIN_MM, 0.0),
                 rotation_error_lower_deg=max(float(deg) - BOUND_MARGIN_DEG, 0.0), confidence=CONFIDENCE)
-            out.append(("/targeting/iteration", t_it, it))
+            out.append((contract.TARGETING_ITERATION, t_it, it))
             record.iterations = j
             if done:
-                record.status = "CONVERGED"
+                record.status = contract.Status.CONVERGED.name
                 break
             base_T_tcp = base_T_tcp_next
             t += 1.0
         t_end = t + 0.4
         result = message(
             ts, "targeting_interfaces/msg/TargetingResult",
-            header=message(ts, "std_msgs/msg/Header", stamp=_stamp(ts, t_end), frame_id="localizer"),
-            goal_id=goal_id, status=STATUS[record.status], status_name=record.status,
+            header=message(ts, "std_msgs/msg/Header", stamp=_stamp(ts, t_end), frame_id=contract.LOCALIZER),
+            goal_id=goal_id, status=int(contract.Status[record.status]), status_name=record.status,
             message=f"synthetic {record.status.lower()}", iterations=record.iterations,
             translation_error_mm=record.tracker_mm[-1], rotation_error_deg=record.tracker_deg[-1],
             translation_tolerance_mm=tol_mm, rotation_tolerance_deg=tol_deg, gain=1.0,
             injected_calibration_error_deg=float(spec.injected_deg),
             injected_calibration_error_axis=np.array([1.0, 1.0, 1.0]),
-            target=pose_stamped(ts, loc_T_target, "localizer", t_end), duration=t_end - t_goal,
+            target=pose_stamped(ts, loc_T_target, contract.LOCALIZER, t_end), duration=t_end - t_goal,
             translation_error_bound_mm=record.bound_mm[-1], rotation_error_bound_deg=record.bound_deg[-1],
             confidence=CONFIDENCE, samples=spec.samples, frames=record.frames)
-        out.append(("/targeting/result", t_end, result))
+        out.append((contract.TARGETING_RESULT, t_end, result))
         records.append(record)
         t += 2.0
     out.sort(key=lambda item: item[1])
@@ -271,10 +279,8 @@ def tf_message(typestore, t_s: float, edges: list[tuple[str, str, np.ndarray]]):
             header=message(typestore, "std_msgs/msg/Header", stamp=_stamp(typestore, t_s), frame_id=parent),
             child_frame_id=child, transform=message(
                 typestore, "geometry_msgs/msg/Transform",
-                translation=message(typestore, "geometry_msgs/msg/Vector3",
-                                    **dict(zip("xyz", map(float, xyz), strict=True))),
-                rotation=message(typestore, "geometry_msgs/msg/Quaternion",
-                                 **dict(zip("xyzw", map(float, quat), strict=True))))))
+                translation=_components(typestore, "geometry_msgs/msg/Vector3", "xyz", xyz),
+                rotation=_components(typestore, "geometry_msgs/msg/Quaternion", "xyzw", quat))))
     return message(typestore, contract.TF_MESSAGE, transforms=transforms)
 
 

@@ -23,6 +23,7 @@ from targeting_core.contract import (
     RELIABLE,
     SENSOR_DATA,
     TOPICS_BY_NAME,
+    TRACKER_TOOL_POSE,
     TRANSIENT_LOCAL,
     TopicSpec,
 )
@@ -53,7 +54,7 @@ def parse_topic_entry(entry: str) -> TopicSpec:
     parts = entry.strip().split(":")
     name = parts[0]
     if not name.startswith("/") or len(name) < 2 or " " in name:
-        raise ValueError(f"topic {entry!r}: a topic name is absolute, e.g. /tracker/tool/pose")
+        raise ValueError(f"topic {entry!r}: a topic name is absolute, e.g. {TRACKER_TOOL_POSE}")
     if len(parts) == 1:
         if name not in TOPICS_BY_NAME:
             raise ValueError(f"topic {name!r} has no known type: give it as {name}:pkg/msg/Type")

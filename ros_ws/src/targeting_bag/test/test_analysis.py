@@ -8,9 +8,11 @@ import subprocess
 import numpy as np
 import pytest
 
-from targeting_bag import analyse_cli, analysis, bagfile, synthetic
+from targeting_bag import analyse_cli, analysis, bagfile, report, synthetic
+from targeting_core import contract
 
 REPO = pathlib.Path(__file__).resolve().parents[4]
+CONVERGED = contract.Status.CONVERGED.name
 
 
 @pytest.fixture(scope="module")
@@ -31,10 +33,10 @@ def test_goals_iterations_and_errors_match_the_run(run):
     result = analysis.analyse_bag(bag, analysis.load_scene_truth(scene))
     assert not result.cut_short and result.true_error_note == ""
     assert [g.goal_id for g in result.goals] == [g.goal_id for g in goals]
-    published = {m.goal_id: m for topic, _, m in messages if topic == "/targeting/result"}
+    published = {m.goal_id: m for topic, _, m in messages if topic == contract.TARGETING_RESULT}
     for found, true in zip(result.goals, goals, strict=True):
         sent = published[true.goal_id]
-        assert found.status == sent.status_name == true.status == "CONVERGED"
+        assert found.status == sent.status_name == true.status == CONVERGED
         assert found.iterations == sent.iterations == true.iterations
         assert found.translation_error_mm == pytest.approx(sent.translation_error_mm)
         assert found.rotation_error_deg == pytest.approx(sent.rotation_error_deg)
@@ -66,9 +68,9 @@ def test_cli_writes_table_plots_html_and_json(run, tmp_path, capsys):
     out = tmp_path / "report"
     assert analyse_cli.main([str(bag), "--out", str(out), "--scene", str(scene)]) == 0
     printed = capsys.readouterr().out
-    assert "CONVERGED" in printed and "v0-test" in printed and str(out / "report.html") in printed
+    assert CONVERGED in printed and "v0-test" in printed and str(out / "report.html") in printed
     rows = [line for line in printed.splitlines() if any(g.goal_id[:8] in line for g in goals)]
-    assert len(rows) == 3 and all("CONVERGED" in line for line in rows)
+    assert len(rows) == 3 and all(CONVERGED in line for line in rows)
     for name in ("errors.png", "path.png", "report.html", "analysis.json"):
         assert (out / name).stat().st_size > 1000, name
     page = (out / "report.html").read_text()
@@ -105,13 +107,13 @@ def test_truncated_bag_is_read_up_to_where_it_ends(run, tmp_path, capsys):
 def test_goal_cut_off_mid_run_has_no_result(run, tmp_path):
     _, scene, goals, messages = run
     last_iteration = max(i for i, (topic, _, m) in enumerate(messages)
-                         if topic == "/targeting/iteration" and m.goal_id == goals[2].goal_id
+                         if topic == contract.TARGETING_ITERATION and m.goal_id == goals[2].goal_id
                          and m.iteration == 3)
     killed = tmp_path / "killed"
     synthetic.write_bag(killed, messages[: last_iteration + 1], close=False)  # a SIGKILL'ed recorder
     result = analysis.analyse_bag(killed, analysis.load_scene_truth(scene))
     assert result.cut_short and "did not close" in result.cut_short_reason
-    assert [g.status for g in result.goals] == ["CONVERGED", "CONVERGED", analysis.NO_RESULT]
+    assert [g.status for g in result.goals] == [CONVERGED, CONVERGED, analysis.NO_RESULT]
     assert result.goals[2].iterations == 3 and not result.goals[2].has_result
 
 
@@ -148,7 +150,7 @@ def test_scripts_analyse_runs_as_a_command(run, tmp_path):
     done = subprocess.run([str(REPO / "scripts" / "analyse"), str(bag), "--scene", str(scene),
                            "--out", str(tmp_path / "out")], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
-    assert "CONVERGED" in done.stdout
+    assert CONVERGED in done.stdout
     junk = subprocess.run([str(REPO / "scripts" / "analyse"), str(REPO / "Makefile")],
                           capture_output=True, text=True, timeout=120)
     assert junk.returncode == 1 and len(junk.stderr.strip().splitlines()) == 1
@@ -163,7 +165,7 @@ def test_default_scene_loads():
 def test_bounds_and_frames_per_goal_are_read(run, capsys):
     bag, scene, goals, messages = run
     result = analysis.analyse_bag(bag, analysis.load_scene_truth(scene))
-    published = {m.goal_id: m for topic, _, m in messages if topic == "/targeting/result"}
+    published = {m.goal_id: m for topic, _, m in messages if topic == contract.TARGETING_RESULT}
     for found, true in zip(result.goals, goals, strict=True):
         assert found.translation_error_bound_mm == pytest.approx(true.bound_mm[-1])
         assert found.rotation_error_bound_deg == pytest.approx(true.bound_deg[-1])
@@ -200,7 +202,7 @@ def biased_run(tmp_path_factory):
 
 def test_converged_goal_truly_outside_tolerance_is_reported(biased_run, tmp_path, capsys):
     bag, scene, goals = biased_run
-    assert [g.status for g in goals] == ["CONVERGED"] * 3
+    assert [g.status for g in goals] == [CONVERGED] * 3
     assert goals[1].tracker_deg[-1] < 0.05 < goals[1].true_deg[-1]  # the claim fails for real
     assert goals[0].true_deg[-1] < 0.05 and goals[2].true_deg[-1] < 0.05
     result = analysis.analyse_bag(bag, analysis.load_scene_truth(scene))
@@ -231,14 +233,14 @@ def test_old_bag_without_bounds_still_analyses(tmp_path, capsys):
     bag = tmp_path / "old"
     synthetic.write_bag(bag, messages, typestore=legacy)
     with bagfile.open_bag(bag) as opened:  # the bag carries the old definitions
-        recorded = {r.topic: r.msg for r in opened.messages(["/targeting/result", "/targeting/iteration"])}
-    assert not hasattr(recorded["/targeting/result"], "frames")
-    assert not hasattr(recorded["/targeting/iteration"], "translation_error_bound_mm")
+        recorded = {r.topic: r.msg for r in opened.messages([contract.TARGETING_RESULT, contract.TARGETING_ITERATION])}
+    assert not hasattr(recorded[contract.TARGETING_RESULT], "frames")
+    assert not hasattr(recorded[contract.TARGETING_ITERATION], "translation_error_bound_mm")
     scene = tmp_path / "scene.yaml"
     scene.write_text(truth.scene_yaml())
 
     result = analysis.analyse_bag(bag, analysis.load_scene_truth(scene))
-    assert [g.status for g in result.goals] == ["CONVERGED", "CONVERGED"]
+    assert [g.status for g in result.goals] == [CONVERGED, CONVERGED]
     assert [g.iterations for g in result.goals] == [g.iterations for g in goals]
     for found in result.goals:
         assert (found.translation_error_bound_mm, found.rotation_error_bound_deg, found.confidence,
@@ -269,3 +271,25 @@ def test_truly_within_is_strict_and_needs_every_value():
     assert analysis.truly_within(0.1, 0.05, 0.8, 0.05) is False
     assert analysis.truly_within(None, 0.01, 0.8, 0.05) is None
     assert analysis.truly_within(0.1, 0.01, None, 0.05) is None
+
+
+def test_every_contract_status_is_named_in_the_tables(tmp_path):
+    """Every contract.Status shows under its contract name in the summary table, the JSON and
+    the HTML report, whether the result names it (``status_name``) or only has its code (a
+    bag whose results leave ``status_name`` empty); a code the contract does not know shows as
+    its number. The statuses come from the enum, so one added later is checked too."""
+    ts = bagfile.make_typestore()
+    unknown = max(contract.Status) + 1
+    sent = [(status, name) for status in contract.Status for name in (status.name, "")] + [(unknown, "")]
+    results = [(contract.TARGETING_RESULT, 1.0 + k, synthetic.message(
+        ts, contract.TOPICS_BY_NAME[contract.TARGETING_RESULT].msgtype, goal_id=f"{k:032x}", status=int(code),
+        status_name=name)) for k, (code, name) in enumerate(sent)]
+    synthetic.write_bag(tmp_path / "bag", results)
+    result = analysis.analyse_bag(tmp_path / "bag")
+    expected = [status.name for status in contract.Status for _ in range(2)] + [str(unknown)]
+    column = analysis.SUMMARY_COLUMNS.index("status")
+    assert [row[column] for row in analysis.summary_rows(result)] == expected
+    assert [goal["status"] for goal in analysis.to_dict(result)["goals"]] == expected
+    assert result.truth_check.converged == 2
+    page = report.write_html(result, [], tmp_path / "report.html").read_text()
+    assert all(f"<h3>G{k + 1}: {name} <small>" in page for k, name in enumerate(expected))

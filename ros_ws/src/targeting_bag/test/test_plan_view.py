@@ -7,8 +7,10 @@ from types import SimpleNamespace as NS
 import numpy as np
 
 from targeting_bag.plan_view import PLAN_COLUMNS, PlanCollector, plan_rows, plot_plan
-from targeting_core import se3
+from targeting_core import contract, se3
 from targeting_core.line import Line, tip_pose_on_line
+
+CONVERGED = contract.Status.CONVERGED.name
 
 
 def _header(stamp, frame="localizer"):
@@ -25,7 +27,7 @@ def _point(xyz, frame):
     return NS(header=_header(0.0, frame), point=NS(x=xyz[0], y=xyz[1], z=xyz[2]))
 
 
-def _result(goal_id, name, line, status="CONVERGED", action="align_trajectory", frame="patient_drf"):
+def _result(goal_id, name, line, status=CONVERGED, action="align_trajectory", frame="patient_drf"):
     return NS(goal_id=goal_id, trajectory=name, action=action, status_name=status, entry=_point(line.entry, frame),
               target_point=_point(line.target, frame), entry_error_mm=0.1, target_error_mm=0.2, angle_error_deg=0.01,
               depth_error_mm=-0.3, entry_error_bound_mm=0.2, target_error_bound_mm=0.3, angle_error_bound_deg=0.04,
@@ -38,7 +40,7 @@ def test_goals_grouped_by_trajectory_with_the_achieved_axis_in_the_plan_frame(tm
     left = Line([0.08, 0.02, 0.03], [0.03, 0.0, 0.0], 0.01)
     right = Line([-0.08, 0.02, 0.03], [-0.03, 0.0, 0.0], 0.01)
     collector = PlanCollector()
-    collector.add_reference("/tracker/patient_drf/pose", _pose_msg(loc_T_patient, 9.0))
+    collector.add_reference(contract.TRACKER_PATIENT_DRF_POSE, _pose_msg(loc_T_patient, 9.0))
     for goal_id, line, stamp in (("g1", left, 10.0), ("g2", right, 20.0), ("g3", right, 30.0)):
         patient_T_tip = se3.translation_pose([0.0005, 0.0, 0.0]) @ tip_pose_on_line(line, 0.4)
         loc_T_tool = loc_T_patient @ patient_T_tip @ se3.inverse(tool_T_tip)
@@ -51,12 +53,12 @@ def test_goals_grouped_by_trajectory_with_the_achieved_axis_in_the_plan_frame(tm
     view = collector.view(tool_T_tip, (np.zeros(3), 0.09))
     assert view.frame == "patient_drf" and [t.name for t in view.trajectories] == ["L-HIPP", "R-HIPP"]
     first, second = view.trajectories
-    assert (second.status, second.attempts, second.goal_id) == ("CONVERGED", 2, "g3") and first.attempts == 1
+    assert (second.status, second.attempts, second.goal_id) == (CONVERGED, 2, "g3") and first.attempts == 1
     np.testing.assert_allclose(first.axis, left.direction, atol=1e-9)
     np.testing.assert_allclose(first.tip_m, left.tip_position + [0.0005, 0.0, 0.0], atol=1e-9)
     assert view.head_radius_m == 0.09 and view.note == ""
     rows = plan_rows(view)
-    assert len(rows[0]) == len(PLAN_COLUMNS) and rows[1][:3] == ["R-HIPP", "CONVERGED", "2"]
+    assert len(rows[0]) == len(PLAN_COLUMNS) and rows[1][:3] == ["R-HIPP", CONVERGED, "2"]
     assert plot_plan(view, tmp_path / "plan.png").stat().st_size > 10_000
 
 
@@ -79,7 +81,7 @@ def test_without_a_reference_pose_there_is_no_axis_and_no_plan_without_align_goa
 
 
 def test_a_tool_pose_in_the_goal_frame_is_used_as_it_is():
-    """/targeting publishes an AlignTrajectory goal's measured tool pose in the goal's frame."""
+    """The targeting node publishes an AlignTrajectory goal's measured tool pose in the goal's frame."""
     tool_T_tip = se3.translation_pose([0.0, 0.0, 0.1])
     plan_line = Line([0.0, 0.0, 0.1], [0.0, 0.0, 0.05], 0.01)
     patient_T_tool = tip_pose_on_line(plan_line, 0.3) @ se3.inverse(tool_T_tip)

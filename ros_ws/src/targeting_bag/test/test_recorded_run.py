@@ -10,14 +10,15 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from targeting_bag import analysis, bagfile, synthetic
+from targeting_core import contract
 from targeting_interfaces.msg import HandEyeCalibration, TargetingIteration, TargetingResult
 
 pytestmark = pytest.mark.graph
 
 TIME_SCALE = 0.02
 """Wall seconds per second of the synthetic run."""
-TYPES = {"/lwr/ground_truth/tcp_pose": PoseStamped, "/targeting/iteration": TargetingIteration,
-         "/targeting/result": TargetingResult, "/calibration/hand_eye": HandEyeCalibration}
+TYPES = {contract.LWR_GROUND_TRUTH_TCP_POSE: PoseStamped, contract.TARGETING_ITERATION: TargetingIteration,
+         contract.TARGETING_RESULT: TargetingResult, contract.CALIBRATION_HAND_EYE: HandEyeCalibration}
 
 
 def test_analysis_of_a_recorded_run_reproduces_the_published_results(ros, launch, tmp_path):
@@ -27,7 +28,7 @@ def test_analysis_of_a_recorded_run_reproduces_the_published_results(ros, launch
     node = ros.node("recorded_run_publisher")
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    pubs = {topic: node.create_publisher(cls, topic, latched if topic == "/calibration/hand_eye" else 100)
+    pubs = {topic: node.create_publisher(cls, topic, latched if topic == contract.CALIBRATION_HAND_EYE else 100)
             for topic, cls in TYPES.items()}
     bag = tmp_path / "run"
     recorder = launch("targeting_bag", "recorder", params={"output": str(bag), "flush_period": 0.1})
@@ -54,10 +55,10 @@ def test_analysis_of_a_recorded_run_reproduces_the_published_results(ros, launch
     scene.write_text(truth.scene_yaml())
     result = analysis.analyse_bag(bag, analysis.load_scene_truth(scene))
     assert not result.cut_short
-    published = {m.goal_id: m for topic, _, m in messages if topic == "/targeting/result"}
+    published = {m.goal_id: m for topic, _, m in messages if topic == contract.TARGETING_RESULT}
     assert [g.goal_id for g in result.goals] == [g.goal_id for g in goals]
     for found, true in zip(result.goals, goals, strict=True):
-        assert found.status == published[true.goal_id].status_name == "CONVERGED"
+        assert found.status == published[true.goal_id].status_name == contract.Status.CONVERGED.name
         assert found.iterations == published[true.goal_id].iterations == true.iterations
         assert found.translation_error_mm == pytest.approx(published[true.goal_id].translation_error_mm)
         assert found.rotation_error_deg == pytest.approx(published[true.goal_id].rotation_error_deg)

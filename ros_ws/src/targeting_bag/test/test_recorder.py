@@ -20,7 +20,7 @@ pytestmark = pytest.mark.graph
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
-STATUS = "/targeting/iterative_targeting/_action/status"
+STATUS = contract.action_status_topic(contract.ITERATIVE_TARGETING)
 
 
 def _iteration(j: int) -> TargetingIteration:
@@ -41,14 +41,14 @@ class Publishers:
 
     def __init__(self, ros):
         self.node = ros.node("recorder_test_publisher")
-        self.hand_eye = self.node.create_publisher(HandEyeCalibration, "/calibration/hand_eye", LATCHED)
+        self.hand_eye = self.node.create_publisher(HandEyeCalibration, contract.CALIBRATION_HAND_EYE, LATCHED)
         calibration = HandEyeCalibration(method="shah", sample_count=12)
         calibration.tcp_t_tool.orientation.w = 1.0
         calibration.drf_t_base.orientation.w = 1.0
         self.hand_eye.publish(calibration)  # before the recorder exists: latched
-        self.tool = self.node.create_publisher(PoseStamped, "/tracker/tool/pose", qos_profile_sensor_data)
-        self.iteration = self.node.create_publisher(TargetingIteration, "/targeting/iteration", 10)
-        self.result = self.node.create_publisher(TargetingResult, "/targeting/result", 10)
+        self.tool = self.node.create_publisher(PoseStamped, contract.TRACKER_TOOL_POSE, qos_profile_sensor_data)
+        self.iteration = self.node.create_publisher(TargetingIteration, contract.TARGETING_ITERATION, 10)
+        self.result = self.node.create_publisher(TargetingResult, contract.TARGETING_RESULT, 10)
         self.status = self.node.create_publisher(GoalStatusArray, STATUS, LATCHED)
 
     def wait_matched(self, ros, bag):
@@ -64,7 +64,7 @@ class Publishers:
 
         def received():
             self.tool.publish(warmup)
-            return _metadata_count(bag, "/tracker/tool/pose") > 0
+            return _metadata_count(bag, contract.TRACKER_TOOL_POSE) > 0
         ros.wait_until(received, timeout=15.0, period=0.05, what="the recorder receiving poses")
 
     def publish_batch(self, n_poses: int, n_iterations: int) -> None:
@@ -100,7 +100,7 @@ def _metadata_count(bag: pathlib.Path, topic: str | None = None) -> int:
 
 def _warmups(bag: pathlib.Path) -> int:
     with bagfile.open_bag(bag) as opened:
-        return sum(1 for m in opened.messages(["/tracker/tool/pose"])
+        return sum(1 for m in opened.messages([contract.TRACKER_TOOL_POSE])
                    if m.msg.header.frame_id == "warmup")
 
 
@@ -111,14 +111,15 @@ def test_records_every_topic_and_closes_cleanly(ros, launch, tmp_path, sig):
     recorder = _start(launch, bag)
     pubs.wait_matched(ros, bag)
     pubs.publish_batch(n_poses=40, n_iterations=4)
-    result = TargetingResult(goal_id="ab" * 16, status=0, status_name="CONVERGED", iterations=3,
+    converged = contract.Status.CONVERGED
+    result = TargetingResult(goal_id="ab" * 16, status=int(converged), status_name=converged.name, iterations=3,
                              translation_error_mm=0.2, rotation_error_deg=0.01)
     pubs.result.publish(result)
-    expected = {"/tracker/tool/pose": 40, "/targeting/iteration": 4, "/targeting/result": 1,
-                "/calibration/hand_eye": 1, STATUS: 1}
+    expected = {contract.TRACKER_TOOL_POSE: 40, contract.TARGETING_ITERATION: 4, contract.TARGETING_RESULT: 1,
+                contract.CALIBRATION_HAND_EYE: 1, STATUS: 1}
     ros.wait_until(lambda: _metadata_count(bag) >= sum(expected.values()) + _warmups(bag),
                    timeout=15.0, what="the recorder flushing every message")
-    expected["/tracker/tool/pose"] += _warmups(bag)
+    expected[contract.TRACKER_TOOL_POSE] += _warmups(bag)
     recorder.signal(sig)
     recorder.process.wait(15.0)
     assert recorder.returncode == 0, recorder.log()
@@ -135,17 +136,18 @@ def test_records_every_topic_and_closes_cleanly(ros, launch, tmp_path, sig):
         assert sum(1 for _ in reader.messages()) == sum(expected.values())
     for topic, n in expected.items():
         assert counts[topic] == n, topic
-    assert len(counts) == len(contract.TOPICS) and counts["/joint_states"] == 0  # no publisher: empty, still there
-    assert types["/targeting/iteration"] == "targeting_interfaces/msg/TargetingIteration"
+    # No publisher of the joint states: their topic is empty, but still there.
+    assert len(counts) == len(contract.TOPICS) and counts[contract.JOINT_STATES] == 0
+    assert types[contract.TARGETING_ITERATION] == "targeting_interfaces/msg/TargetingIteration"
     assert types[STATUS] == "action_msgs/msg/GoalStatusArray"
-    assert qos["/tracker/tool/pose"].reliability == QosReliability.BEST_EFFORT
-    assert qos["/calibration/hand_eye"].durability == QosDurability.TRANSIENT_LOCAL
-    assert qos["/targeting/result"].reliability == QosReliability.RELIABLE
+    assert qos[contract.TRACKER_TOOL_POSE].reliability == QosReliability.BEST_EFFORT
+    assert qos[contract.CALIBRATION_HAND_EYE].durability == QosDurability.TRANSIENT_LOCAL
+    assert qos[contract.TARGETING_RESULT].reliability == QosReliability.RELIABLE
 
     with bagfile.open_bag(bag) as opened:
         assert not opened.cut_short
-        iterations = [m.msg for m in opened.messages(["/targeting/iteration"])]
-        poses = [m.msg.pose.position.x for m in opened.messages(["/tracker/tool/pose"])
+        iterations = [m.msg for m in opened.messages([contract.TARGETING_ITERATION])]
+        poses = [m.msg.pose.position.x for m in opened.messages([contract.TRACKER_TOOL_POSE])
                  if m.msg.header.frame_id == "localizer"]
     assert [m.iteration for m in iterations] == [0, 1, 2, 3]
     assert iterations[1].translation_error_mm == pytest.approx(5.0)
@@ -172,7 +174,7 @@ def test_sigkill_leaves_a_bag_readable_up_to_its_last_flush(ros, launch, tmp_pat
         assert reader.storage.metadata.custom[bagfile.STATE_KEY] == "recording"
         read = [(c.topic, ts) for c, ts, _ in reader.messages()]
     assert len(read) == flushed
-    assert sum(1 for topic, _ in read if topic == "/tracker/tool/pose") == 30 + warmups
+    assert sum(1 for topic, _ in read if topic == contract.TRACKER_TOOL_POSE) == 30 + warmups
     with bagfile.open_bag(bag) as opened:
         assert "did not close" in opened.cut_short_reason
         assert len(list(opened.messages())) == flushed
