@@ -23,12 +23,12 @@ import time
 
 import numpy as np
 
-from bench.common import Row
-from targeting_core import adaptive, contract, law, se3, sweep
-from targeting_core import perturbations as pert
-from targeting_core import study as st
+from bench.common import Row, goal_graph, graph_goal, side_by_side, wall_time_row
+from targeting_core import adaptive, contract, law, sweep
 from targeting_core.cell import SimulatedCell
 from targeting_core.loop import LoopConfig, run_targeting
+from targeting_study import perturbations as pert
+from targeting_study import study as st
 
 NAME = "adaptive"
 INJECTED_DEG = (0.0, 40.0, 90.0, 150.0)
@@ -58,20 +58,14 @@ def _summary_rows(label: str, where: str, outcomes: list[tuple], wall_s: list[fl
                      f"(ground truth); {statistics.mean(o[2] for o in outcomes):.0f} tracker frames per goal"),
             Row(NAME, f"{label}: CONVERGED truly within tolerance", len(truly) / len(outcomes), "",
                 note=f"{where}; of {len(outcomes)} goals")]
+    timing = (MOTION_S, TRACKER_HZ, TIME_SCALE)
     if modelled:
-        frames = statistics.mean(o[2] for o in outcomes)
-        rows.append(Row(NAME, f"{label}: modelled real-time wall time per goal",
-                        statistics.mean(o[1] for o in outcomes) * MOTION_S + frames / TRACKER_HZ, "s",
-                        note=f"{where}; moves x {MOTION_S:g} s + frames / {TRACKER_HZ:g} Hz; compute "
-                             f"{statistics.mean(wall_s) * 1e3:.0f} ms per goal"))
+        rows.append(wall_time_row(NAME, label, where, *timing, moves=statistics.mean(o[1] for o in outcomes),
+                                  frames=statistics.mean(o[2] for o in outcomes),
+                                  extra=f"; compute {statistics.mean(wall_s) * 1e3:.0f} ms per goal"))
     else:
-        rows.append(Row(NAME, f"{label}: measured wall time per goal", statistics.mean(wall_s), "s",
-                        note=f"{where}; tracker at {TRACKER_HZ:g} Hz, motions at time_scale {TIME_SCALE:g}"))
+        rows.append(wall_time_row(NAME, label, where, *timing, wall_s=wall_s))
     return rows
-
-
-def _side_by_side(per_law: list[list[Row]]) -> list[Row]:
-    return [row for metric in zip(*per_law, strict=True) for row in metric]
 
 
 # --------------------------------------------------------------------------- ROS-free
@@ -95,7 +89,7 @@ def cell_rows(goals: int) -> list[Row]:
                 outcomes.append((outcome.status, outcome.iterations, outcome.frames, *cell.true_error(target)))
             per_law.append(_summary_rows(f"N^theta {injected:g} deg, {law_name}", "ROS-free cell", outcomes, walls,
                                          True, law_name, injected))
-        rows += _side_by_side(per_law)
+        rows += side_by_side(per_law)
     return rows
 
 
@@ -134,7 +128,8 @@ def batch_rows(n_step_deg: float) -> list[Row]:
         elapsed = time.perf_counter() - started
         for i, theta in enumerate(compare):
             ok = out[i] >= 0
-            rows.append(Row(NAME, f"batch with noise, estimator {estimator}, N^theta {theta:g}: converged", ok.mean(), "",
+            rows.append(Row(NAME, f"batch with noise, estimator {estimator}, N^theta {theta:g}: converged",
+                            ok.mean(), "",
                             note=f"{ok.size} Table 2 cases, noise {noise_mm:.3g} mm / {noise_deg:.3g} deg per axis; "
                                  f"median moves {np.median(out[i][ok]) if ok.any() else float('nan'):g}; "
                                  f"{elapsed:.1f} s for the 5 N^theta"))
@@ -144,54 +139,30 @@ def batch_rows(n_step_deg: float) -> list[Row]:
 # --------------------------------------------------------------------------- the graph
 
 def graph_rows(goals: int) -> list[Row]:
-    from targeting_bringup.graph import Graph
-    from targeting_bringup.graph_runner import move_to, private_domain, publish_true_calibration, true_base_T_tcp
-    from targeting_core.ros_client import GraphClient
-    from targeting_core.ros_conversions import matrix_to_pose_stamped, stamp_to_seconds
-    from targeting_interfaces.action import IterativeTargeting
-    from tracker_sim.scene import load_scene
+    from targeting_bringup.graph_runner import move_to
 
-    scene = load_scene()
     rows = []
-    with private_domain() as domain, tempfile.TemporaryDirectory() as run_dir, Graph(
-            nodes=("lwr_sim", "tracker_sim", "targeting"), run_dir=run_dir, log=lambda m: None,
-            extra_params={"lwr_sim": {"time_scale": TIME_SCALE},
-                          "tracker_sim": {"frame_rate_hz": TRACKER_HZ},
-                          "targeting": {"tool_pose_timeout": 5.0}}), \
-            GraphClient("bench_adaptive", domain_id=domain) as client:
-        publish_true_calibration(client, scene, subscribers=1)
-        ready = scene.ready_base_T_tcp if scene.ready_base_T_tcp is not None else true_base_T_tcp(client, 0.0)
-        move_to(client, ready)
-        home = true_base_T_tcp(client, stamp_to_seconds(client.now()))
+    with tempfile.TemporaryDirectory() as run_dir, \
+            goal_graph(run_dir, TIME_SCALE, TRACKER_HZ, {"tool_pose_timeout": 5.0}) as live:
+        ready = live.scene.ready_base_T_tcp if live.scene.ready_base_T_tcp is not None else live.true_base_T_tcp()
+        move_to(live.client, ready)
+        home = live.true_base_T_tcp()
         for injected in INJECTED_DEG:
-            client.set_parameters("targeting", {"injected_calibration_error_deg": injected})
+            live.client.set_parameters("targeting", {"injected_calibration_error_deg": injected})
             per_law = []
             for law_name, code in LAWS.items():
                 rng = np.random.default_rng(int(injected) + 31)  # the same goals for both laws
                 outcomes, walls = [], []
                 for _ in range(goals):
-                    client.set_parameters("targeting", {"injected_calibration_error_axis": rng.normal(size=3).tolist()})
-                    base_T_tcp = home @ se3.make_pose(
-                        se3.axis_angle_rotation(rng.normal(size=3), math.radians(rng.uniform(1, 5))),
-                        rng.uniform(-15, 15, 3) * 1e-3)
-                    loc_T_target = scene.loc_T_tool(base_T_tcp)
-                    goal = IterativeTargeting.Goal(target=matrix_to_pose_stamped(loc_T_target, contract.LOCALIZER),
-                                                   law=int(code))
-                    started = time.perf_counter()
-                    result = client.send_goal(IterativeTargeting, contract.ITERATIVE_TARGETING, goal, 600.0).result
-                    walls.append(time.perf_counter() - started)
-                    loc_T_tool = scene.loc_T_tool(true_base_T_tcp(client, stamp_to_seconds(client.now())))
-                    true_mm, true_deg = se3.distance_mm_deg(loc_T_tool, loc_T_target)
-                    outcomes.append((result.status, result.iterations, result.frames, float(true_mm), float(true_deg)))
-                    move_to(client, ready)  # every goal starts from the ready pose, for both laws alike
+                    outcome, wall = graph_goal(live, home, rng, law=int(code))
+                    outcomes.append(outcome)
+                    walls.append(wall)
+                    move_to(live.client, ready)  # every goal starts from the ready pose, for both laws alike
                 per_law.append(_summary_rows(f"N^theta {injected:g} deg, {law_name}", "graph", outcomes, walls, False,
                                              law_name, injected))
-            rows += _side_by_side(per_law)
+            rows += side_by_side(per_law)
     return rows
 
 
 def run(quick: bool = False) -> list[Row]:
-    rows = graph_rows(1 if quick else 5)
-    rows += cell_rows(10 if quick else 100)
-    rows += batch_rows(10.0 if quick else 1.0)
-    return rows
+    return graph_rows(1 if quick else 5) + cell_rows(10 if quick else 100) + batch_rows(10.0 if quick else 1.0)

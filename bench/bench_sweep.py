@@ -14,7 +14,7 @@ import numpy as np
 
 from bench.common import Row, peak_rss_mib
 from targeting_core import law, se3, sweep
-from targeting_core import perturbations as pert
+from targeting_study import perturbations as pert
 
 NAME = "sweep"
 
@@ -77,8 +77,9 @@ def run(quick: bool = False) -> list[Row]:
             f"{total:,} cases, {int(np.where(iterations < 0, 101, iterations + 1).sum()):,} residual "
             f"evaluations, best of {len(times)}"),
         Row(NAME, "vectorised throughput", vec_rate, "cases/s"),
-        Row(NAME, "per-case Python loop throughput", loop_rate, "cases/s", note=f"{subset.size} random cases of the sweep, "
-            f"law.next_base_T_tcp per move; results {'identical' if agree else 'DIFFER'}"),
+        Row(NAME, "per-case Python loop throughput", loop_rate, "cases/s",
+            note=f"{subset.size} random cases of the sweep, "
+                 f"law.next_base_T_tcp per move; results {'identical' if agree else 'DIFFER'}"),
         Row(NAME, "speed-up (full sweep vs per-case loop)", speedup, "x", ">= 1000x", speedup >= 1000,
             f"loop would take {total / loop_rate / 60:.1f} min for the sweep"),
         Row(NAME, "speed-up on the loop's subset alone", loop_s / subset_vec_s, "x",

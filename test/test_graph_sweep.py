@@ -25,7 +25,7 @@ from targeting_bag import browser
 from targeting_bringup import graph_protocol as gp
 from targeting_bringup import graph_report, sweep_main
 from targeting_core import contract, se3, sweep
-from targeting_core import perturbations as pert
+from targeting_study import perturbations as pert
 from tracker_sim.scene import load_scene
 
 ARGV = ["--graph", "--quick", "--n-theta", "0", "40", "--parameters", "B0_theta", "T_d",

@@ -10,6 +10,7 @@
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>targeting_interfaces</exec_depend>
   <exec_depend>targeting_core</exec_depend>
+  <exec_depend>targeting_study</exec_depend>
   <exec_depend>tracker_sim</exec_depend>
   <exec_depend>lwr_sim</exec_depend>
   <exec_depend>calibration</exec_depend>

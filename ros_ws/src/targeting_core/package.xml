@@ -3,7 +3,7 @@
 <package format="3">
   <name>targeting_core</name>
   <version>0.1.0</version>
-  <description>The graph contract, SE(3) math, the iterative targeting law and loop, the batch sweep and robustness study, the shared ROS glue (node main, graph client, conversions) and the targeting action server.</description>
+  <description>The graph contract, SE(3) math, the iterative targeting law and loop, the batch simulator, the shared ROS glue (node main, graph client, conversions) and the targeting action server.</description>
   <maintainer email="maintainers@keyhole-targeting.invalid">keyhole-targeting maintainers</maintainer>
   <license>Apache-2.0</license>
 
@@ -17,10 +17,8 @@
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>tf2_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
-  <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <test_depend>python3-hypothesis</test_depend>
   <test_depend>python3-pytest</test_depend>

@@ -9,10 +9,10 @@ import math
 import numpy as np
 
 from targeting_bringup import graph_protocol as gp
-from targeting_core import perturbations as pert
 from targeting_core.contract import Status
-from targeting_core.study import exp_model
-from targeting_core.study_figures import pyplot, save
+from targeting_study import perturbations as pert
+from targeting_study.study import exp_model
+from targeting_study.study_figures import pyplot, save
 
 STATUS_COLORS = {Status.CONVERGED.name: "tab:green", Status.MAX_ITERATIONS.name: "tab:purple",
                  Status.DIVERGED.name: "tab:red", Status.TOOL_NOT_VISIBLE.name: "tab:gray",
@@ -111,7 +111,8 @@ def figure4_graph(agg: dict, fit: dict, batch_summary: dict | None, cap: int, di
     if batch_summary is not None:
         t = batch_summary["max_iterations_vs_n_theta"]
         y = np.array([np.nan if v is None else v for v in t["max_iterations"]], float)
-        ax.plot(t["n_theta_deg"], y, ":", color="tab:orange", lw=1.3, label="paper-model simulation (scripts/sweep --paper)")
+        ax.plot(t["n_theta_deg"], y, ":", color="tab:orange", lw=1.3,
+                label="paper-model simulation (scripts/sweep --paper)")
     ax.axvline(gp.PAPER_EXPERIMENT["n_theta_max_deg"], color="tab:red", ls=":", lw=0.8,
                label="paper experiments N^θ_MAX = 50°")
     ax.set_xlabel("N^θ [deg]")

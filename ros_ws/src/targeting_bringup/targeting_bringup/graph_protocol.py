@@ -36,8 +36,8 @@ from collections.abc import Sequence
 import numpy as np
 
 from targeting_core import contract, se3, sweep
-from targeting_core import perturbations as pert
-from targeting_core.study import positive
+from targeting_study import perturbations as pert
+from targeting_study.study import positive
 
 PAPER_EXPERIMENT = {
     "n_theta_max_deg": 50.0,
@@ -177,7 +177,7 @@ def node_parameters(args: argparse.Namespace, repeat: int) -> dict:
         "targeting": {"settle_samples": int(args.settle_samples), "tool_pose_timeout": 3.0,
                       "robot_state_timeout": 3.0, "motion_timeout": 60.0,
                       # the paper's experiment runs the paper's law unless --law adaptive
-                      "default_law": getattr(args, "law", "paper")},
+                      "default_law": getattr(args, "law", contract.Law.PAPER.label)},
         "recorder": {"seed": f"tracker_sim {seed + 1}, lwr_sim repeatability {seed + 11}",
                      "flush_period": 1.0},
     }
@@ -278,7 +278,8 @@ def build_cases(study: pert.Study, protocol: Protocol, scene) -> list[Case]:
 
 
 def matched_simulation(cases: Sequence[Case], n_theta_deg: Sequence[float], study: pert.Study, scene,
-                       tol_mm: float, tol_deg: float, max_iter: int, gain: float, law: str = "paper") -> np.ndarray:
+                       tol_mm: float, tol_deg: float, max_iter: int, gain: float,
+                       law: str = contract.Law.PAPER.label) -> np.ndarray:
     """Noiseless iterations ``(n_theta, cases)`` of ``law`` from each graph case's own start
     residual (tool poses ``B_0 X`` and ``T X``; X drops out of the law), −1 if not converged."""
     bases, targets = [], []

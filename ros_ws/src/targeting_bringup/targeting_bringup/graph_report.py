@@ -40,9 +40,10 @@ from targeting_bringup.graph_protocol import (
     Case,
     Protocol,
 )
-from targeting_core import perturbations as pert
-from targeting_core import study as st
-from targeting_core import study_figures
+from targeting_core import contract
+from targeting_study import perturbations as pert
+from targeting_study import study as st
+from targeting_study import study_figures
 
 SCHEMA = "keyhole-targeting/graph-sweep-summary/1"
 
@@ -115,10 +116,9 @@ def _inf_percentile(x: np.ndarray, q: float) -> float:
     return float(x[lo] + (x[hi] - x[lo]) * (pos - lo))
 
 
-def aggregate(rows: Sequence[dict], cases: Sequence[Case], protocol: Protocol,
-              matched: np.ndarray, batch_lookup: dict) -> dict:
-    """Per case and N^θ: statuses, iteration quartiles over repeats, both simulations; the
-    graph's N^θ_MAX; the Figure 4 table (max iterations over cases per repeat)."""
+def _per_case(rows: Sequence[dict], cases: Sequence[Case], protocol: Protocol, matched: np.ndarray,
+              batch_lookup: dict) -> list[dict]:
+    """Per N^θ and case: its runs' statuses and iteration quartiles beside both simulations."""
     by = {}
     for row in rows:
         by.setdefault((row["case"], row["n_theta_deg"]), []).append(row)
@@ -126,83 +126,99 @@ def aggregate(rows: Sequence[dict], cases: Sequence[Case], protocol: Protocol,
     for i_n, n_theta in enumerate(protocol.n_theta_deg):
         for i_c, case in enumerate(cases):
             runs = by.get((case.key, n_theta), [])
-            statuses = {}
-            for r in runs:
-                statuses[r["status"]] = statuses.get(r["status"], 0) + 1
-            its = [_iterations_value(r) for r in runs]
             per_case.append({
                 "case": case.key, "parameter": case.parameter, "value": case.value, "n_theta_deg": n_theta,
-                "feasible": case.feasible, "runs": len(runs), "statuses": statuses,
+                "feasible": case.feasible, "runs": len(runs), "statuses": _count(r["status"] for r in runs),
                 "converged_fraction": (sum(r["status"] == CONVERGED for r in runs) / len(runs)) if runs else None,
-                "iterations": quartiles(its),
+                "iterations": quartiles([_iterations_value(r) for r in runs]),
                 "matched_simulation_iterations": int(matched[i_n, i_c]),
                 "batch_simulation_iterations": batch_lookup.get((case.parameter, case.value, n_theta)),
             })
+    return per_case
 
-    def failed(entry, kinds):
-        return any(entry["statuses"].get(s, 0) for s in kinds) or any(
-            s not in (CONVERGED,) + CONVERGENCE_FAILURES + GEOMETRY_FAILURES for s in entry["statuses"])
 
-    def n_max(entries, kinds):
-        best = None
-        for n_theta in protocol.n_theta_deg:
-            at = [e for e in entries if e["n_theta_deg"] == n_theta]
-            if not at or any(failed(e, kinds) for e in at):
-                break
-            best = n_theta
-        return best
+def _failed(entry: dict, kinds: Sequence[str]) -> bool:
+    """A per-case entry with a run that ended in one of ``kinds`` or in a status none of them names."""
+    return any(entry["statuses"].get(s, 0) for s in kinds) or any(
+        s not in (CONVERGED,) + CONVERGENCE_FAILURES + GEOMETRY_FAILURES for s in entry["statuses"])
+
+
+def _n_max(entries: Sequence[dict], kinds: Sequence[str], n_theta_deg: Sequence[float]) -> float | None:
+    """The largest N^θ up to which no entry :func:`_failed` with ``kinds`` (None: not even at the first)."""
+    best = None
+    for n_theta in n_theta_deg:
+        at = [e for e in entries if e["n_theta_deg"] == n_theta]
+        if not at or any(_failed(e, kinds) for e in at):
+            break
+        best = n_theta
+    return best
+
+
+def _parameter_entry(key: str, cases: Sequence[Case], per_case: Sequence[dict], protocol: Protocol,
+                     matched: np.ndarray) -> dict:
+    """One varied parameter (or the nominal case alone): its N^θ_MAX, the matched simulation's and
+    where the cell's geometry got in the way."""
+    members = [c.key for c in cases if c.parameter in (key, NOMINAL)]
+    entries = [e for e in per_case if e["case"] in members]
+    n_theta = np.asarray(protocol.n_theta_deg)
 
     def matched_max(cols):
         ok = matched[:, cols] >= 0 if np.any(cols) else np.ones((len(protocol.n_theta_deg), 1), bool)
-        return st.contiguous_max(np.asarray(protocol.n_theta_deg), ok)
+        return st.contiguous_max(n_theta, ok)
 
-    parameters = {}
-    for key in [NOMINAL] + list(protocol.values):
-        members = [c.key for c in cases if c.parameter in (key, NOMINAL)]
-        entries = [e for e in per_case if e["case"] in members]
-        cols = np.array([c.key in members for c in cases])
-        feasible_cols = np.array([c.key in members and c.feasible for c in cases])
-        parameters[key] = {
-            "label": pert.TABLE2[key].label if key in pert.TABLE2 else "nominal B_0, T",
-            "unit": pert.TABLE2[key].unit if key in pert.TABLE2 else "",
-            "values": [0.0] + list(protocol.values.get(key, ())),
-            # The law's limit: no case that stayed in view and in reach failed to converge.
-            "n_theta_max_deg": n_max(entries, CONVERGENCE_FAILURES),
-            # Strict: every case converged, whatever stopped it.
-            "n_theta_max_all_cases_deg": n_max(entries, CONVERGENCE_FAILURES + GEOMETRY_FAILURES),
-            "matched_simulation_n_theta_max_deg": matched_max(cols),
-            "matched_simulation_n_theta_max_feasible_deg": matched_max(feasible_cols),
-            "not_visible_at_target": [c.value for c in cases if c.key in members and not c.visible_target],
-            "not_visible_at_start": [c.value for c in cases if c.key in members and not c.visible_start],
-            "not_reachable": [c.value for c in cases if c.key in members
-                              and not (c.reachable_start and c.reachable_target)],
-        }
-    overall = n_max(per_case, CONVERGENCE_FAILURES)
-    overall_strict = n_max(per_case, CONVERGENCE_FAILURES + GEOMETRY_FAILURES)
+    return {
+        "label": pert.TABLE2[key].label if key in pert.TABLE2 else "nominal B_0, T",
+        "unit": pert.TABLE2[key].unit if key in pert.TABLE2 else "",
+        "values": [0.0] + list(protocol.values.get(key, ())),
+        # The law's limit: no case that stayed in view and in reach failed to converge.
+        "n_theta_max_deg": _n_max(entries, CONVERGENCE_FAILURES, protocol.n_theta_deg),
+        # Strict: every case converged, whatever stopped it.
+        "n_theta_max_all_cases_deg": _n_max(entries, CONVERGENCE_FAILURES + GEOMETRY_FAILURES, protocol.n_theta_deg),
+        "matched_simulation_n_theta_max_deg": matched_max(np.array([c.key in members for c in cases])),
+        "matched_simulation_n_theta_max_feasible_deg": matched_max(
+            np.array([c.key in members and c.feasible for c in cases])),
+        "not_visible_at_target": [c.value for c in cases if c.key in members and not c.visible_target],
+        "not_visible_at_start": [c.value for c in cases if c.key in members and not c.visible_start],
+        "not_reachable": [c.value for c in cases if c.key in members
+                          and not (c.reachable_start and c.reachable_target)],
+    }
 
-    # Figure 4: per repeat, the maximum iterations over every case that did not stop for
-    # geometry (inf if one of them failed to converge); median and quartiles over repeats.
+
+def _figure4_table(rows: Sequence[dict], cases: Sequence[Case], protocol: Protocol, matched: np.ndarray) -> list:
+    """Figure 4: per repeat, the maximum iterations over every case that did not stop for
+    geometry (inf if one of them failed to converge); median and quartiles over repeats."""
     fig4 = []
     repeats = sorted({r["repeat"] for r in rows})
+    feasible_cols = np.array([c.feasible for c in cases])
     for i_n, n_theta in enumerate(protocol.n_theta_deg):
+        counted = [r for r in rows if r["n_theta_deg"] == n_theta and r["status"] not in GEOMETRY_FAILURES]
         per_repeat = []
         for rep in repeats:
-            sel = [r for r in rows if r["repeat"] == rep and r["n_theta_deg"] == n_theta
-                   and r["status"] not in GEOMETRY_FAILURES]
+            sel = [r for r in counted if r["repeat"] == rep]
             if sel:
                 per_repeat.append(max(_iterations_value(r) for r in sel))
         geometry = sum(1 for r in rows if r["n_theta_deg"] == n_theta and r["status"] in GEOMETRY_FAILURES)
-        feasible_cols = np.array([c.feasible for c in cases])
         m = matched[i_n, feasible_cols] if np.any(feasible_cols) else matched[i_n]
         fig4.append({"n_theta_deg": n_theta, "max_iterations": quartiles(per_repeat),
                      "per_repeat_max": [None if not math.isfinite(v) else int(v) for v in per_repeat],
                      "geometry_stops": geometry,
-                     "all_runs_iterations": quartiles([_iterations_value(r) for r in rows
-                                                        if r["n_theta_deg"] == n_theta
-                                                        and r["status"] not in GEOMETRY_FAILURES]),
+                     "all_runs_iterations": quartiles([_iterations_value(r) for r in counted]),
                      "matched_simulation_max_iterations": int(m.max()) if np.all(m >= 0) else None})
-    return {"per_case": per_case, "parameters": parameters, "overall_n_theta_max_deg": overall,
-            "overall_n_theta_max_all_cases_deg": overall_strict, "max_iterations_vs_n_theta": fig4}
+    return fig4
+
+
+def aggregate(rows: Sequence[dict], cases: Sequence[Case], protocol: Protocol,
+              matched: np.ndarray, batch_lookup: dict) -> dict:
+    """Per case and N^θ: statuses, iteration quartiles over repeats, both simulations; the
+    graph's N^θ_MAX; the Figure 4 table (max iterations over cases per repeat)."""
+    per_case = _per_case(rows, cases, protocol, matched, batch_lookup)
+    parameters = {key: _parameter_entry(key, cases, per_case, protocol, matched)
+                  for key in [NOMINAL] + list(protocol.values)}
+    return {"per_case": per_case, "parameters": parameters,
+            "overall_n_theta_max_deg": _n_max(per_case, CONVERGENCE_FAILURES, protocol.n_theta_deg),
+            "overall_n_theta_max_all_cases_deg": _n_max(per_case, CONVERGENCE_FAILURES + GEOMETRY_FAILURES,
+                                                        protocol.n_theta_deg),
+            "max_iterations_vs_n_theta": _figure4_table(rows, cases, protocol, matched)}
 
 
 def fit_max_iterations(agg: dict) -> dict:
@@ -236,7 +252,8 @@ def write_cases_csv(path: pathlib.Path, rows: Sequence[dict], cases: Sequence[Ca
             values = {**r, "parameter": case.parameter, "value": f"{case.value:g}", "unit": case.unit,
                       "converged": int(r["status"] == CONVERGED),
                       "matched_simulation_iterations": int(matched[i_n, index[r["case"]]]),
-                      "batch_simulation_iterations": batch_lookup.get((case.parameter, case.value, r["n_theta_deg"]), ""),
+                      "batch_simulation_iterations": batch_lookup.get((case.parameter, case.value, r["n_theta_deg"]),
+                                                                      ""),
                       "visible_start": int(case.visible_start), "visible_target": int(case.visible_target),
                       "reachable_start": int(case.reachable_start), "reachable_target": int(case.reachable_target),
                       "start_translation_mm": f"{case.start_mm:.3f}", "start_rotation_deg": f"{case.start_deg:.3f}",
@@ -252,7 +269,7 @@ def batch_simulation(study: pert.Study, args, fig_dirs) -> tuple[dict, st.OneAtA
     """``scripts/sweep --paper`` (Table 2 simulation steps) and its Figures 3-4."""
     n_theta = np.arange(0.0, pert.TABLE2["N_theta"].stop + 1e-9, pert.TABLE2["N_theta"].step)
     res = st.one_at_a_time(study, n_theta, None, None, args.tol_mm, args.tol_deg, args.max_iter, args.gain,
-                           law_name=getattr(args, "law", "paper"))
+                           law_name=getattr(args, "law", contract.Law.PAPER.label))
     summary = st.analyse_one_at_a_time(res)
     summary["settings"] = {"max_iter": args.max_iter}
     figures = []
@@ -332,10 +349,12 @@ def report(args: argparse.Namespace, study: pert.Study, gstudy: pert.Study, prot
                            "settle_samples": args.settle_samples},
     }
     summary = {
-        "schema": SCHEMA, "mode": "graph", "created": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
+        "schema": SCHEMA, "mode": "graph",
+        "created": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
         "study": gstudy.to_dict(), "paper_model_study": study.to_dict(), "protocol": protocol.to_dict(),
         "settings": {"tol_mm": args.tol_mm, "tol_deg": args.tol_deg, "max_iter": args.max_iter, "gain": args.gain,
-                     "law": getattr(args, "law", "paper"), "time_scale": args.time_scale, "frame_rate_hz": args.frame_rate,
+                     "law": getattr(args, "law", contract.Law.PAPER.label), "time_scale": args.time_scale,
+                     "frame_rate_hz": args.frame_rate,
                      "settle_samples": args.settle_samples, "calibration": args.calibration,
                      "node_limits": bool(args.node_limits), "seed": args.seed, "record_all": bool(args.record_all),
                      "tracker_noise": "scene default (Certus-like marker noise)",
@@ -360,7 +379,8 @@ def report(args: argparse.Namespace, study: pert.Study, gstudy: pert.Study, prot
                                                            "theory")},
         "timing": timing,
         "repeats": [{k: v for k, v in r.items() if k != "runs"} for r in repeats],
-        "bags": [pathlib.Path(r["bag"]).parent.name + "/" + pathlib.Path(r["bag"]).name for r in repeats if r.get("bag")],
+        "bags": [pathlib.Path(r["bag"]).parent.name + "/" + pathlib.Path(r["bag"]).name
+                 for r in repeats if r.get("bag")],
     }
     summary["figures"] = sorted({pathlib.Path(f).name for f in figures if pathlib.Path(f).parent == out_dir})
     write_report(out_dir / "report.html", summary, out_dir)
@@ -389,7 +409,8 @@ def json_default(value):
 def print_summary(summary: dict, file=sys.stdout) -> None:
     """The console table: N^θ_MAX per parameter and the Figure 4 numbers."""
     print("\nGraph experiment (median over repeats; '>cap': not converged)", file=file)
-    header = f"{'varied':<16} {'graph':>7} {'all cases':>9} {'matched sim':>11} {'paper-model sim':>15} {'paper exp.':>10}"
+    header = (f"{'varied':<16} {'graph':>7} {'all cases':>9} {'matched sim':>11} {'paper-model sim':>15} "
+              f"{'paper exp.':>10}")
     print(header, file=file)
     print("-" * len(header), file=file)
     batch = summary["batch_simulation"]["n_theta_max_deg"]
@@ -400,7 +421,8 @@ def print_summary(summary: dict, file=sys.stdout) -> None:
     print(f"overall N^θ_MAX: graph {_f(summary['overall_n_theta_max_deg'])}° (all cases "
           f"{_f(summary['overall_n_theta_max_all_cases_deg'])}°), paper-model simulation "
           f"{_f(summary['batch_simulation']['overall_n_theta_max_deg'])}°, paper experiments 50°", file=file)
-    print(f"\n{'N^θ':>5} {'max its (median)':>16} {'quartiles':>13} {'matched sim':>11} {'geometry stops':>14}", file=file)
+    print(f"\n{'N^θ':>5} {'max its (median)':>16} {'quartiles':>13} {'matched sim':>11} {'geometry stops':>14}",
+          file=file)
     for r in summary["max_iterations_vs_n_theta"]:
         m = r["max_iterations"]
         print(f"{r['n_theta_deg']:>4g}° {_f(m['median'], 'g', '>cap'):>16} "
@@ -460,7 +482,8 @@ def differences(summary: dict) -> list[str]:
         "seeds. The simulations are deterministic: one value per case.",
         "<b>Geometry.</b> The graph's tool must stay inside the tracker's 42° visibility cone and the robot "
         "within reach. Cases whose target or path turns the markers away end TOOL_NOT_VISIBLE (the paper lost "
-        "its markers for T^θ ≥ 42°), and those that leave the arm's reach end ROBOT_FAILED. They are shown as crosses and left out of N^θ_MAX, and the strict limit "
+        "its markers for T^θ ≥ 42°), and those that leave the arm's reach end ROBOT_FAILED. They are shown as "
+        "crosses and left out of N^θ_MAX, and the strict limit "
         "over all cases is reported beside it. The simulations see no camera.",
         "<b>Nominal poses.</b> The paper-model simulation (scripts/sweep --paper) uses X = I and the study's "
         "flange orientation. The graph uses the cell's true X (a 124° rotation) and the flange rolled onto the "
@@ -496,7 +519,8 @@ def write_report(path: pathlib.Path, summary: dict, out_dir: pathlib.Path) -> No
     timing_rows = [["wall time, whole command", f"{t['total_wall_s']:.1f} s"],
                    ["graph start-up per repeat (median)", f"{_f(t.get('median_startup_s'), '.1f')} s"],
                    ["targeting goals / measurements", f"{t['goals']} / {t['measurements']}"],
-                   ["wall time per iteration (median over goals)", f"{_f(t.get('median_seconds_per_iteration'), '.3f')} s"],
+                   ["wall time per iteration (median over goals)",
+                    f"{_f(t.get('median_seconds_per_iteration'), '.3f')} s"],
                    ["real robot per iteration (paper)", f"~{REAL_SECONDS_PER_ITERATION:g} s"],
                    ["speed-up per iteration", f"{_f(t.get('speed_up_per_iteration'), '.0f')}×"],
                    ["real-time estimate of this run / wall time",
@@ -511,7 +535,8 @@ def write_report(path: pathlib.Path, summary: dict, out_dir: pathlib.Path) -> No
            f"<style>{css}</style></head><body>",
            "<h1>Robustness study: batch simulation and graph experiment</h1>",
            f"<p>Generated {html.escape(summary['created'])} by <code>scripts/sweep --graph"
-           f"{' --quick' if summary['protocol']['quick'] else ''}</code>. Study: {html.escape(summary['study']['description'])}.</p>",
+           f"{' --quick' if summary['protocol']['quick'] else ''}</code>. "
+           f"Study: {html.escape(summary['study']['description'])}.</p>",
            "<h2>Batch simulation (paper model, <code>scripts/sweep --paper</code>)</h2>",
            "<p>Noiseless eq. (8) with X = I at the Table 2 simulation steps; N^θ_MAX per parameter: "
            + html.escape(", ".join(f"{k} {_f(v)}°" for k, v in (batch.get("n_theta_max_deg") or {}).items()))
@@ -520,7 +545,8 @@ def write_report(path: pathlib.Path, summary: dict, out_dir: pathlib.Path) -> No
            f"<p>The paper's experimental protocol through the running graph (lwr_sim time_scale {s['time_scale']:g}, "
            f"tracker {s['frame_rate_hz']:g} Hz, {s['settle_samples']} frames per measurement, calibration "
            f"{html.escape(s['calibration'])}, {'node clamps kept' if s['node_limits'] else 'no per-move clamp'}), "
-           f"{summary['protocol']['repeats']} repeat(s) of N^θ {', '.join(f'{v:g}' for v in summary['protocol']['n_theta_deg'])}°, "
+           f"{summary['protocol']['repeats']} repeat(s) of N^θ "
+           f"{', '.join(f'{v:g}' for v in summary['protocol']['n_theta_deg'])}°, "
            "recorded to MCAP and analysed from the bags. Tracker noise and robot error are on.</p>",
            "<h3>Figure 3 and Figure 4: simulation (left) and graph (right)</h3>",
            "<div class='pair'><div>" + _img(out_dir / "fig3_iterations_at_nmax.png", "simulation Fig. 3")

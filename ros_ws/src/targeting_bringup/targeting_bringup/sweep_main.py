@@ -2,10 +2,10 @@
 through the node graph.
 
 The dispatch sits here, in the top package, so that the batch study
-(:mod:`targeting_core.sweep_cli`) never imports the launcher: this module adds the graph's
+(:mod:`targeting_study.sweep_cli`) never imports the launcher: this module adds the graph's
 options (:func:`targeting_bringup.graph_protocol.add_arguments`) to the batch parser, and
 hands a ``--graph`` run to :mod:`targeting_bringup.graph_runner` (imported only then: it needs
-ROS), everything else to :func:`targeting_core.sweep_cli.run`.
+ROS), everything else to :func:`targeting_study.sweep_cli.run`.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import sys
 from collections.abc import Sequence
 
 from targeting_bringup import graph_protocol
-from targeting_core import sweep_cli
+from targeting_study import sweep_cli
 
 GRAPH_MODE = """``--graph``: the paper's experimental protocol (Table 2, "experiments" column) through
 the node graph with tracker noise and robot error, one recorded bag per repeat, analysed from

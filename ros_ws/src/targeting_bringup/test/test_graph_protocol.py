@@ -14,7 +14,7 @@ import pytest
 from targeting_bringup import graph_protocol as gp
 from targeting_bringup import graph_report, sweep_main
 from targeting_core import contract, se3
-from targeting_core import perturbations as pert
+from targeting_study import perturbations as pert
 
 
 def _args(*extra: str):

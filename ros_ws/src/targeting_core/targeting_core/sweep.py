@@ -43,8 +43,8 @@ from targeting_core import adaptive, contract, se3
 
 __all__ = ["simulate", "SimulationResult", "DEFAULT_CHUNK_SIZE", "LAWS"]
 
-LAWS = tuple(law.name.lower() for law in (contract.Law.PAPER, contract.Law.ADAPTIVE))
-"""The correction laws :func:`simulate` runs, by their contract names ("paper", "adaptive")."""
+LAWS = contract.LAW_LABELS
+"""The correction laws :func:`simulate` runs, by their contract labels ("paper", "adaptive")."""
 NOISE_FREE_SIGMA_MM = 1e-4
 NOISE_FREE_SIGMA_DEG = 1e-4
 """The 1-σ the adaptive law's estimator is told for a noise-free measurement (its weights
@@ -151,103 +151,142 @@ def _matvec(m, v):
             m[6] * v[0] + m[7] * v[1] + m[8] * v[2])
 
 
+class _Slots:
+    """The working set of one chunk: the case of every slot still iterating, its residual R
+    (unit quaternion ``rq`` and translation ``rt``, structure of arrays), and N and the gain
+    where they vary per case. Finished slots are dropped lazily (:meth:`drop`)."""
+
+    def __init__(self, tool_T_target0: np.ndarray, n_pose: np.ndarray, gain: np.ndarray) -> None:
+        self.index = np.arange(tool_T_target0.shape[0])
+        self.alive = np.ones(self.index.shape[0], bool)
+        self.rq, self.rt = _soa_from_poses(tool_T_target0)
+        # N as its rotation matrix (a 3x3 product is the cheapest way to apply it) and translation.
+        self.per_case_n = n_pose.shape[0] > 1
+        self.nm = tuple(n_pose[:, i, j].copy() for i in range(3) for j in range(3))
+        self.nt = None if not np.any(n_pose[:, :3, 3]) else tuple(n_pose[:, :3, 3].T.copy())
+        if not self.per_case_n:
+            self.nm = tuple(float(c[0]) for c in self.nm)
+            self.nt = None if self.nt is None else tuple(float(c[0]) for c in self.nt)
+        self.gain = gain
+        self.per_case_gain = gain.shape[0] > 1
+        self.unit_gain = bool(np.all(gain == 1.0))
+
+    def renormalise(self):
+        """Renormalise the quaternion (keeps the chain on SO(3)); returns |v|² and w² from before."""
+        rq = self.rq
+        v2 = rq[0] * rq[0] + rq[1] * rq[1] + rq[2] * rq[2]
+        w2 = rq[3] * rq[3]
+        inv_norm = 1.0 / np.sqrt(v2 + w2)
+        self.rq = (rq[0] * inv_norm, rq[1] * inv_norm, rq[2] * inv_norm, rq[3] * inv_norm)
+        return v2, w2
+
+    def drop(self, keep: np.ndarray, mq, mt):
+        """Keep only the slots ``keep``; returns the measured residual ``(mq, mt)`` kept alike
+        (R itself when the measurement is noise-free)."""
+        noise_free = mq is self.rq
+        self.index = self.index[keep]
+        self.rq = _kept(self.rq, keep)
+        self.rt = _kept(self.rt, keep)
+        if self.per_case_n:
+            self.nm = _kept(self.nm, keep)
+            self.nt = _kept(self.nt, keep)
+        if self.per_case_gain:
+            self.gain = self.gain[keep]
+        self.alive = np.ones(self.index.shape[0], bool)
+        return (self.rq, self.rt) if noise_free else (_kept(mq, keep), _kept(mt, keep))
+
+    def correct(self, mq, mt) -> None:
+        """One corrective move: R <- (N R_meas N⁻¹)^{-k} R. S = N R_meas N⁻¹ has the
+        quaternion (M_N v, w) and the translation M_N t (+ t_N − rot(S) t_N)."""
+        nt = self.nt
+        sv = _matvec(self.nm, mq[:3])
+        sq = (sv[0], sv[1], sv[2], mq[3])
+        st = _matvec(self.nm, mt)
+        if nt is not None:
+            back = _qrot(sq, nt)
+            st = (st[0] + nt[0] - back[0], st[1] + nt[1] - back[1], st[2] + nt[2] - back[2])
+        if not self.unit_gain:
+            sq, st = _power(sq, st, self.gain)
+        sq_inv = _qconj(sq)
+        rt = self.rt
+        self.rt = _qrot(sq_inv, (rt[0] - st[0], rt[1] - st[1], rt[2] - st[2]))
+        self.rq = _qmul(sq_inv, self.rq)
+
+
+def _kept(arrays, keep: np.ndarray):
+    """The per-slot ``arrays`` (a tuple, or None) restricted to the slots ``keep``."""
+    return None if arrays is None else tuple(c[keep] for c in arrays)
+
+
+class _Outcome:
+    """Per case of a chunk: the iterations and, with ``details``, the true final errors."""
+
+    def __init__(self, n: int, details: bool) -> None:
+        self.iterations = np.full(n, -1, dtype=np.int64)
+        self.details = details
+        self.final_mm = np.full(n, np.nan) if details else None
+        self.final_deg = np.full(n, np.nan) if details else None
+
+    def record(self, slots: _Slots, sel: np.ndarray, j: int) -> None:
+        """The slots ``sel`` stopped after ``j`` moves (−1: not converged)."""
+        idx = slots.index[sel]
+        self.iterations[idx] = j
+        if self.details:
+            rq, rt = slots.rq, slots.rt
+            self.final_mm[idx] = np.sqrt(rt[0][sel] ** 2 + rt[1][sel] ** 2 + rt[2][sel] ** 2)
+            vn = np.sqrt(rq[0][sel] ** 2 + rq[1][sel] ** 2 + rq[2][sel] ** 2)
+            self.final_deg[idx] = np.degrees(2.0 * np.arctan2(vn, np.abs(rq[3][sel])))
+
+    def finish(self, slots: _Slots, done: np.ndarray, j: int) -> None:
+        """The last allowed measurement: ``done`` converged, every other live slot did not."""
+        self.record(slots, done, j)
+        still = slots.alive & ~done
+        if self.details and np.any(still):
+            self.record(slots, still, -1)
+
+
+def _measured(rq, rt, rng: np.random.Generator, sigma_rad: float, noise_mm: float, m: int):
+    """The measured residual E⁻¹ R with E = (exp(δω), δt), both Gaussian per axis, and its
+    quaternion's |v|² and w²."""
+    eq_inv = _qconj(_quat_from_rotvec(*(rng.standard_normal((3, m)) * sigma_rad)))
+    et = rng.standard_normal((3, m)) * noise_mm
+    mq = _qmul(eq_inv, rq)
+    mt = _qrot(eq_inv, (rt[0] - et[0], rt[1] - et[1], rt[2] - et[2]))
+    return mq, mt, mq[0] * mq[0] + mq[1] * mq[1] + mq[2] * mq[2], mq[3] * mq[3]
+
+
 def _run_chunk(tool_T_target0: np.ndarray, n_pose: np.ndarray, gain: np.ndarray, tol_mm: float,
                tol_deg: float, max_iter: int, noise_mm: float, noise_deg: float,
                rng: np.random.Generator | None, details: bool):
     """Iterate one chunk; returns iterations (and the true final errors if ``details``)."""
-    n = tool_T_target0.shape[0]
-    rq, rt = _soa_from_poses(tool_T_target0)
-    # N as its rotation matrix (a 3x3 product is the cheapest way to apply it) and translation.
-    per_case_n = n_pose.shape[0] > 1
-    nm = tuple(n_pose[:, i, j].copy() for i in range(3) for j in range(3))
-    nt = None if not np.any(n_pose[:, :3, 3]) else tuple(n_pose[:, :3, 3].T.copy())
-    if not per_case_n:
-        nm = tuple(float(c[0]) for c in nm)
-        nt = None if nt is None else tuple(float(c[0]) for c in nt)
-    per_case_gain = gain.shape[0] > 1
-    unit_gain = bool(np.all(gain == 1.0))
+    slots = _Slots(tool_T_target0, n_pose, gain)
+    outcome = _Outcome(tool_T_target0.shape[0], details)
     tol2 = tol_mm * tol_mm
     tan2 = math.tan(0.5 * math.radians(tol_deg)) ** 2
     noisy = noise_mm > 0.0 or noise_deg > 0.0
     sigma_rad = math.radians(noise_deg)
-
-    iterations = np.full(n, -1, dtype=np.int64)
-    final_mm = np.full(n, np.nan) if details else None
-    final_deg = np.full(n, np.nan) if details else None
-    index = np.arange(n)        # case of each working slot
-    alive = np.ones(n, bool)    # slots still iterating (finished slots are dropped lazily)
-
-    def record(sel, j):
-        idx = index[sel]
-        iterations[idx] = j
-        if details:
-            final_mm[idx] = np.sqrt(rt[0][sel] ** 2 + rt[1][sel] ** 2 + rt[2][sel] ** 2)
-            vn = np.sqrt(rq[0][sel] ** 2 + rq[1][sel] ** 2 + rq[2][sel] ** 2)
-            final_deg[idx] = np.degrees(2.0 * np.arctan2(vn, np.abs(rq[3][sel])))
-
     for j in range(max_iter + 1):
-        # Renormalise the quaternion (keeps the chain on SO(3)).
-        v2 = rq[0] * rq[0] + rq[1] * rq[1] + rq[2] * rq[2]
-        w2 = rq[3] * rq[3]
-        inv_norm = 1.0 / np.sqrt(v2 + w2)
-        rq = (rq[0] * inv_norm, rq[1] * inv_norm, rq[2] * inv_norm, rq[3] * inv_norm)
+        v2, w2 = slots.renormalise()
         if noisy:
-            # Measured residual E⁻¹ R with E = (exp(δω), δt), both Gaussian per axis.
-            m = index.shape[0]
-            eq_inv = _qconj(_quat_from_rotvec(*(rng.standard_normal((3, m)) * sigma_rad)))
-            et = rng.standard_normal((3, m)) * noise_mm
-            mq = _qmul(eq_inv, rq)
-            mt = _qrot(eq_inv, (rt[0] - et[0], rt[1] - et[1], rt[2] - et[2]))
-            mv2 = mq[0] * mq[0] + mq[1] * mq[1] + mq[2] * mq[2]
-            mw2 = mq[3] * mq[3]
+            mq, mt, mv2, mw2 = _measured(slots.rq, slots.rt, rng, sigma_rad, noise_mm, slots.index.shape[0])
         else:
-            mq, mt, mv2, mw2 = rq, rt, v2, w2  # the |v|^2 < c w^2 test is scale-free
+            mq, mt, mv2, mw2 = slots.rq, slots.rt, v2, w2  # the |v|^2 < c w^2 test is scale-free
         # Stop test: |t| < tol_mm and 2 atan2(|v|, |w|) < tol_deg  <=>  |v|^2 < tan^2(tol/2) w^2.
         done = ((mt[0] * mt[0] + mt[1] * mt[1] + mt[2] * mt[2]) < tol2) & (mv2 < tan2 * mw2)
-        done &= alive
+        done &= slots.alive
         if j == max_iter:
-            record(done, j)
-            if details:
-                still = alive & ~done
-                if np.any(still):
-                    record(still, -1)
+            outcome.finish(slots, done, j)
             break
         if np.any(done):
-            record(done, j)
-            alive &= ~done
-            n_alive = int(np.count_nonzero(alive))
+            outcome.record(slots, done, j)
+            slots.alive &= ~done
+            n_alive = int(np.count_nonzero(slots.alive))
             if n_alive == 0:
                 break
-            if n_alive < 0.85 * alive.size:  # drop finished slots once they are worth copying
-                keep = alive
-                index = index[keep]
-                rq = tuple(c[keep] for c in rq)
-                rt = tuple(c[keep] for c in rt)
-                if noisy:
-                    mq = tuple(c[keep] for c in mq)
-                    mt = tuple(c[keep] for c in mt)
-                else:
-                    mq, mt = rq, rt
-                if per_case_n:
-                    nm = tuple(c[keep] for c in nm)
-                    nt = None if nt is None else tuple(c[keep] for c in nt)
-                if per_case_gain:
-                    gain = gain[keep]
-                alive = np.ones(index.shape[0], bool)
-        # One corrective move: R <- (N R_meas N⁻¹)^{-k} R. S = N R_meas N⁻¹ has the
-        # quaternion (M_N v, w) and the translation M_N t (+ t_N − rot(S) t_N).
-        sv = _matvec(nm, mq[:3])
-        sq = (sv[0], sv[1], sv[2], mq[3])
-        st = _matvec(nm, mt)
-        if nt is not None:
-            back = _qrot(sq, nt)
-            st = (st[0] + nt[0] - back[0], st[1] + nt[1] - back[1], st[2] + nt[2] - back[2])
-        if not unit_gain:
-            sq, st = _power(sq, st, gain)
-        sq_inv = _qconj(sq)
-        rt = _qrot(sq_inv, (rt[0] - st[0], rt[1] - st[1], rt[2] - st[2]))
-        rq = _qmul(sq_inv, rq)
-    return iterations, final_mm, final_deg
+            if n_alive < 0.85 * slots.alive.size:  # drop finished slots once they are worth copying
+                mq, mt = slots.drop(slots.alive, mq, mt)
+        slots.correct(mq, mt)
+    return outcome.iterations, outcome.final_mm, outcome.final_deg
 
 
 def _run_adaptive_chunk(base_T_tcp0: np.ndarray, loc_T_target: np.ndarray, tcp_T_tool: np.ndarray,
@@ -316,13 +355,109 @@ def _take(arr: np.ndarray, flat: np.ndarray, batch: tuple[int, ...], trailing: i
     return arr.reshape(full + tail)[idx]
 
 
+def _checked_law(law: str, estimator: str) -> contract.Law:
+    """The law ``law`` names (one of :data:`LAWS`); ValueError for an unknown law or estimator."""
+    chosen = contract.Law.from_label(law, allow_default=False)
+    if estimator not in adaptive.ESTIMATORS:
+        raise ValueError(f"estimator must be one of {sorted(adaptive.ESTIMATORS)}, got {estimator!r}")
+    return chosen
+
+
+def _check_settings(gain: np.ndarray, tol_mm: float, tol_deg: float, max_iter: int, noise_mm: float,
+                    noise_deg: float, chunk_size: int) -> None:
+    """ValueError naming the first of :func:`simulate`'s numeric settings out of its range."""
+    if not np.all(np.isfinite(gain)) or np.any(gain <= 0.0) or np.any(gain > 1.0):
+        raise ValueError(f"gain must be in (0, 1], got {np.unique(gain)[:5].tolist()}")
+    for label, value in (("tol_mm", tol_mm), ("tol_deg", tol_deg)):
+        if not (math.isfinite(value) and value > 0.0):
+            raise ValueError(f"{label} must be a positive number, got {value}")
+    if not 0.0 < tol_deg < 180.0:
+        raise ValueError(f"tol_deg must be below 180, got {tol_deg}")
+    if int(max_iter) != max_iter or max_iter < 0:
+        raise ValueError(f"max_iter must be a non-negative integer, got {max_iter}")
+    for label, value in (("noise_mm", noise_mm), ("noise_deg", noise_deg)):
+        if not (math.isfinite(value) and value >= 0.0):
+            raise ValueError(f"{label} must be >= 0, got {value}")
+    if chunk_size < 1:
+        raise ValueError(f"chunk_size must be >= 1, got {chunk_size}")
+
+
+@dataclasses.dataclass(frozen=True)
+class _Settings:
+    """What every chunk of one :func:`simulate` call shares besides its cases."""
+
+    law: contract.Law
+    tol_mm: float
+    tol_deg: float
+    max_iter: int
+    noise_mm: float
+    noise_deg: float
+    details: bool
+    estimator: str
+
+    @property
+    def noisy(self) -> bool:
+        return self.noise_mm > 0.0 or self.noise_deg > 0.0
+
+
+def _run_cases(settings: _Settings, size: int, b0, tg, xx, nn, gg, rng: np.random.Generator | None):
+    """One chunk's ``size`` cases (start flange poses, targets, hand-eye X, N, gains; each one per case
+    or one for all) under ``settings.law``."""
+    s = settings
+    if s.law == contract.Law.ADAPTIVE:
+        def full(pose):
+            return np.broadcast_to(pose, (size, 4, 4)).copy()
+        return _run_adaptive_chunk(full(b0), full(tg), full(xx), full(nn), gg, s.tol_mm, s.tol_deg, s.max_iter,
+                                   s.noise_mm, s.noise_deg, rng, s.details, s.estimator)
+    tool_T_target0 = np.broadcast_to(se3.inverse(b0 @ xx) @ tg, (size, 4, 4))
+    return _run_chunk(tool_T_target0, nn, gg, s.tol_mm, s.tol_deg, s.max_iter, s.noise_mm, s.noise_deg, rng,
+                      s.details)
+
+
+class _Results:
+    """The outputs of every chunk, gathered by flat case index as the chunks finish."""
+
+    def __init__(self, total: int, details: bool, progress: Callable[[int], None] | None) -> None:
+        self.iterations = np.empty(total, dtype=np.int64)
+        self.final_mm = np.empty(total) if details else None
+        self.final_deg = np.empty(total) if details else None
+        self.progress = progress
+
+    def store(self, flat: np.ndarray, out) -> None:
+        self.iterations[flat] = out[0]
+        if self.final_mm is not None:
+            self.final_mm[flat] = out[1]
+            self.final_deg[flat] = out[2]
+        if self.progress is not None:
+            self.progress(flat.size)
+
+    def shaped(self, batch: tuple[int, ...]):
+        """The iterations in the batch's shape, or a :class:`SimulationResult` with details."""
+        iterations = self.iterations.reshape(batch)
+        if self.final_mm is None:
+            return iterations
+        return SimulationResult(iterations, self.final_mm.reshape(batch), self.final_deg.reshape(batch))
+
+
+def _map_chunks(run: Callable[[int], tuple], n_chunks: int, workers: int | None, store) -> None:
+    """``store(*run(i))`` for every chunk, on a thread pool of ``workers`` (default: one per core)."""
+    n_workers = workers if workers is not None else min(n_chunks, os.cpu_count() or 1)
+    if n_workers <= 1 or n_chunks <= 1:
+        for chunk_no in range(n_chunks):
+            store(*run(chunk_no))
+        return
+    with concurrent.futures.ThreadPoolExecutor(max_workers=n_workers) as pool:
+        for flat, out in pool.map(run, range(n_chunks)):
+            store(flat, out)
+
+
 def simulate(base_T_tcp0, loc_T_target, N, tol_mm: float = contract.TOLERANCE_MM,
              tol_deg: float = contract.TOLERANCE_DEG, max_iter: int = contract.MAX_ITERATIONS,
              gain=contract.GAIN, *, tcp_T_tool=None, noise_mm: float = 0.0,
              noise_deg: float = 0.0, seed: int | None = None,
              chunk_size: int = DEFAULT_CHUNK_SIZE, workers: int | None = None,
              return_details: bool = False,
-             progress: Callable[[int], None] | None = None, law: str = "paper",
+             progress: Callable[[int], None] | None = None, law: str = contract.Law.PAPER.label,
              estimator: str = adaptive.HandEyeEstimator.name):
     """Run the iterative targeting law on a batch of cases (docs/design.md §4, paper eq. 8).
 
@@ -344,30 +479,15 @@ def simulate(base_T_tcp0, loc_T_target, N, tol_mm: float = contract.TOLERANCE_MM
     called as chunks finish. ``law`` is one of :data:`LAWS`: ``"adaptive"`` learns X̂ from the
     moves (module docstring) with the ``estimator`` of :data:`targeting_core.adaptive.ESTIMATORS`.
     """
-    if law not in LAWS:
-        raise ValueError(f"law must be one of {LAWS}, got {law!r}")
-    if estimator not in adaptive.ESTIMATORS:
-        raise ValueError(f"estimator must be one of {sorted(adaptive.ESTIMATORS)}, got {estimator!r}")
+    chosen = _checked_law(law, estimator)
     base_T_tcp0 = _as_batch("base_T_tcp0", base_T_tcp0)
     loc_T_target = _as_batch("loc_T_target", loc_T_target)
     N = _as_batch("N", N)
     tcp_T_tool = np.eye(4) if tcp_T_tool is None else _as_batch("tcp_T_tool", tcp_T_tool)
     gain = np.asarray(gain, dtype=float)
-    if not np.all(np.isfinite(gain)) or np.any(gain <= 0.0) or np.any(gain > 1.0):
-        raise ValueError(f"gain must be in (0, 1], got {np.unique(gain)[:5].tolist()}")
-    for label, value in (("tol_mm", tol_mm), ("tol_deg", tol_deg)):
-        if not (math.isfinite(value) and value > 0.0):
-            raise ValueError(f"{label} must be a positive number, got {value}")
-    if not 0.0 < tol_deg < 180.0:
-        raise ValueError(f"tol_deg must be below 180, got {tol_deg}")
-    if int(max_iter) != max_iter or max_iter < 0:
-        raise ValueError(f"max_iter must be a non-negative integer, got {max_iter}")
-    for label, value in (("noise_mm", noise_mm), ("noise_deg", noise_deg)):
-        if not (math.isfinite(value) and value >= 0.0):
-            raise ValueError(f"{label} must be >= 0, got {value}")
-    if chunk_size < 1:
-        raise ValueError(f"chunk_size must be >= 1, got {chunk_size}")
-    max_iter = int(max_iter)
+    _check_settings(gain, tol_mm, tol_deg, max_iter, noise_mm, noise_deg, chunk_size)
+    settings = _Settings(chosen, float(tol_mm), float(tol_deg), int(max_iter), float(noise_mm), float(noise_deg),
+                         return_details, estimator)
     # Validate each input once, before broadcasting (cheap even for a huge broadcast sweep).
     for label, arr in (("base_T_tcp0", base_T_tcp0), ("loc_T_target", loc_T_target), ("N", N),
                        ("tcp_T_tool", tcp_T_tool)):
@@ -376,52 +496,17 @@ def simulate(base_T_tcp0, loc_T_target, N, tol_mm: float = contract.TOLERANCE_MM
     batch = np.broadcast_shapes(base_T_tcp0.shape[:-2], loc_T_target.shape[:-2], N.shape[:-2],
                                 tcp_T_tool.shape[:-2], gain.shape)
     total = int(np.prod(batch, dtype=np.int64))
-    noisy = noise_mm > 0.0 or noise_deg > 0.0
     starts = list(range(0, total, chunk_size))
-    seeds = np.random.SeedSequence(seed).spawn(len(starts)) if noisy else [None] * len(starts)
+    seeds = np.random.SeedSequence(seed).spawn(len(starts)) if settings.noisy else [None] * len(starts)
 
     def run(chunk_no: int):
         lo = starts[chunk_no]
         flat = np.arange(lo, min(lo + chunk_size, total))
-        b0 = _take(base_T_tcp0, flat, batch)
-        tg = _take(loc_T_target, flat, batch)
-        xx = _take(tcp_T_tool, flat, batch)
-        nn = _take(N, flat, batch)
+        poses = (_take(arr, flat, batch) for arr in (base_T_tcp0, loc_T_target, tcp_T_tool, N))
         gg = _take(gain, flat, batch, trailing=0).reshape(-1)
-        rng = np.random.default_rng(seeds[chunk_no]) if noisy else None
-        if law == "adaptive":
-            def full(pose):
-                return np.broadcast_to(pose, (flat.size, 4, 4)).copy()
-            return flat, _run_adaptive_chunk(full(b0), full(tg), full(xx), full(nn), gg, float(tol_mm),
-                                             float(tol_deg), max_iter, float(noise_mm), float(noise_deg), rng,
-                                             return_details, estimator)
-        tool_T_target0 = se3.inverse(b0 @ xx) @ tg
-        tool_T_target0 = np.broadcast_to(tool_T_target0, (flat.size, 4, 4))
-        return flat, _run_chunk(tool_T_target0, nn, gg, float(tol_mm), float(tol_deg), max_iter,
-                                float(noise_mm), float(noise_deg), rng, return_details)
+        rng = np.random.default_rng(seeds[chunk_no]) if settings.noisy else None
+        return flat, _run_cases(settings, flat.size, *poses, gg, rng)
 
-    iterations = np.empty(total, dtype=np.int64)
-    final_mm = np.empty(total) if return_details else None
-    final_deg = np.empty(total) if return_details else None
-
-    def store(flat, out):
-        iterations[flat] = out[0]
-        if return_details:
-            final_mm[flat] = out[1]
-            final_deg[flat] = out[2]
-        if progress is not None:
-            progress(flat.size)
-
-    n_workers = workers if workers is not None else min(len(starts), os.cpu_count() or 1)
-    if n_workers <= 1 or len(starts) <= 1:
-        for chunk_no in range(len(starts)):
-            store(*run(chunk_no))
-    else:
-        with concurrent.futures.ThreadPoolExecutor(max_workers=n_workers) as pool:
-            for flat, out in pool.map(run, range(len(starts))):
-                store(flat, out)
-
-    iterations = iterations.reshape(batch)
-    if not return_details:
-        return iterations
-    return SimulationResult(iterations, final_mm.reshape(batch), final_deg.reshape(batch))
+    results = _Results(total, return_details, progress)
+    _map_chunks(run, len(starts), workers, results.store)
+    return results.shaped(batch)

@@ -5,7 +5,6 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from targeting_core import law, se3, sweep
-from targeting_core import perturbations as pert
 
 
 def reference_case(base_T_tcp0, loc_T_target, n_pose, tol_mm=0.8, tol_deg=0.05, max_iter=100, gain=1.0):
@@ -34,10 +33,15 @@ def reference_case(base_T_tcp0, loc_T_target, n_pose, tol_mm=0.8, tol_deg=0.05, 
         b_rot = b_rot * c_rot
 
 
+def calibration_error(n_theta_deg, axis=(1.0, 1.0, 1.0)):
+    """The paper's N: a rotation by ``n_theta_deg`` about ``axis`` (default the trisectrix)."""
+    return law.inject_calibration_error(np.eye(4), n_theta_deg, axis)
+
+
 def random_cases(rng, n, n_max_deg=65.0, n_translation_mm=0.0):
     def poses(count, max_deg, scale):
-        return se3.make_pose(se3.axis_angle_rotation(rng.normal(size=(count, 3)), np.radians(rng.uniform(0, max_deg, count))),
-                             rng.normal(size=(count, 3)) * scale)
+        rotation = se3.axis_angle_rotation(rng.normal(size=(count, 3)), np.radians(rng.uniform(0, max_deg, count)))
+        return se3.make_pose(rotation, rng.normal(size=(count, 3)) * scale)
     base_T_tcp0 = poses(n, 180, 300.0)
     loc_T_target = base_T_tcp0 @ poses(n, 60, 100.0)
     n_pose = poses(n, n_max_deg, 0.0)
@@ -87,8 +91,8 @@ def test_pure_translations_converge_in_one_move():
 
 
 def test_rotations_about_the_axis_of_n_commute_and_converge_in_one_move():
-    residual = pert.calibration_error(np.linspace(1, 60, 12))   # rotations about N's own axis
-    assert np.all(sweep.simulate(np.eye(4), residual, pert.calibration_error(55.0)) == 1)
+    residual = calibration_error(np.linspace(1, 60, 12))   # rotations about N's own axis
+    assert np.all(sweep.simulate(np.eye(4), residual, calibration_error(55.0)) == 1)
 
 
 def test_iterations_follow_the_linearised_theory():
@@ -106,14 +110,14 @@ def test_iterations_follow_the_linearised_theory():
     beyond = se3.make_pose(se3.axis_angle_rotation(rng.normal(size=(n, 3)), np.radians(rng.uniform(62, 120, n))))
     assert np.all(sweep.simulate(np.eye(4), small, beyond) == -1)
     # the rotation error shrinks by 2 sin(N/2) per move, so counts grow as N^theta -> 60
-    counts = sweep.simulate(np.eye(4), small[0], pert.calibration_error(np.arange(10, 60, 5.0), rng.normal(size=3)))
+    counts = sweep.simulate(np.eye(4), small[0], calibration_error(np.arange(10, 60, 5.0), rng.normal(size=3)))
     assert np.all(np.diff(counts) >= 0) and counts[-1] > 3 * counts[0]
 
 
 def test_broadcasting_chunking_and_start_conditions():
     rng = np.random.default_rng(10)
     base_T_tcp0, loc_T_target, _ = random_cases(rng, 6)
-    n_pose = pert.calibration_error(np.array([0.0, 20.0, 50.0, 70.0]))
+    n_pose = calibration_error(np.array([0.0, 20.0, 50.0, 70.0]))
     grid = sweep.simulate(base_T_tcp0[None], loc_T_target[None], n_pose[:, None])
     assert grid.shape == (4, 6) and grid.dtype.kind == "i"
     for i in range(4):
@@ -167,3 +171,8 @@ def test_rejects_bad_input():
         sweep.simulate(np.eye(4), np.eye(4), np.eye(4), tol_mm=-1)
     with pytest.raises(ValueError, match="max_iter"):
         sweep.simulate(np.eye(4), np.eye(4), np.eye(4), max_iter=2.5)
+    for bad_law in ("nope", "default"):  # LAW_DEFAULT is the node's parameter, not a law the engine runs
+        with pytest.raises(ValueError, match="law"):
+            sweep.simulate(np.eye(4), np.eye(4), np.eye(4), law=bad_law)
+    with pytest.raises(ValueError, match="estimator"):
+        sweep.simulate(np.eye(4), np.eye(4), np.eye(4), law="adaptive", estimator="nope")

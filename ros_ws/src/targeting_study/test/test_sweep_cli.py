@@ -1,4 +1,4 @@
-"""Tests of scripts/sweep's batch study (targeting_core.sweep_cli over targeting_core.study):
+"""Tests of scripts/sweep's batch study (targeting_study.sweep_cli over targeting_study.study):
 output schema and analysis helpers."""
 
 import csv
@@ -10,8 +10,8 @@ import sys
 import numpy as np
 import pytest
 
-from targeting_core import perturbations as pert
-from targeting_core import study, sweep_cli
+from targeting_study import perturbations as pert
+from targeting_study import study, sweep_cli
 
 REPO = pathlib.Path(__file__).resolve().parents[4]
 
@@ -131,10 +131,25 @@ def test_script_help():
         assert flag in out.stdout
 
 
-def test_the_batch_cli_imports_nothing_above_core():
-    code = ("import sys, targeting_core.sweep_cli as cli; cli.build_parser(); "
+def test_the_batch_cli_imports_no_ros_nor_a_package_of_its_layer_or_above():
+    code = ("import sys, targeting_study.sweep_cli as cli; cli.build_parser(); "
             "print(sorted({k.split('.')[0] for k in sys.modules if k.split('.')[0] in "
             "('targeting_bringup', 'targeting_bag', 'tracker_sim', 'lwr_sim', 'calibration', 'rclpy')}))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[]"
+
+
+def test_law_both_writes_both_laws(tmp_path):
+    """``scripts/sweep --paper --law both``: the paper's summary with the adaptive law's beside
+    it, on one N^theta grid reaching 180 deg; --law both with --grid is refused."""
+    assert sweep_cli.main(["--paper", "--quick", "--law", "both", "--n-step", "30", "--out", str(tmp_path),
+                           "--no-progress", "--no-figures"]) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["settings"]["law"] == "both" and summary["law"] == "paper"
+    assert summary["settings"]["steps"]["N_theta_max_deg"] == 180.0
+    assert summary["overall_n_theta_max_deg"] == 30.0
+    assert summary["adaptive"]["law"] == "adaptive" and summary["adaptive"]["overall_n_theta_max_deg"] == 180.0
+    assert (tmp_path / "cases_adaptive.csv").stat().st_size > 0
+    with pytest.raises(SystemExit):
+        sweep_cli.main(["--grid", "B0_theta", "T_d", "--law", "both", "--out", str(tmp_path)])

@@ -4,8 +4,8 @@ Runs the one-at-a-time sweep on the batch simulator (:mod:`targeting_core.sweep`
 N^θ_MAX, fits the iterations' exponential growth, sets the linearised theory and the paper's
 numbers beside them, and runs the extensions (gain study, noise Monte-Carlo). The argument
 types of ``scripts/sweep`` live here too, so every front end parses poses and gains the same
-way. The figures are in :mod:`targeting_core.study_figures`, the command line in
-:mod:`targeting_core.sweep_cli`.
+way. The figures are in :mod:`targeting_study.study_figures`, the command line in
+:mod:`targeting_study.sweep_cli`.
 
 Definitions: a case converges when the residual is within the tolerances (default 0.8 mm and
 0.05°) after at most the move cap (default 100). N^θ_MAX of a parameter is the largest N^θ of
@@ -27,8 +27,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from targeting_core import law, se3, sweep
-from targeting_core import perturbations as pert
+from targeting_core import contract, law, se3, sweep
+from targeting_study import perturbations as pert
 
 #: What the paper reports (§4 and Figures 3–4). None: not reported as a number.
 PAPER = {
@@ -212,8 +212,8 @@ class OneAtATime:
     start_deg: np.ndarray          # (cases,)
     gain: float
     elapsed_s: float
-    law: str = "paper"
-    """The correction law simulated (:data:`targeting_core.sweep.LAWS`)."""
+    law: str = contract.Law.PAPER.label
+    """The correction law simulated, by its label (:data:`targeting_core.contract.LAW_LABELS`)."""
 
 
 class Progress:
@@ -238,7 +238,7 @@ class Progress:
 def one_at_a_time(study: pert.Study, n_theta_deg: np.ndarray, theta_step: float | None,
                   d_step: float | None, tol_mm: float, tol_deg: float, max_iter: int, gain: float,
                   chunk_size: int = sweep.DEFAULT_CHUNK_SIZE, progress: bool = False,
-                  desc: str = "sweep", law_name: str = "paper") -> OneAtATime:
+                  desc: str = "sweep", law_name: str = contract.Law.PAPER.label) -> OneAtATime:
     """Simulate every perturbation value (one at a time) at every N^θ with the law ``law_name``."""
     keys, values, bases, targets = [], [], [], []
     for key in pert.PERTURBATIONS:
@@ -365,7 +365,8 @@ def gain_study(study: pert.Study, gains: Sequence[float], n_step: float, theta_s
             "linear_theory_n_theta_max_deg": contiguous_max(n_theta, res.theory >= 0),
             "iterations_at_10_deg": int(res.iterations[np.argmin(np.abs(n_theta - 10.0))].max()),
             "n_theta_deg": [float(v) for v in n_theta],
-            "max_iterations": [int(v) if ok else None for v, ok in zip(res.iterations.max(axis=1), all_ok, strict=True)],
+            "max_iterations": [int(v) if ok else None
+                               for v, ok in zip(res.iterations.max(axis=1), all_ok, strict=True)],
             "elapsed_s": res.elapsed_s,
         })
     return {"gains": rows, "n_theta_range_deg": [0.0, GAIN_STUDY_N_MAX_DEG],

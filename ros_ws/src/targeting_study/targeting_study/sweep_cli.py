@@ -29,8 +29,8 @@ Definitions: a case converges when the residual is within 0.8 mm and 0.05° afte
 100 moves. N^θ_MAX of a parameter is the largest N^θ of the grid such that every case of
 that parameter's sweep converges at it and at every smaller N^θ.
 
-This module is the batch command line over :mod:`targeting_core.study` (analysis) and
-:mod:`targeting_core.study_figures`; ``scripts/sweep`` reaches it through
+This module is the batch command line over :mod:`targeting_study.study` (analysis) and
+:mod:`targeting_study.study_figures`; ``scripts/sweep`` reaches it through
 ``targeting_bringup.sweep_main``, which adds ``--graph`` (the experiment through the node graph).
 """
 
@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import json
 import pathlib
 import sys
@@ -47,13 +48,16 @@ from collections.abc import Sequence
 import numpy as np
 
 from targeting_core import contract, se3, sweep
-from targeting_core import perturbations as pert
-from targeting_core import study as st
-from targeting_core import study_figures as figures
+from targeting_study import perturbations as pert
+from targeting_study import study as st
+from targeting_study import study_figures as figures
 
 SCHEMA = "keyhole-targeting/sweep-summary/1"
 ADAPTIVE_N_MAX_DEG = 180.0
 """Default largest N^θ of a run with the adaptive law (it has no 60° limit)."""
+
+BOTH = "both"
+"""``--law both``: the paper's law and the adaptive law side by side on one grid."""
 
 QUICK_STEPS = {"N_theta": 2.5, "theta": 10.0, "d": 25.0}
 GRID_STEPS = {"theta": 5.0, "d": 5.0}
@@ -116,7 +120,7 @@ def build_parser() -> argparse.ArgumentParser:
                           help="maximum corrective moves (default: %(default)s)")
     law_args.add_argument("--gain", type=st.gain_arg, default=contract.GAIN,
                           help="gain k in (0, 1] of the law (default: %(default)s, the paper's)")
-    law_args.add_argument("--law", choices=(*sweep.LAWS, "both"), default="paper",
+    law_args.add_argument("--law", choices=(*contract.LAW_LABELS, BOTH), default=contract.Law.PAPER.label,
                           help="correction law: the paper's, the adaptive one, or both side by side "
                                "(default: %(default)s; with --graph: paper or adaptive)")
     ext = parser.add_argument_group("extensions")
@@ -169,7 +173,7 @@ def check_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> per
         parser.error("--max-iter must be >= 0")
     if args.chunk_size < 1 or args.trials < 1 or args.noise_frames < 1:
         parser.error("--chunk-size, --trials and --noise-frames must be >= 1")
-    if args.law == "both" and (args.grid or getattr(args, "graph", False)):
+    if args.law == BOTH and (args.grid or getattr(args, "graph", False)):
         parser.error("--law both: only with --paper (the one-at-a-time sweep)")
     try:
         return study_from_args(args)
@@ -225,142 +229,227 @@ def grid_mode(study: pert.Study, args, n_theta: np.ndarray, out_dir: pathlib.Pat
 
 # --------------------------------------------------------------------------- console
 
+def _fmt(v, spec="g") -> str:
+    return "—" if v is None else format(v, spec)
+
+
+def _print_one_at_a_time(summary: dict, file) -> None:
+    """N^θ_MAX per parameter beside the paper's, iterations, Pearson, the fit and the theory."""
+    print(f"\nRobustness study ({summary['study']['name']}, {summary.get('law', contract.Law.PAPER.label)}'s law, "
+          f"k = {summary['settings']['gain']:g}, "
+          f"{summary['n_cases']:,} cases in {summary['elapsed_s']:.2f} s)", file=file)
+    header = (f"{'parameter':<9} {'N^θ_MAX ours':>12} {'paper':>8} {'iter. at max (min/med/max)':>27} "
+              f"{'paper':>6} {'Pearson r':>10} {'p':>9}")
+    print(header, file=file)
+    print("-" * len(header), file=file)
+    for e in summary["parameters"].values():
+        its = e.get("iterations_at_max")
+        its_text = f"{its['min']}/{its['median']:g}/{its['max']}" if its else "—"
+        pr = e.get("pearson_at_max") or {}
+        print(f"{e['label']:<9} {_fmt(e['n_theta_max_deg']):>11}° {e['paper']['n_theta_max_deg']:>7g}° "
+              f"{its_text:>27} {_fmt(e['paper']['iterations_at_max']):>6} "
+              f"{_fmt(pr.get('r'), '.3f'):>10} {_fmt(pr.get('p'), '.2g'):>9}", file=file)
+    fit = summary["fit"]
+    th = summary["theory"]
+    print(f"overall N^θ_MAX {_fmt(summary['overall_n_theta_max_deg'])}° (paper ~55°); linearised theory "
+          f"{_fmt(th['linear_theory_overall_n_theta_max_deg'])}°, asymptotic limit {th['convergence_limit_deg']:g}°",
+          file=file)
+    if fit.get("a") is not None:
+        print(f"fit max iterations = {fit['a']:.4g}·exp({fit['b']:.4g}·N^θ) + {fit['c']:.4g}, "
+              f"R² = {fit['r_squared']:.4f} (N^θ 0–{fit['range_deg'][1]:g}°)", file=file)
+
+
+def _print_adaptive(ad: dict, file) -> None:
+    print(f"adaptive law on the same grid: overall N^θ_MAX {_fmt(ad['overall_n_theta_max_deg'])}°, per parameter "
+          + ", ".join(f"{k} {_fmt(v)}°" for k, v in ad["n_theta_max_deg"].items())
+          + f" ({ad['elapsed_s']:.1f} s)", file=file)
+
+
+def _print_gain_study(gain_study: dict, file) -> None:
+    print("\nGain study (N^θ up to 90°):", file=file)
+    for row in gain_study["gains"]:
+        print(f"  k = {row['gain']:<4g} N^θ_MAX {_fmt(row['n_theta_max_deg']):>6}°  linear theory "
+              f"{_fmt(row['linear_theory_n_theta_max_deg']):>6}°  "
+              f"limit acos(k/2) = {row['convergence_limit_deg']:.1f}°", file=file)
+
+
+def _print_noise(nz: dict, file) -> None:
+    its = nz["iterations"] or {}
+    print(f"\nNoise Monte-Carlo ({nz['sigma_per_axis_mm']:.3g} mm, {nz['sigma_per_axis_deg']:.3g}° per axis, "
+          f"seed {nz['seed']}): success {100 * nz['overall_success_rate']:.1f} % of {nz['n_cases']:,} "
+          f"({100 * (nz['success_rate_up_to_deterministic_n_theta_max'] or 0):.2f} % up to the noise-free "
+          f"N^θ_MAX {_fmt(nz['deterministic_n_theta_max_deg'])}°); "
+          f"N^θ_MAX {_fmt(nz['n_theta_max_deg'])}°; iterations median {_fmt(its.get('p50'))}, "
+          f"95 % {_fmt(its.get('p95'))}; final true error 95 %: "
+          f"{_fmt((nz['final_translation_mm'] or {}).get('p95'), '.3f')} mm, "
+          f"{_fmt((nz['final_rotation_deg'] or {}).get('p95'), '.4f')}°", file=file)
+
+
+def _print_grid(g: dict, file) -> None:
+    print(f"\nGrid {g['parameters'][0]} x {g['parameters'][1]}: {g['n_cases']:,} cases in {g['elapsed_s']:.2f} s; "
+          f"N^θ_MAX over the grid {g['n_theta_max_deg']}; "
+          f"all cells converge up to {_fmt(g['overall_n_theta_max_deg'])}°", file=file)
+
+
 def print_table(summary: dict, file=sys.stdout) -> None:
     """The console summary: N^θ_MAX per parameter beside the paper's, the fit, the extensions."""
-    def fmt(v, spec="g"):
-        return "—" if v is None else format(v, spec)
-
-    params = summary.get("parameters")
-    if params:
-        print(f"\nRobustness study ({summary['study']['name']}, {summary.get('law', 'paper')}'s law, "
-              f"k = {summary['settings']['gain']:g}, "
-              f"{summary['n_cases']:,} cases in {summary['elapsed_s']:.2f} s)", file=file)
-        header = f"{'parameter':<9} {'N^θ_MAX ours':>12} {'paper':>8} {'iter. at max (min/med/max)':>27} {'paper':>6} {'Pearson r':>10} {'p':>9}"
-        print(header, file=file)
-        print("-" * len(header), file=file)
-        for e in params.values():
-            its = e.get("iterations_at_max")
-            its_text = f"{its['min']}/{its['median']:g}/{its['max']}" if its else "—"
-            pr = e.get("pearson_at_max") or {}
-            print(f"{e['label']:<9} {fmt(e['n_theta_max_deg']):>11}° {e['paper']['n_theta_max_deg']:>7g}° "
-                  f"{its_text:>27} {fmt(e['paper']['iterations_at_max']):>6} "
-                  f"{fmt(pr.get('r'), '.3f'):>10} {fmt(pr.get('p'), '.2g'):>9}", file=file)
-        fit = summary["fit"]
-        th = summary["theory"]
-        print(f"overall N^θ_MAX {fmt(summary['overall_n_theta_max_deg'])}° (paper ~55°); linearised theory "
-              f"{fmt(th['linear_theory_overall_n_theta_max_deg'])}°, asymptotic limit {th['convergence_limit_deg']:g}°",
-              file=file)
-        if fit.get("a") is not None:
-            print(f"fit max iterations = {fit['a']:.4g}·exp({fit['b']:.4g}·N^θ) + {fit['c']:.4g}, "
-                  f"R² = {fit['r_squared']:.4f} (N^θ 0–{fit['range_deg'][1]:g}°)", file=file)
-    if "adaptive" in summary:
-        ad = summary["adaptive"]
-        print(f"adaptive law on the same grid: overall N^θ_MAX {fmt(ad['overall_n_theta_max_deg'])}°, per parameter "
-              + ", ".join(f"{k} {fmt(v)}°" for k, v in ad["n_theta_max_deg"].items())
-              + f" ({ad['elapsed_s']:.1f} s)", file=file)
-    if "gain_study" in summary:
-        print("\nGain study (N^θ up to 90°):", file=file)
-        for row in summary["gain_study"]["gains"]:
-            print(f"  k = {row['gain']:<4g} N^θ_MAX {fmt(row['n_theta_max_deg']):>6}°  linear theory "
-                  f"{fmt(row['linear_theory_n_theta_max_deg']):>6}°  limit acos(k/2) = {row['convergence_limit_deg']:.1f}°",
-                  file=file)
-    if "noise" in summary:
-        nz = summary["noise"]
-        its = nz["iterations"] or {}
-        print(f"\nNoise Monte-Carlo ({nz['sigma_per_axis_mm']:.3g} mm, {nz['sigma_per_axis_deg']:.3g}° per axis, "
-              f"seed {nz['seed']}): success {100 * nz['overall_success_rate']:.1f} % of {nz['n_cases']:,} "
-              f"({100 * (nz['success_rate_up_to_deterministic_n_theta_max'] or 0):.2f} % up to the noise-free "
-              f"N^θ_MAX {fmt(nz['deterministic_n_theta_max_deg'])}°); "
-              f"N^θ_MAX {fmt(nz['n_theta_max_deg'])}°; iterations median {fmt(its.get('p50'))}, "
-              f"95 % {fmt(its.get('p95'))}; final true error 95 %: "
-              f"{fmt((nz['final_translation_mm'] or {}).get('p95'), '.3f')} mm, "
-              f"{fmt((nz['final_rotation_deg'] or {}).get('p95'), '.4f')}°", file=file)
-    if "grid" in summary:
-        g = summary["grid"]
-        print(f"\nGrid {g['parameters'][0]} x {g['parameters'][1]}: {g['n_cases']:,} cases in {g['elapsed_s']:.2f} s; "
-              f"N^θ_MAX over the grid {g['n_theta_max_deg']}; all cells converge up to {fmt(g['overall_n_theta_max_deg'])}°",
-              file=file)
+    if summary.get("parameters"):
+        _print_one_at_a_time(summary, file)
+    sections = ((contract.Law.ADAPTIVE.label, _print_adaptive), ("gain_study", _print_gain_study),
+                ("noise", _print_noise), ("grid", _print_grid))
+    for key, section in sections:
+        if key in summary:
+            section(summary[key], file)
 
 
 # --------------------------------------------------------------------------- main
 
-def run(args: argparse.Namespace, study: pert.Study) -> int:
-    """The batch study (``--paper`` or ``--grid`` with the extensions) of checked arguments."""
-    n_step = args.n_step or (QUICK_STEPS["N_theta"] if args.quick else pert.TABLE2["N_theta"].step)
-    theta_step = args.theta_step or (QUICK_STEPS["theta"] if args.quick else None)
-    d_step = args.d_step or (QUICK_STEPS["d"] if args.quick else None)
-    n_max = args.n_max or (ADAPTIVE_N_MAX_DEG if args.law != "paper" else pert.TABLE2["N_theta"].stop)
-    n_theta = np.arange(0.0, n_max + 1e-9, n_step)
+@dataclasses.dataclass(frozen=True)
+class _Steps:
+    """The N^θ grid and perturbation steps of a run (None: Table 2's simulation step)."""
 
-    out_dir = args.out
-    out_dir.mkdir(parents=True, exist_ok=True)
-    fig_dirs = [] if args.no_figures else [out_dir] + ([args.figures_dir] if args.figures_dir else [])
-    started = time.perf_counter()
-    summary: dict = {
+    n_step: float
+    n_max: float
+    theta_step: float | None
+    d_step: float | None
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> _Steps:
+        """``--n-step``/``--n-max``/``--theta-step``/``--d-step``, else ``--quick``'s or Table 2's
+        (N^θ to 180° for the adaptive law, which has no 60° limit)."""
+        n_step = args.n_step or (QUICK_STEPS["N_theta"] if args.quick else pert.TABLE2["N_theta"].step)
+        theta_step = args.theta_step or (QUICK_STEPS["theta"] if args.quick else None)
+        d_step = args.d_step or (QUICK_STEPS["d"] if args.quick else None)
+        paper_only = args.law == contract.Law.PAPER.label
+        n_max = args.n_max or (pert.TABLE2["N_theta"].stop if paper_only else ADAPTIVE_N_MAX_DEG)
+        return cls(n_step, n_max, theta_step, d_step)
+
+    @property
+    def n_theta_deg(self) -> np.ndarray:
+        return np.arange(0.0, self.n_max + 1e-9, self.n_step)
+
+    def to_dict(self) -> dict:
+        return {"N_theta_deg": self.n_step, "N_theta_max_deg": self.n_max,
+                "theta_deg": self.theta_step or pert.TABLE2["B0_theta"].step,
+                "d_mm": self.d_step or pert.TABLE2["B0_d"].step}
+
+
+def _summary_head(args: argparse.Namespace, study: pert.Study, steps: _Steps) -> dict:
+    """What summary.json says about the run before any result."""
+    return {
         "schema": SCHEMA,
         "mode": "grid" if args.grid else "paper",
         "study": study.to_dict(),
         "settings": {"tol_mm": args.tol_mm, "tol_deg": args.tol_deg, "max_iter": args.max_iter, "gain": args.gain,
                      "law": args.law,
                      "quick": bool(args.quick),
-                     "steps": {"N_theta_deg": n_step, "N_theta_max_deg": n_max,
-                               "theta_deg": theta_step or pert.TABLE2["B0_theta"].step,
-                               "d_mm": d_step or pert.TABLE2["B0_d"].step},
+                     "steps": steps.to_dict(),
                      "model": "paper eq. (8): X = I, robot base = world, no noise unless stated"},
         "paper": st.PAPER,
     }
-    progress = not args.no_progress
-    law_settings = {"tol_mm": args.tol_mm, "tol_deg": args.tol_deg, "max_iter": args.max_iter}
-    written: list[str] = []
-    res = None
 
-    primary = "adaptive" if args.law == "adaptive" else "paper"
 
-    def sweep_all(law: str = primary) -> st.OneAtATime:
-        return st.one_at_a_time(study, n_theta, theta_step, d_step, args.tol_mm, args.tol_deg, args.max_iter,
-                                args.gain, args.chunk_size, progress, desc=f"sweep ({law})", law_name=law)
+class _Run:
+    """One batch run: its arguments, study, grid and output folders; each mode adds its part to
+    ``summary`` and the figures it wrote to ``written``."""
 
-    if args.grid:
-        summary["grid"] = grid_mode(study, args, n_theta, out_dir, fig_dirs)
-        summary["n_cases"] = summary["grid"]["n_cases"]
-        summary["elapsed_s"] = summary["grid"]["elapsed_s"]
-        written += summary["grid"].pop("figures", [])
-    else:
-        res = sweep_all()
+    def __init__(self, args: argparse.Namespace, study: pert.Study) -> None:
+        self.args, self.study = args, study
+        self.steps = _Steps.from_args(args)
+        self.n_theta = self.steps.n_theta_deg
+        self.out_dir = args.out
+        self.fig_dirs = [] if args.no_figures else [self.out_dir] + ([args.figures_dir] if args.figures_dir else [])
+        self.progress = not args.no_progress
+        self.law_settings = {"tol_mm": args.tol_mm, "tol_deg": args.tol_deg, "max_iter": args.max_iter}
+        self.summary = _summary_head(args, study, self.steps)
+        self.written: list[str] = []
+        self.primary = args.law if args.law in contract.LAW_LABELS else contract.Law.PAPER.label  # both: paper's
+        self.res: st.OneAtATime | None = None
+
+    def sweep_all(self, law: str | None = None) -> st.OneAtATime:
+        """The one-at-a-time sweep with ``law`` (default: the run's primary law)."""
+        law = law or self.primary
+        args = self.args
+        return st.one_at_a_time(self.study, self.n_theta, self.steps.theta_step, self.steps.d_step, args.tol_mm,
+                                args.tol_deg, args.max_iter, args.gain, args.chunk_size, self.progress,
+                                desc=f"sweep ({law})", law_name=law)
+
+    def grid(self) -> None:
+        grid = grid_mode(self.study, self.args, self.n_theta, self.out_dir, self.fig_dirs)
+        self.summary["grid"] = grid
+        self.summary["n_cases"] = grid["n_cases"]
+        self.summary["elapsed_s"] = grid["elapsed_s"]
+        self.written += grid.pop("figures", [])
+
+    def paper(self) -> None:
+        """The one-at-a-time sweep, with ``--law both`` the adaptive law's beside it."""
+        res = self.res = self.sweep_all()
+        summary = self.summary
         summary["n_cases"] = int(res.iterations.size)
         summary["elapsed_s"] = res.elapsed_s
         summary.update(st.analyse_one_at_a_time(res))
-        st.write_cases_csv(out_dir / "cases.csv", res)
-        if fig_dirs:
-            written += figures.figure3(res, summary, fig_dirs)
-            written += figures.figure4(res, summary, fig_dirs)
-        if args.law == "both":
-            adaptive_res = sweep_all("adaptive")
-            summary["adaptive"] = {"elapsed_s": adaptive_res.elapsed_s, **st.analyse_one_at_a_time(adaptive_res)}
-            st.write_cases_csv(out_dir / "cases_adaptive.csv", adaptive_res)
-            if fig_dirs:
-                written += figures.figure_laws({"paper": summary, "adaptive": summary["adaptive"]},
-                                               summary["settings"]["max_iter"], fig_dirs)
+        st.write_cases_csv(self.out_dir / "cases.csv", res)
+        if self.fig_dirs:
+            self.written += figures.figure3(res, summary, self.fig_dirs)
+            self.written += figures.figure4(res, summary, self.fig_dirs)
+        if self.args.law == BOTH:
+            self.both_laws()
+
+    def both_laws(self) -> None:
+        adaptive = contract.Law.ADAPTIVE.label
+        adaptive_res = self.sweep_all(adaptive)
+        self.summary[adaptive] = {"elapsed_s": adaptive_res.elapsed_s, **st.analyse_one_at_a_time(adaptive_res)}
+        st.write_cases_csv(self.out_dir / "cases_adaptive.csv", adaptive_res)
+        if self.fig_dirs:
+            self.written += figures.figure_laws({contract.Law.PAPER.label: self.summary,
+                                                 adaptive: self.summary[adaptive]},
+                                                self.summary["settings"]["max_iter"], self.fig_dirs)
+
+    def gain_study(self) -> None:
+        gains = self.args.gain_study or list(st.DEFAULT_GAINS)
+        self.summary["gain_study"] = st.gain_study(self.study, gains, self.steps.n_step, self.steps.theta_step,
+                                                   self.steps.d_step, **self.law_settings,
+                                                   chunk_size=self.args.chunk_size, progress=self.progress)
+        if self.fig_dirs:
+            self.written += figures.figure_gain(self.summary["gain_study"]["gains"], self.fig_dirs)
+
+    def noise(self) -> None:
+        args = self.args
+        if self.res is None:
+            self.res = self.sweep_all()
+        self.summary["noise"] = st.noise_study(self.res, self.study, noise_mm=args.noise_mm, noise_deg=args.noise_deg,
+                                               frames=args.noise_frames, trials=args.trials, seed=args.seed,
+                                               **self.law_settings, chunk_size=args.chunk_size,
+                                               progress=self.progress)
+        if self.fig_dirs:
+            self.written += figures.figure_noise(self.summary["noise"], self.fig_dirs)
+
+    def write(self, started: float) -> None:
+        """summary.json, the console table and the list of what was written."""
+        out_dir, summary = self.out_dir, self.summary
+        summary["figures"] = [pathlib.Path(f).name for f in self.written if pathlib.Path(f).parent == out_dir]
+        summary["total_elapsed_s"] = time.perf_counter() - started
+        (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=st.json_default) + "\n")
+        print_table(summary)
+        names = sorted({pathlib.Path(f).name for f in self.written})
+        print(f"\nwrote {out_dir / 'summary.json'}"
+              + (f" and {len(names)} figure(s): {', '.join(names)}" if names else ""))
+
+
+def run(args: argparse.Namespace, study: pert.Study) -> int:
+    """The batch study (``--paper`` or ``--grid`` with the extensions) of checked arguments."""
+    job = _Run(args, study)
+    job.out_dir.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+    if args.grid:
+        job.grid()
+    else:
+        job.paper()
     if args.gain_study is not None:
-        gains = args.gain_study or list(st.DEFAULT_GAINS)
-        summary["gain_study"] = st.gain_study(study, gains, n_step, theta_step, d_step, **law_settings,
-                                              chunk_size=args.chunk_size, progress=progress)
-        if fig_dirs:
-            written += figures.figure_gain(summary["gain_study"]["gains"], fig_dirs)
+        job.gain_study()
     if args.noise:
-        if res is None:
-            res = sweep_all()
-        summary["noise"] = st.noise_study(res, study, noise_mm=args.noise_mm, noise_deg=args.noise_deg,
-                                          frames=args.noise_frames, trials=args.trials, seed=args.seed,
-                                          **law_settings, chunk_size=args.chunk_size, progress=progress)
-        if fig_dirs:
-            written += figures.figure_noise(summary["noise"], fig_dirs)
-    summary["figures"] = [pathlib.Path(f).name for f in written if pathlib.Path(f).parent == out_dir]
-    summary["total_elapsed_s"] = time.perf_counter() - started
-    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=st.json_default) + "\n")
-    print_table(summary)
-    names = sorted({pathlib.Path(f).name for f in written})
-    print(f"\nwrote {out_dir / 'summary.json'}" + (f" and {len(names)} figure(s): {', '.join(names)}" if names else ""))
+        job.noise()
+    job.write(started)
     return 0
 
 

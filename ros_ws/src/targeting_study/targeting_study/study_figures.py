@@ -10,8 +10,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from targeting_core import perturbations as pert
-from targeting_core.study import PAPER, OneAtATime, exp_model
+from targeting_study import perturbations as pert
+from targeting_study.study import PAPER, OneAtATime, exp_model
 
 
 def pyplot():
@@ -53,7 +53,8 @@ def figure3(res: OneAtATime, summary: dict, dirs) -> list[str]:
         if paper_its is not None:
             ax.axhline(paper_its, color="tab:red", ls=":", lw=1, label=f"paper (~{paper_its:g})")
         unit = "°" if entry["unit"] == "deg" else " mm"
-        ax.set_title(f"{entry['label']} at N^θ_MAX = {n_max:g}° (paper {PAPER[key]['n_theta_max_deg']:g}°)", fontsize=10)
+        ax.set_title(f"{entry['label']} at N^θ_MAX = {n_max:g}° (paper {PAPER[key]['n_theta_max_deg']:g}°)",
+                     fontsize=10)
         ax.set_xlabel(f"{entry['label']} [{unit.strip()}]")
         ax.set_ylabel("iterations")
         ax.grid(alpha=0.3)
@@ -104,7 +105,8 @@ def figure_laws(summaries: dict[str, dict], max_iter: int, dirs) -> list[str]:
         x = np.array(table["n_theta_deg"])
         y = np.array([np.nan if v is None else v for v in table["max_iterations"]], float)
         overall = summary["overall_n_theta_max_deg"]
-        line, = ax.plot(x, y, "o-", ms=2.0, lw=0.8, label=f"{name} law: N^θ_MAX {overall if overall is not None else '—'}°")
+        shown = overall if overall is not None else "—"
+        line, = ax.plot(x, y, "o-", ms=2.0, lw=0.8, label=f"{name} law: N^θ_MAX {shown}°")
         if overall is not None:
             ax.axvline(overall, color=line.get_color(), lw=0.8, ls="-.")
     ax.axvline(PAPER["overall"]["n_theta_max_deg"], color="tab:red", lw=0.8, ls=":", label="paper ~55°")
