@@ -40,7 +40,8 @@ from targeting_bringup.graph_runner import move_to, true_base_T_tcp
 from targeting_core import contract, se3
 from targeting_core import line as ln
 from targeting_core import plan as pl
-from targeting_core.alignment import ROLL_CANDIDATES, ROLL_HYSTERESIS_DEG, RollScore
+from targeting_core.alignment import ROLL_CANDIDATES, ROLL_HYSTERESIS_DEG, RollScore, alignment_from_goal
+from targeting_core.loop import TargetingAborted
 from targeting_core.ros_client import GraphClient, GraphError
 from targeting_core.ros_conversions import (
     matrix_to_pose_msg,
@@ -364,14 +365,36 @@ def run_plan(client, plan: pl.Plan, tool: ln.ToolDefinition, args: argparse.Name
     return records
 
 
+def check_options(args: argparse.Namespace, plan: pl.Plan) -> None:
+    """Every option judged before anything moves, as /targeting will judge the goals they make
+    (:func:`targeting_core.alignment.alignment_from_goal` on each trajectory); PlanError naming
+    the option."""
+    if not (np.isfinite(args.final_approach_mm) and args.final_approach_mm >= 0.0):
+        raise pl.PlanError(f"--final-approach-mm must be finite and >= 0, got {args.final_approach_mm}")
+    if not (np.isfinite(args.timeout) and args.timeout > 0.0):
+        raise pl.PlanError(f"--timeout must be finite and > 0 s, got {args.timeout}")
+    try:
+        contract.resolve_confidence(args.confidence)
+    except ValueError as exc:
+        raise pl.PlanError(f"--confidence: {exc}") from None
+    for trajectory in plan.trajectories:
+        line = trajectory.line
+        try:
+            alignment_from_goal(plan.frame, line.entry, plan.frame, line.target, line.standoff_m * 1e3,
+                                args.distance_tolerance_mm, args.angle_tolerance_deg)
+        except TargetingAborted as exc:
+            raise pl.PlanError(f"trajectory {trajectory.name!r} with --distance-tolerance-mm "
+                               f"{args.distance_tolerance_mm:g} / --angle-tolerance-deg "
+                               f"{args.angle_tolerance_deg:g}: {exc.message}") from None
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         plan = pl.load_plan(args.plan or default_plan_path())
         tool = ln.load_tool_definition(args.tool)
         pl.safe_sphere_radius(plan.head, args.clearance_mm * 1e-3)
-        if not (np.isfinite(args.final_approach_mm) and args.final_approach_mm >= 0.0):
-            raise pl.PlanError(f"--final-approach-mm must be finite and >= 0, got {args.final_approach_mm}")
+        check_options(args, plan)
     except (pl.PlanError, ln.LineError) as exc:
         print(f"plan refused: {exc}", file=sys.stderr)
         return 2
@@ -393,7 +416,8 @@ def main(argv: list[str] | None = None) -> int:
     except GraphError as exc:
         print(f"plan: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
+        print(f"\nplan: {exc or 'interrupted'}", file=sys.stderr)
         return 130
     print()
     print("\n".join(table(records)))

@@ -128,7 +128,8 @@ def main(argv: list[str] | None = None) -> int:
     except GraphError as exc:
         print(f"target: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
+        print(f"target: {exc or 'interrupted'}", file=sys.stderr)
         return 130
     print("\n".join(result_lines(status, result)))
     return 0 if status == contract.Status.CONVERGED else 1

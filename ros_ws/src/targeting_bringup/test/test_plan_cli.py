@@ -44,6 +44,23 @@ def test_bad_plan_is_refused_before_the_graph(tmp_path, capsys, change, words):
     assert words in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("options, words", [
+    (["--confidence", "2"], "--confidence: confidence must be in (0.5, 0.9999]"),
+    (["--distance-tolerance-mm", "-1"], "distance_tolerance_mm must be > 0"),
+    (["--angle-tolerance-deg", "200"], "angle_tolerance_deg must be < 90"),
+    (["--timeout", "-5"], "--timeout must be finite and > 0 s"),
+    (["--final-approach-mm", "nan"], "--final-approach-mm must be finite"),
+])
+def test_bad_options_are_refused_before_the_graph(monkeypatch, capsys, options, words):
+    def no_graph(*_args, **_kwargs):
+        raise AssertionError("the graph was reached (the robot could have moved) before the options were checked")
+
+    monkeypatch.setattr(plan_cli, "GraphClient", no_graph)
+    assert plan_cli.main(options) == 2
+    err = capsys.readouterr().err
+    assert words in err and err.count("\n") == 1
+
+
 def test_unknown_only_name_is_refused(capsys):
     assert plan_cli.main(["--only", "L-HIPP", "NOPE"]) == 2
     assert "NOPE" in capsys.readouterr().err

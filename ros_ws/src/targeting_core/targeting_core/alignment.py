@@ -34,6 +34,9 @@ from targeting_core.line import (
 from targeting_core.loop import TargetingAborted
 from targeting_core.measurement import ErrorBounds, FrameNoise
 
+MAX_ANGLE_TOLERANCE_DEG = 90.0
+"""An angle tolerance must stay below this: :meth:`Alignment.pose_tolerances` rests on the sine of
+the angle growing with it (beyond 180° a negative sine widened the pose tolerance)."""
 ROLL_CANDIDATES = 36
 """Rolls tried about the line at each measurement (every 10°, starting at the current one)."""
 ROLL_HYSTERESIS_DEG = 5.0
@@ -114,6 +117,9 @@ def alignment_from_goal(entry_frame: str, entry_m: Sequence[float], target_frame
     for name, value in tolerances.items():
         if not (math.isfinite(value) and value > 0.0):
             raise invalid(f"{name} must be > 0, got {value}")
+    if tolerances["angle_tolerance_deg"] >= MAX_ANGLE_TOLERANCE_DEG:
+        raise invalid(f"angle_tolerance_deg must be < {MAX_ANGLE_TOLERANCE_DEG:g}, got "
+                      f"{tolerances['angle_tolerance_deg']} (a guide that far off is not on the line)")
     if not math.isfinite(standoff_mm):
         raise invalid(f"standoff_mm must be finite, got {standoff_mm}")
     try:

@@ -105,8 +105,8 @@ class LoopConfig:
         checks = [
             (math.isfinite(self.tolerance_mm) and self.tolerance_mm > 0,
              f"translation tolerance must be > 0 mm, got {self.tolerance_mm}"),
-            (math.isfinite(self.tolerance_deg) and self.tolerance_deg > 0,
-             f"rotation tolerance must be > 0 deg, got {self.tolerance_deg}"),
+            (math.isfinite(self.tolerance_deg) and 0 < self.tolerance_deg <= 180.0,
+             f"rotation tolerance must be in (0, 180] deg, got {self.tolerance_deg}"),
             (math.isfinite(self.gain) and 0.0 < self.gain <= 1.0, f"gain must be in (0, 1], got {self.gain}"),
             (self.max_iterations >= 1, f"max_iterations must be >= 1, got {self.max_iterations}"),
             (self.max_correction_mm > 0 and self.max_correction_deg > 0, "correction limits must be > 0"),

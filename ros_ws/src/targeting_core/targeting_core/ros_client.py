@@ -35,6 +35,12 @@ SERVICE_MATCH_S = 0.2
 """Pause before a new service or action client's first request, for the server to match its
 response readers: when the request topic is discovered first, the response of a request sent
 at once is lost and the caller waits for its whole timeout."""
+SERVER_CHECK_S = 0.5
+"""How often a client waiting for a goal's result checks that its action server is there."""
+SERVER_GONE_S = 2.0
+"""An action server absent from the graph this long during a goal has died: the wait ends."""
+CANCEL_END_S = 10.0
+"""How long a client that cancels a goal (Ctrl-C, its timeout) waits for the goal to end."""
 
 
 class GraphError(RuntimeError):
@@ -43,6 +49,10 @@ class GraphError(RuntimeError):
 
 class GoalRejected(GraphError):
     """An action server answered the goal and refused it (busy, or the goal is not valid)."""
+
+
+class GoalInterrupted(KeyboardInterrupt):
+    """Ctrl-C while a goal ran: the goal was canceled and waited for; the message says how it ended."""
 
 
 @dataclasses.dataclass
@@ -56,6 +66,11 @@ class GoalOutcome:
     @property
     def succeeded(self) -> bool:
         return self.status == GoalStatus.STATUS_SUCCEEDED
+
+
+def _goal_status_name(status: int) -> str:
+    names = {v: n[len("STATUS_"):] for n, v in vars(GoalStatus).items() if n.startswith("STATUS_")}
+    return names.get(status, str(status))
 
 
 _PARAMETER_TYPES = ((bool, ParameterType.PARAMETER_BOOL, "bool_value"),
@@ -262,7 +277,15 @@ class GraphClient:
         deadline = time.monotonic() + timeout
         feedback = (lambda msg: on_feedback(msg.feedback)) if on_feedback else None
         sent = client.send_goal_async(goal, feedback_callback=feedback)
-        if not client.wait(sent, timeout):
+        try:
+            answered = client.wait(sent, timeout)
+        except KeyboardInterrupt:
+            if client.wait(sent, CANCEL_END_S) and sent.result().accepted:
+                handle = sent.result()
+                ended = self._cancel_and_wait(client, handle, handle.get_result_async())
+                raise GoalInterrupted(f"{name}: interrupted: goal canceled{ended}") from None
+            raise GoalInterrupted(f"{name}: interrupted before the goal was accepted") from None
+        if not answered:
             raise GraphError(f"{name}: the goal was not answered within {timeout:g} s")
         handle = sent.result()
         if not handle.accepted:
@@ -270,11 +293,39 @@ class GraphClient:
         if on_accepted is not None:
             on_accepted(handle)
         result = handle.get_result_async()
-        if not client.wait(result, max(0.0, deadline - time.monotonic())):
-            client.wait(handle.cancel_goal_async(), 5.0)
-            raise GraphError(f"{name}: no result within {timeout:g} s (goal canceled)")
+        try:
+            if not self._wait_result(client, result, name, deadline):
+                ended = self._cancel_and_wait(client, handle, result)
+                raise GraphError(f"{name}: no result within {timeout:g} s (goal canceled{ended})")
+        except KeyboardInterrupt:
+            # Ctrl-C: the goal must not go on moving the robot after its client is gone.
+            ended = self._cancel_and_wait(client, handle, result)
+            raise GoalInterrupted(f"{name}: interrupted: goal canceled{ended}") from None
         response = result.result()
         return GoalOutcome(response.status, response.result, bytes(handle.goal_id.uuid))
+
+    def _wait_result(self, client: SafeActionClient, result, name: str, deadline: float) -> bool:
+        """Wait for a goal's result until ``deadline``; GraphError when its server leaves the graph
+        meanwhile (for :data:`SERVER_GONE_S`: a server that died never answers)."""
+        gone_since = None
+        while not client.wait(result, min(SERVER_CHECK_S, max(0.0, deadline - time.monotonic()))):
+            if time.monotonic() >= deadline:
+                return False
+            if client.server_is_ready():
+                gone_since = None
+            elif gone_since is None:
+                gone_since = time.monotonic()
+            elif time.monotonic() - gone_since > SERVER_GONE_S:
+                raise GraphError(f"{name}: the action server left the graph during the goal "
+                                 f"(no server for {SERVER_GONE_S:g} s: did its node stop?)")
+        return True
+
+    def _cancel_and_wait(self, client: SafeActionClient, handle, result) -> str:
+        """Cancel a running goal and wait until it ended (:data:`CANCEL_END_S`); says how it ended."""
+        client.wait(handle.cancel_goal_async(), CANCEL_END_S)
+        if client.wait(result, CANCEL_END_S):
+            return f", it ended {_goal_status_name(result.result().status)}"
+        return f", and it did not end within {CANCEL_END_S:g} s"
 
     def cancel(self, handle, timeout: float = 5.0) -> None:
         """Ask the server to cancel the goal of ``handle`` and wait for its answer."""
@@ -341,4 +392,5 @@ class GraphClient:
         return qos_profile(qos) if isinstance(qos, str) else qos
 
 
-__all__ = ["SERVICE_MATCH_S", "GoalOutcome", "GoalRejected", "GraphClient", "GraphError", "parameter_value"]
+__all__ = ["SERVICE_MATCH_S", "SERVER_GONE_S", "CANCEL_END_S",
+           "GoalInterrupted", "GoalOutcome", "GoalRejected", "GraphClient", "GraphError", "parameter_value"]

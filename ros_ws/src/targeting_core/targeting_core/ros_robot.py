@@ -37,6 +37,8 @@ Check = Callable[[], None]
 """Called while the link waits; raises to end the wait (a goal's cancel)."""
 CANCEL_WAIT_S = 2.0
 """How long a cancel of a motion waits for the robot to answer."""
+HALT_WAIT_S = 3.0
+"""How long a goal that stopped a motion waits for the arm to be still before it ends."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -197,11 +199,24 @@ class RobotLink:
         while not self._move.wait(future, 0.02):
             self.check_alive()
             if watch is not None and (problem := watch()):
-                stop()
-                raise TargetingAborted(Status.DIVERGED, f"{problem}; the robot was stopped")
+                raise TargetingAborted(Status.DIVERGED, f"{problem}; {self._halt(stop)}")
             if cancelled():
-                stop()
-                raise TargetingAborted(Status.CANCELED, "canceled by the client; the robot was stopped")
+                raise TargetingAborted(Status.CANCELED, f"canceled by the client; {self._halt(stop)}")
             if time.monotonic() > deadline:
-                raise TargetingAborted(Status.ROBOT_FAILED, f"{what}: no answer within {timeout:.1f} s")
+                raise TargetingAborted(Status.ROBOT_FAILED, f"{what}: no answer within {timeout:.1f} s; "
+                                       f"{self._halt(stop)}")
         return future.result()
+
+    def _halt(self, stop: Callable[[], None]) -> str:
+        """Stop the motion and wait until the arm is still (joint states received after the stop
+        say so, within :data:`HALT_WAIT_S`); says how it went, for the goal's message."""
+        stop()
+        limits = self._limits()
+        stopped_at = self._node.get_clock().now().nanoseconds * 1e-9
+        deadline = time.monotonic() + HALT_WAIT_S
+        with self._cond:
+            while not (self._joint_stamp >= stopped_at and self._joint_speed <= limits.still_velocity):
+                if time.monotonic() > deadline:
+                    return f"the robot was told to stop but still moved after {HALT_WAIT_S:g} s"
+                self._cond.wait(timeout=0.05)
+        return "the robot was stopped"

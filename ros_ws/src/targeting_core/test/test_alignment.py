@@ -43,6 +43,8 @@ def _alignment(**changes):
     ({"distance_tolerance_mm": -0.5}, "distance_tolerance_mm must be > 0"),
     ({"angle_tolerance_deg": math.nan}, "angle_tolerance_deg must be > 0"),
     ({"distance_tolerance_mm": 0.05, "angle_tolerance_deg": 1.0}, "leaves no room"),
+    ({"angle_tolerance_deg": 90.0}, "angle_tolerance_deg must be < 90"),
+    ({"angle_tolerance_deg": 200.0}, "angle_tolerance_deg must be < 90"),  # its sine widened the pose tolerance
 ])
 def test_bad_goals_are_invalid_with_the_reason(changes, words):
     with pytest.raises(TargetingAborted, match=words) as caught:

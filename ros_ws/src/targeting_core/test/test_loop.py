@@ -129,6 +129,7 @@ def test_goal_defaults_and_invalid_values():
     assert (config.tolerance_mm, config.tolerance_deg, config.max_iterations, config.gain,
             config.confidence) == (0.8, 0.05, 100, 1.0, 0.95)
     for args, match in [((-1.0, 0.0, 0, 0.0), "translation tolerance"), ((0.0, math.nan, 0, 0.0), "rotation tolerance"),
+                        ((0.0, 181.0, 0, 0.0), "rotation tolerance must be in"),
                         ((0.0, 0.0, 0, 1.5), "gain"), ((0.0, 0.0, 0, -0.2), "gain"),
                         ((0.0, 0.0, 0, 0.0, 0.5), "confidence"), ((0.0, 0.0, 0, 0.0, 0.99999), "confidence"),
                         ((0.0, 0.0, 0, 0.0, math.nan), "confidence")]:
