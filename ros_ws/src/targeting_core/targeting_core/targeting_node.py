@@ -25,6 +25,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from targeting_core import adaptive, contract, law, line, se3
+from targeting_core.calibration_in_force import CalibrationInForce, HandEye
 from targeting_core.contract import BASE_DRF, LOCALIZER, LWR_BASE, PATIENT_DRF, Law, Status
 from targeting_core.frame_buffer import DrfReport, FrameBuffer
 from targeting_core.goal_kinds import GoalDefaults, GoalKind, LineGoal, PoseGoal, goal_kind, line_fields
@@ -95,6 +96,9 @@ PROBE_OF_ENVELOPE = 0.6
 the safety envelope (``adaptive.AdaptiveLaw`` probe limits): a first move made with a
 calibration off by any N^θ stays inside it, with room for the robot's own error."""
 STOPPING_RULES = ("bound", "point")
+CALIBRATION_WAIT_S = 1.0
+"""A goal that finds no calibration waits this long for one: a calibration just published may be
+acknowledged by the middleware a moment before this node has stored it."""
 
 
 class TargetingNode(Node):
@@ -105,9 +109,7 @@ class TargetingNode(Node):
         declare_parameters(self, PARAMETERS)
         self._lock = threading.Lock()
         self._busy = False
-        self._tcp_T_tool_hat: np.ndarray | None = None
-        self._calibration_std: tuple[float, float] = (adaptive.DEFAULT_PRIOR_DEG, adaptive.DEFAULT_PRIOR_MM)
-        self._calibration_source = ""
+        self._calibration = CalibrationInForce()
         self._noise_warned = False
         self._frames = FrameBuffer(REFERENCE_TOPICS)
 
@@ -140,9 +142,9 @@ class TargetingNode(Node):
             self._scene.show_tool_tip(self._tool_T_tip())
         except TargetingAborted as exc:
             self.get_logger().error(f"{contract.TOOL} -> {contract.TIP} not published: {exc.message}")
-        calibration_file = self.get_parameter("calibration_file").value
-        if calibration_file:
-            self._load_calibration_file(calibration_file)
+        if self._param("calibration_file"):
+            self._use_calibration_file(self._param("calibration_file"))
+        self.add_post_set_parameters_callback(self._on_parameters_set)
         self.get_logger().info(f"ready: actions {contract.ITERATIVE_TARGETING}, {contract.ALIGN_TRAJECTORY}")
 
     def destroy_node(self) -> None:
@@ -154,39 +156,42 @@ class TargetingNode(Node):
 
     # ------------------------------------------------------------------ the calibration in force
 
-    def _load_calibration_file(self, path: str) -> None:
-        try:
-            with open(path) as handle:
-                data = yaml.safe_load(handle)
-            # The calibration node's file (scripts/calibrate --output) nests it under "calibration".
-            tcp_T_tool = se3.pose_from_dict(data.get("calibration", data)["tcp_T_tool"])
-        except (OSError, ValueError, RecursionError, yaml.YAMLError, KeyError, TypeError, AttributeError) as exc:
-            # ValueError: se3.PoseError, and UnicodeDecodeError of a file that is not UTF-8
-            self.get_logger().error(f"cannot use calibration file {path!r}: {exc}; "
-                                    f"waiting for {contract.CALIBRATION_HAND_EYE} instead")
-            return
-        with self._lock:
-            self._tcp_T_tool_hat = tcp_T_tool
-            self._calibration_source = f"file {path}"
-        self.get_logger().info(f"calibration loaded from {path}")
+    def _use_calibration_file(self, path: str) -> None:
+        hand_eye = None
+        if path:
+            try:
+                with open(path) as handle:
+                    data = yaml.safe_load(handle)
+                # The calibration node's file (scripts/calibrate --output) nests it under "calibration".
+                hand_eye = HandEye(se3.pose_from_dict(data.get("calibration", data)["tcp_T_tool"]),
+                                   adaptive.DEFAULT_PRIOR_DEG, adaptive.DEFAULT_PRIOR_MM, f"file {path}")
+            except (OSError, ValueError, RecursionError, yaml.YAMLError, KeyError, TypeError, AttributeError) as exc:
+                # ValueError: se3.PoseError, and UnicodeDecodeError of a file that is not UTF-8
+                self.get_logger().error(f"cannot use calibration file {path!r}: {exc}")
+        line = self._calibration.use_file(path, hand_eye)
+        if hand_eye is None and path:
+            self.get_logger().warn(line)
+        else:
+            self.get_logger().info(line)
+
+    def _on_parameters_set(self, parameters) -> None:
+        for parameter in parameters:
+            if parameter.name == "calibration_file":
+                self._use_calibration_file(parameter.value)
 
     def _on_calibration(self, msg: HandEyeCalibration) -> None:
-        if self._param("calibration_file") and self._tcp_T_tool_hat is not None:
-            return
         try:
             tcp_T_tool = pose_msg_to_matrix(msg.tcp_t_tool, "tcp_T_tool")
         except se3.PoseError as exc:
             self.get_logger().error(f"ignoring malformed calibration on {contract.CALIBRATION_HAND_EYE}: {exc}")
             return
-        std = (msg.tcp_t_tool_rotation_std_deg, msg.tcp_t_tool_translation_std_mm)
-        with self._lock:
-            self._tcp_T_tool_hat = tcp_T_tool
-            self._calibration_source = f"{contract.CALIBRATION_HAND_EYE} ({msg.method}, {msg.sample_count} samples)"
-            # The adaptive law's prior: the calibration's own 1-sigma where it states one.
-            self._calibration_std = tuple(v if math.isfinite(v) and v > 0 else default for v, default in
-                                          zip(std, (adaptive.DEFAULT_PRIOR_DEG, adaptive.DEFAULT_PRIOR_MM),
-                                              strict=True))
-        self.get_logger().info(f"calibration received: {self._calibration_source}")
+        # The adaptive law's prior: the calibration's own 1-sigma where it states one.
+        rotation_deg, translation_mm = (
+            v if math.isfinite(v) and v > 0 else default for v, default in zip(
+                (msg.tcp_t_tool_rotation_std_deg, msg.tcp_t_tool_translation_std_mm),
+                (adaptive.DEFAULT_PRIOR_DEG, adaptive.DEFAULT_PRIOR_MM), strict=True))
+        source = f"{contract.CALIBRATION_HAND_EYE} ({msg.method}, {msg.sample_count} samples)"
+        self.get_logger().info(self._calibration.published(HandEye(tcp_T_tool, rotation_deg, translation_mm, source)))
 
     # ------------------------------------------------------------------ the tracker's streams
 
@@ -267,12 +272,12 @@ class TargetingNode(Node):
         self._scene.start(kind.frame, kind.frame_T_target, **kind.scene())
         if kind.tool_T_tip is not None:
             self._scene.show_tool_tip(kind.tool_T_tip)
-        with self._lock:
-            tcp_T_tool_hat, source = self._tcp_T_tool_hat, self._calibration_source
-        if tcp_T_tool_hat is None:
+        hand_eye = self._calibration.current(wait_s=CALIBRATION_WAIT_S)
+        if hand_eye is None:
             return Outcome(Status.NO_CALIBRATION,
                            "no hand-eye calibration: run scripts/calibrate (or publish "
                            f"{contract.CALIBRATION_HAND_EYE}, or set the calibration_file parameter)")
+        tcp_T_tool_hat = hand_eye.tcp_T_tool
         if injected_deg != 0.0:
             tcp_T_tool_hat = law.inject_calibration_error(tcp_T_tool_hat, injected_deg, axis)
         if kind.tool_T_tip is not None:
@@ -282,7 +287,7 @@ class TargetingNode(Node):
             f"goal {goal_id[:8]}: {kind.describe()}, "
             f"tol {config.tolerance_mm:.4g} mm / {config.tolerance_deg:.4g} deg at {config.confidence:.2%}, "
             f"frames {config.min_samples}..{config.max_samples}, gain {config.gain}, "
-            f"calibration from {source}, injected N {injected_deg} deg")
+            f"calibration from {hand_eye.source}, injected N {injected_deg} deg")
         run = GoalRun(kind, self._frames, self._robot, self._run_limits(), tcp_T_tool_hat,
                       cancelled=lambda: handle.is_cancel_requested, now=self._now,
                       report=functools.partial(self._publish_iteration, handle, goal_id, injected_deg))
@@ -292,16 +297,14 @@ class TargetingNode(Node):
             self._robot.wait_alive(run.check_cancel)
         except TargetingAborted as exc:
             return Outcome(exc.status, exc.message)
-        return run.run(self.correction_law(kind.law, tcp_T_tool_hat))
+        return run.run(self.correction_law(kind.law, tcp_T_tool_hat, hand_eye))
 
-    def correction_law(self, goal_law: Law, tcp_T_tool_hat: np.ndarray):
+    def correction_law(self, goal_law: Law, tcp_T_tool_hat: np.ndarray, hand_eye: HandEye):
         """The loop's law object of a goal, started from ``tcp_T_tool_hat`` (for the adaptive
         law with the calibration's stated 1-sigma as its prior)."""
         if goal_law == Law.PAPER:
             return PaperLaw(tcp_T_tool_hat)
-        with self._lock:
-            rotation_deg, translation_mm = self._calibration_std
-        return adaptive.AdaptiveLaw(tcp_T_tool_hat, rotation_deg, translation_mm,
+        return adaptive.AdaptiveLaw(tcp_T_tool_hat, hand_eye.rotation_std_deg, hand_eye.translation_std_mm,
                                     probe_mm=PROBE_OF_ENVELOPE * float(self._param("envelope_mm")),
                                     probe_deg=PROBE_OF_ENVELOPE * float(self._param("envelope_deg")))
 
