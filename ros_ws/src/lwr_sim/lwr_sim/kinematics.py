@@ -7,6 +7,8 @@ mounting error, drawn from a seed and scaled so that over the SEEG-like workspac
 flange pose differs from the nominal one by a configured median position and orientation
 error (default: the paper's 1.18 mm / 0.95 deg "technical accuracy" of its LWR 4+).
 
+The errors themselves and their sizing are :mod:`lwr_sim.kinematic_errors`' (re-exported here).
+
 Frames: ``lwr_base`` (mounting flange on the table, z up, x forward) and ``lwr_tcp`` (the tool
 flange). Poses are 4x4 arrays ``base_T_tcp`` in metres; joint vectors are radians, ordered
 ``lwr_joint_1..7``.
@@ -25,6 +27,7 @@ import pinocchio as pin
 from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 from scipy.linalg.lapack import dposv as _dposv
 
+from lwr_sim.kinematic_errors import KinematicErrors, check_magnitudes, pose_difference, scaled_errors
 from targeting_core import se3
 from targeting_core.contract import LWR_TCP
 
@@ -117,53 +120,6 @@ class Reach:
     """IK translation residual on this model [mm]; NaN when the solver did not run."""
     message: str
     """Why not reachable; empty when reachable."""
-
-
-@dataclasses.dataclass(frozen=True)
-class KinematicErrors:
-    """Differences of the true robot from the nominal model.
-
-    ``joint_offsets`` [rad] are added to the commanded joints; ``joint_placement_twists``
-    (7, 6) and ``tcp_placement_twist`` (6,) are twists (v [m], omega [rad]) right-multiplied
-    onto the URDF joint placements and the flange placement.
-    """
-
-    joint_offsets: np.ndarray
-    joint_placement_twists: np.ndarray
-    tcp_placement_twist: np.ndarray
-    seed: int | None = None
-    median_position_error_mm: float = 0.0
-    median_orientation_error_deg: float = 0.0
-
-    @staticmethod
-    def zero() -> KinematicErrors:
-        return KinematicErrors(np.zeros(7), np.zeros((7, 6)), np.zeros(6))
-
-    @property
-    def is_zero(self) -> bool:
-        return not (np.any(self.joint_offsets) or np.any(self.joint_placement_twists)
-                    or np.any(self.tcp_placement_twist))
-
-    def describe(self) -> dict:
-        """The error parameters in mm and degrees, for logs and reports."""
-        return {
-            "seed": self.seed,
-            "median_position_error_mm": round(self.median_position_error_mm, 4),
-            "median_orientation_error_deg": round(self.median_orientation_error_deg, 4),
-            "joint_offsets_deg": np.degrees(self.joint_offsets).round(4).tolist(),
-            "joint_placement_translation_mm": (self.joint_placement_twists[:, :3] * 1e3).round(4).tolist(),
-            "joint_placement_rotation_deg": np.degrees(self.joint_placement_twists[:, 3:]).round(4).tolist(),
-            "tcp_placement_translation_mm": (self.tcp_placement_twist[:3] * 1e3).round(4).tolist(),
-            "tcp_placement_rotation_deg": np.degrees(self.tcp_placement_twist[3:]).round(4).tolist(),
-        }
-
-
-def pose_difference(a_T_b: np.ndarray, a_T_c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(|p_b - p_c| [mm], angle between the rotations [deg])``, batched."""
-    a_T_b, a_T_c = np.asarray(a_T_b, dtype=float), np.asarray(a_T_c, dtype=float)
-    position_mm = np.linalg.norm(a_T_b[..., :3, 3] - a_T_c[..., :3, 3], axis=-1) * 1e3
-    rel = np.swapaxes(a_T_b[..., :3, :3], -1, -2) @ a_T_c[..., :3, :3]
-    return position_mm, se3.rotation_angle_deg(rel)
 
 
 def _target_problem(base_T_tcp: np.ndarray) -> str:
@@ -347,18 +303,9 @@ class LwrKinematics:
         if np.any(lower >= upper):
             raise ValueError(f"limit_margin_deg={limit_margin_deg} leaves no joint range")
 
-        # Fast reachability test on the shoulder-wrist distance (with 5 mm slack: the true
-        # model's lengths differ a little, and the solver decides close to the boundary).
-        wrist = target.translation - self._flange * target.rotation[:, 2]
-        reach = float(np.linalg.norm(wrist - self._shoulder))
-        if reach > self._reach_max + 5e-3:
-            return IkResult(False, q_seed.copy(), math.nan, math.nan, 0, IkStatus.UNREACHABLE,
-                            f"target out of reach: wrist centre {reach * 1e3:.1f} mm from the shoulder, "
-                            f"the arm reaches {self._reach_max * 1e3:.1f} mm")
-        if reach < self._reach_min - 5e-3:
-            return IkResult(False, q_seed.copy(), math.nan, math.nan, 0, IkStatus.JOINT_LIMITS,
-                            f"target too close to the shoulder: wrist centre {reach * 1e3:.1f} mm away, "
-                            f"the elbow limit allows no less than {self._reach_min * 1e3:.1f} mm")
+        out_of_reach = self._out_of_reach(target, q_seed)
+        if out_of_reach is not None:
+            return out_of_reach
 
         tol_m, tol_rad = tolerance_mm * 1e-3, math.radians(tolerance_deg)
         best = None
@@ -384,6 +331,22 @@ class LwrKinematics:
                             f"no solution within the joint limits ({names} at its limit), {residual}")
         return IkResult(False, q, err_t * 1e3, math.degrees(err_r), total_iterations,
                         IkStatus.UNREACHABLE, f"no convergence from {starts} starts, {residual}")
+
+    def _out_of_reach(self, target: pin.SE3, q_seed: np.ndarray) -> IkResult | None:
+        """The failure of a target the arm cannot reach whatever its joints, judged by the
+        shoulder-wrist distance alone (with 5 mm slack: the true model's lengths differ a
+        little, and the solver decides close to the boundary); None if it may be reachable."""
+        wrist = target.translation - self._flange * target.rotation[:, 2]
+        reach = float(np.linalg.norm(wrist - self._shoulder))
+        if reach > self._reach_max + 5e-3:
+            return IkResult(False, q_seed.copy(), math.nan, math.nan, 0, IkStatus.UNREACHABLE,
+                            f"target out of reach: wrist centre {reach * 1e3:.1f} mm from the shoulder, "
+                            f"the arm reaches {self._reach_max * 1e3:.1f} mm")
+        if reach < self._reach_min - 5e-3:
+            return IkResult(False, q_seed.copy(), math.nan, math.nan, 0, IkStatus.JOINT_LIMITS,
+                            f"target too close to the shoulder: wrist centre {reach * 1e3:.1f} mm away, "
+                            f"the elbow limit allows no less than {self._reach_min * 1e3:.1f} mm")
+        return None
 
     def reach(self, base_T_tcp: np.ndarray, q_seed: np.ndarray | None = None, *,
               limit_margin_deg: float = 0.0) -> Reach:
@@ -520,84 +483,20 @@ def _workspace_joints(urdf_path: str, n: int = 200) -> np.ndarray:
     return np.array(joints)
 
 
-# Relative sizes of the error parameters before scaling (rotational: rad, translational: m).
-# Rotational errors sit mostly at the wrist and the flange mounting (little lever arm), the
-# proximal joints carry about 2 % of them each: otherwise 1 deg at the flange would mean
-# ~10 mm at the flange, far from the paper's 1 mm / 1 deg robot.
-_OFFSET_WEIGHTS = np.array([0.02, 0.02, 0.03, 0.03, 0.15, 0.20, 0.30])
-_TWIST_WEIGHTS = np.array([0.02, 0.02, 0.03, 0.03, 0.15, 0.20, 0.30])
-_TCP_ROTATION_WEIGHT = 1.0
-_LENGTH_WEIGHTS = np.array([1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.5])
-_TCP_TRANSLATION_WEIGHT = 0.5
-
-
-def _median_errors(nominal_poses: np.ndarray, joints: np.ndarray, errors: KinematicErrors,
-                   urdf_path: str) -> tuple[float, float]:
-    true_poses = LwrKinematics(urdf_path, errors).forward(joints)
-    position_mm, angle_deg = pose_difference(nominal_poses, true_poses)
-    return float(np.median(position_mm)), float(np.median(angle_deg))
-
-
 def sample_kinematic_errors(seed: int = 7, position_mm: float = 1.18, orientation_deg: float = 0.95,
                             urdf_path: str | pathlib.Path | None = None) -> KinematicErrors:
     """Seeded kinematic errors whose median effect over the workspace (200 fixed poses of
-    :func:`sample_workspace_poses`) is ``position_mm`` and ``orientation_deg``.
-
-    The seed picks the direction of the error vector; two scale factors, one for the
-    rotational parameters (joint offsets, twist errors, flange rotation) and one for the
-    translational ones (link placement and flange translation), are then solved for so that
-    the medians match exactly on that sample.
-    """
-    if not (position_mm >= 0 and orientation_deg >= 0 and math.isfinite(position_mm)
-            and math.isfinite(orientation_deg)):
-        raise ValueError(f"error magnitudes must be finite and >= 0, got {position_mm} mm, {orientation_deg} deg")
+    :func:`sample_workspace_poses`) is ``position_mm`` and ``orientation_deg``
+    (:func:`lwr_sim.kinematic_errors.scaled_errors` on this model)."""
+    check_magnitudes(position_mm, orientation_deg)
     if position_mm == 0 and orientation_deg == 0:
         return dataclasses.replace(KinematicErrors.zero(), seed=seed)
-    if position_mm == 0:
-        raise ValueError("an orientation error without any position error is not realisable "
-                         "(rotational joint errors always move the flange)")
     path = str(urdf_path) if urdf_path else str(default_urdf_path())
-    rng = np.random.default_rng(seed)
-    offsets = rng.standard_normal(7) * _OFFSET_WEIGHTS
-    twist_rot = np.zeros((7, 3))
-    twist_rot[:, :2] = rng.standard_normal((7, 2)) * _TWIST_WEIGHTS[:, None]
-    tcp_rot = rng.standard_normal(3) * _TCP_ROTATION_WEIGHT
-    lengths = rng.standard_normal((7, 3)) * _LENGTH_WEIGHTS[:, None]
-    tcp_trans = rng.standard_normal(3) * _TCP_TRANSLATION_WEIGHT
-
-    def build(s_rot: float, s_trans: float) -> KinematicErrors:
-        twists = np.concatenate([lengths * s_trans, twist_rot * s_rot], axis=1)
-        return KinematicErrors(offsets * s_rot, twists,
-                               np.concatenate([tcp_trans * s_trans, tcp_rot * s_rot]), seed)
-
     joints = _workspace_joints(path)
     nominal_poses = LwrKinematics(path).forward(joints)
 
-    # Orientation depends only on the rotational parameters and is almost linear in them.
-    s_rot = 0.0
-    if orientation_deg > 0:
-        s_rot = math.radians(orientation_deg)
-        for _ in range(6):
-            _, angle = _median_errors(nominal_poses, joints, build(s_rot, 0.0), path)
-            s_rot *= orientation_deg / angle
-    rot_only_mm, _ = _median_errors(nominal_poses, joints, build(s_rot, 0.0), path)
-    if rot_only_mm >= position_mm:
-        raise ValueError(f"orientation error {orientation_deg} deg alone moves the flange by "
-                         f"{rot_only_mm:.3f} mm (median); ask for a larger position error")
+    def median_errors(errors: KinematicErrors) -> tuple[float, float]:
+        position_mm, angle_deg = pose_difference(nominal_poses, LwrKinematics(path, errors).forward(joints))
+        return float(np.median(position_mm)), float(np.median(angle_deg))
 
-    # Position: bisection on the translational scale (median error grows with it).
-    lo, hi = 0.0, position_mm * 1e-3
-    while _median_errors(nominal_poses, joints, build(s_rot, hi), path)[0] < position_mm:
-        hi *= 2.0
-    for _ in range(50):
-        mid = 0.5 * (lo + hi)
-        if _median_errors(nominal_poses, joints, build(s_rot, mid), path)[0] < position_mm:
-            lo = mid
-        else:
-            hi = mid
-        if hi - lo < 1e-9:
-            break
-    errors = build(s_rot, 0.5 * (lo + hi))
-    med_mm, med_deg = _median_errors(nominal_poses, joints, errors, path)
-    return dataclasses.replace(errors, median_position_error_mm=med_mm,
-                               median_orientation_error_deg=med_deg)
+    return scaled_errors(seed, position_mm, orientation_deg, median_errors)

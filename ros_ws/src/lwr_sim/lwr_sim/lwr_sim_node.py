@@ -329,7 +329,8 @@ class LwrSimNode(Node):
         goal = goal_handle.request
         try:
             base_T_tcp_target = pose_stamped_to_matrix(goal.target, expected_frame=contract.LWR_BASE, name="target")
-            problem = duration_scale_problem(goal.duration_scale, float(self.get_parameter("min_motion_duration").value),
+            problem = duration_scale_problem(goal.duration_scale,
+                                             float(self.get_parameter("min_motion_duration").value),
                                              float(self.get_parameter("max_motion_duration").value))
             if problem:
                 raise se3.PoseError(problem)
@@ -426,7 +427,8 @@ class LwrSimNode(Node):
 
 
 def main(args=None) -> None:
-    run_node(LwrSimNode, args, num_threads=6, startup_errors=(ValueError, FileNotFoundError))  # UrdfError is a ValueError
+    # UrdfError is a ValueError.
+    run_node(LwrSimNode, args, num_threads=6, startup_errors=(ValueError, FileNotFoundError))
 
 
 if __name__ == "__main__":

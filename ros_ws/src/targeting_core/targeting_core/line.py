@@ -26,10 +26,10 @@ from collections.abc import Callable, Iterable
 from typing import Any
 
 import numpy as np
-import yaml
 from scipy.special import chndtrix
 
 from targeting_core import se3
+from targeting_core.share_files import load_yaml_mapping, share_file
 
 __all__ = ["LineError", "Line", "LineErrors", "LineErrorBounds", "ViewVolume", "ToolDefinition",
            "REFERENCE_PARALLEL_COS", "tip_pose_on_line", "roll_of", "line_errors", "line_error_bounds",
@@ -359,17 +359,7 @@ class ToolDefinition:
 def default_tool_path() -> pathlib.Path:
     """The default tool file: the package's ``config/default_tool.yaml`` (source tree, else the
     install's ``share/targeting_core/config``)."""
-    here = pathlib.Path(__file__)
-    candidates = [here.resolve().parents[1] / _TOOL_RELATIVE]
-    if len(here.parents) > 4:
-        candidates.append(here.parents[4] / "share" / _PACKAGE / _TOOL_RELATIVE)
-    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
-        if prefix:
-            candidates.append(pathlib.Path(prefix) / "share" / _PACKAGE / _TOOL_RELATIVE)
-    for candidate in candidates:
-        if candidate.is_file():
-            return candidate
-    raise LineError("default tool file not found; looked in: " + ", ".join(map(str, candidates)))
+    return share_file(_PACKAGE, _TOOL_RELATIVE, __file__, LineError, "tool file")
 
 
 def tool_definition_from_dict(data: Any, source: str = "<dict>") -> ToolDefinition:
@@ -402,11 +392,5 @@ def tool_definition_from_dict(data: Any, source: str = "<dict>") -> ToolDefiniti
 def load_tool_definition(path: str | os.PathLike | None = None) -> ToolDefinition:
     """Load a tool definition YAML (default: :func:`default_tool_path`)."""
     path = default_tool_path() if path is None or str(path) == "" else pathlib.Path(path)
-    try:
-        data = yaml.safe_load(pathlib.Path(path).read_text())
-    except OSError as exc:
-        raise LineError(f"cannot read tool file {path}: {exc}") from exc
-    except yaml.YAMLError as exc:
-        raise LineError(f"tool file {path} is not valid YAML: {exc}") from exc
-    return tool_definition_from_dict(data, str(path))
+    return tool_definition_from_dict(load_yaml_mapping(path, LineError, "tool file"), str(path))
 

@@ -21,10 +21,10 @@ import pathlib
 from typing import Any
 
 import numpy as np
-import yaml
 
 from targeting_core import contract, se3
 from targeting_core.line import Line
+from targeting_core.share_files import load_yaml_mapping
 
 __all__ = ["PlanError", "Head", "Trajectory", "Plan", "PLAN_FRAMES", "ENTRY_INSIDE_TOLERANCE_MM",
            "load_plan", "plan_from_dict", "plan_to_dict", "retreat_point", "approach_point",
@@ -166,13 +166,7 @@ def plan_from_dict(data: Any, source: str = "<plan>") -> Plan:
 
 def load_plan(path: str | os.PathLike) -> Plan:
     """Read and validate a plan YAML file (:func:`plan_from_dict`)."""
-    try:
-        data = yaml.safe_load(pathlib.Path(path).read_text())
-    except OSError as exc:
-        raise PlanError(f"cannot read plan {path}: {exc}") from exc
-    except yaml.YAMLError as exc:
-        raise PlanError(f"plan {path} is not valid YAML: {exc}") from exc
-    return plan_from_dict(data, str(path))
+    return plan_from_dict(load_yaml_mapping(path, PlanError, "plan"), str(path))
 
 
 def plan_to_dict(plan: Plan) -> dict:

@@ -232,10 +232,10 @@ def test_bad_tool_definitions(data, words):
         ln.tool_definition_from_dict(data)
 
 
-def test_tool_file_errors(tmp_path):
-    with pytest.raises(ln.LineError, match="cannot read"):
+def test_tool_file_errors_are_line_errors(tmp_path):
+    """Reading is targeting_core.share_files' (tested there); here: its errors are LineErrors."""
+    with pytest.raises(ln.LineError, match=f"cannot read tool file {tmp_path / 'missing.yaml'}: "):
         ln.load_tool_definition(tmp_path / "missing.yaml")
-    bad = tmp_path / "bad.yaml"
-    bad.write_text("tool_T_tip: [1, 2\n")
-    with pytest.raises(ln.LineError, match="not valid YAML"):
-        ln.load_tool_definition(bad)
+    (tmp_path / "list.yaml").write_text("[1, 2]\n")
+    with pytest.raises(ln.LineError, match="tool file .*list.yaml must be a mapping"):
+        ln.load_tool_definition(tmp_path / "list.yaml")

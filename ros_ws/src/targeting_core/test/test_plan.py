@@ -80,12 +80,11 @@ def test_bad_plans_are_refused_naming_trajectory_and_field(path, value, words):
         pl.plan_from_dict(_with(path, value), "plan.yaml")
 
 
-def test_plan_file_errors(tmp_path):
-    with pytest.raises(pl.PlanError, match="cannot read"):
-        pl.load_plan(tmp_path / "none.yaml")
+def test_plan_file_errors_are_plan_errors(tmp_path):
+    """Reading is targeting_core.share_files' (tested there); here: its errors are PlanErrors."""
     bad = tmp_path / "bad.yaml"
     bad.write_text("frame: [\n")
-    with pytest.raises(pl.PlanError, match="not valid YAML"):
+    with pytest.raises(pl.PlanError, match=f"plan {bad} is not valid YAML: "):
         pl.load_plan(bad)
     with pytest.raises(pl.PlanError, match="must be a mapping"):
         pl.plan_from_dict([1, 2])
@@ -128,7 +127,8 @@ def test_segment_clearance():
 
 def test_path_between_neighbours_is_direct():
     half = math.radians(22.5)  # 45 deg apart at 120 mm: the chord keeps 21 mm from the head
-    a, b = 0.12 * np.array([0.0, math.sin(half), math.cos(half)]), 0.12 * np.array([0.0, -math.sin(half), math.cos(half)])
+    a = 0.12 * np.array([0.0, math.sin(half), math.cos(half)])
+    b = 0.12 * np.array([0.0, -math.sin(half), math.cos(half)])
     path = pl.path_around_head(a, b, HEAD, CLEARANCE)
     assert len(path) == 1 and np.allclose(path[0], b)
     wide = pl.path_around_head(0.12 * np.array([0.0, 1.0, 0.0]), 0.12 * np.array([0.0, -1.0, 0.0]), HEAD, CLEARANCE)
@@ -173,8 +173,9 @@ def test_transition_from_one_line_to_the_opposite_side():
     assert len(poses) >= 3
     angles = [se3.rotation_angle(p[:3, :3].T @ approach[:3, :3]) for p in poses]
     assert all(b <= a + 1e-9 for a, b in zip(angles, angles[1:], strict=False))
+    # The first segment keeps the standoff (10 mm along a line off the centre), then the path goes out.
     for a, b in zip([here, *poses[:-1]], poses, strict=True):
-        assert pl.segment_clearance_m(a[:3, 3], b[:3, 3], HEAD) >= 0.009  # the standoff (10 mm along a line off the centre), then out
+        assert pl.segment_clearance_m(a[:3, 3], b[:3, 3], HEAD) >= 0.009
     for a, b in zip(poses[:-1], poses[1:], strict=True):
         assert pl.segment_clearance_m(a[:3, 3], b[:3, 3], HEAD) >= 0.5 * CLEARANCE - 1e-9
     clear = se3.translation_pose([0.0, 0.0, 0.3]) @ here

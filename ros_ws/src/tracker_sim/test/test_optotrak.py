@@ -314,8 +314,9 @@ def test_tilting_the_tool_past_the_cone_hides_it(scene, azimuth_deg):
     first_lost = angles[statuses.index(DrfVisibility.NOT_VISIBLE)]
     assert 39.0 <= first_lost <= 45.0  # the markers vanish at about 42 deg of tilt
     # Once lost, it stays lost for larger tilts; before, it was fitted.
-    assert all(s == DrfVisibility.NOT_VISIBLE for s in statuses[statuses.index(DrfVisibility.NOT_VISIBLE):])
-    assert all(s in (DrfVisibility.OK, DrfVisibility.PARTIALLY_VISIBLE) for s in statuses[:statuses.index(DrfVisibility.NOT_VISIBLE)])
+    lost = statuses.index(DrfVisibility.NOT_VISIBLE)
+    assert all(s == DrfVisibility.NOT_VISIBLE for s in statuses[lost:])
+    assert all(s in (DrfVisibility.OK, DrfVisibility.PARTIALLY_VISIBLE) for s in statuses[:lost])
     assert statuses[0] == DrfVisibility.OK
 
 
@@ -432,6 +433,10 @@ def test_bad_configurations_are_rejected():
         FaultConfig(dropout_probability=1.5)
     with pytest.raises(ValueError, match="outlier_min_mm"):
         FaultConfig(outlier_min_mm=10.0, outlier_max_mm=5.0)
+    with pytest.raises(ValueError, match="faults: freeze_duration_s must be finite and >= 0"):
+        FaultConfig(freeze_duration_s=-1.0)
+    with pytest.raises(TypeError):  # nine figures in one unit: by keyword only
+        TrackerConfig(0.1, 0.15)
     body = RigidBody("b", np.eye(3) * 0.05, [0, 0, 1.0])
     tracker = Optotrak([body])
     with pytest.raises(ValueError, match="finite"):

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import bisect
+import dataclasses
 import sys
 import threading
 import time
@@ -57,17 +58,17 @@ def summarise(name: str, loc_T_expected: np.ndarray, loc_T_measured: np.ndarray,
     from targeting_core import se3
 
     t_mm, r_deg = se3.distance_mm_deg(loc_T_expected, loc_T_measured)
+    rms_mm, rms_deg = np.sqrt(np.mean(t_mm ** 2)), np.sqrt(np.mean(r_deg ** 2))
     lines = [f"{name}: {len(t_mm)} frames compared",
-             f"  per frame      translation {t_mm.mean():.4f} +- {t_mm.std():.4f} mm (RMS {np.sqrt(np.mean(t_mm ** 2)):.4f}, "
+             f"  per frame      translation {t_mm.mean():.4f} +- {t_mm.std():.4f} mm (RMS {rms_mm:.4f}, "
              f"max {t_mm.max():.4f}); rotation {r_deg.mean():.4f} +- {r_deg.std():.4f} deg "
-             f"(RMS {np.sqrt(np.mean(r_deg ** 2)):.4f}, max {r_deg.max():.4f})",
+             f"(RMS {rms_deg:.4f}, max {r_deg.max():.4f})",
              f"  predicted      translation RMS {predicted_rms[0]:.4f} mm, rotation RMS {predicted_rms[1]:.4f} deg "
              f"(marker noise propagated through the fit)"]
     # Average the error poses inv(expected) @ measured in blocks: valid while the robot moves too.
     error = se3.inverse(loc_T_expected) @ loc_T_measured
     blocks = len(error) // AVERAGE_FRAMES
-    ok = bool(len(t_mm)) and np.sqrt(np.mean(t_mm ** 2)) < 2.0 * predicted_rms[0] \
-        and np.sqrt(np.mean(r_deg ** 2)) < 2.0 * predicted_rms[1]
+    ok = bool(len(t_mm)) and rms_mm < 2.0 * predicted_rms[0] and rms_deg < 2.0 * predicted_rms[1]
     if blocks:
         averaged = se3.average_poses(error[: blocks * AVERAGE_FRAMES].reshape(blocks, AVERAGE_FRAMES, 4, 4))
         at_mm, ar_deg = se3.distance_mm_deg(averaged)
@@ -81,14 +82,50 @@ def summarise(name: str, loc_T_expected: np.ndarray, loc_T_measured: np.ndarray,
 
 
 def _predicted_rms(body, loc_T_body, tracker) -> tuple[float, float]:
-    from tracker_sim.optotrak import predicted_pose_covariance
+    from tracker_sim.pose_fit import predicted_pose_covariance
 
     cov = predicted_pose_covariance(body, loc_T_body, tracker)
     return (float(np.sqrt(np.trace(cov[:3, :3]))) * 1e3,
             float(np.degrees(np.sqrt(np.trace(cov[3:, 3:])))))
 
 
+@dataclasses.dataclass
+class _Streams:
+    """What the check received: the true flange poses (stamps [s] and ``base_T_tcp``), the DRF
+    poses by name as ``(stamp, arrival, frame_id, loc_T_body)`` and the tracker statuses."""
+
+    truth_stamps: list[float] = dataclasses.field(default_factory=list)
+    truth_poses: list[np.ndarray] = dataclasses.field(default_factory=list)
+    received: dict[str, list] = dataclasses.field(default_factory=lambda: {"tool": [], "base_drf": []})
+    statuses: list = dataclasses.field(default_factory=list)
+
+
 def main(argv: list[str] | None = None) -> int:
+    args = _arguments(argv)
+    from tracker_sim.scene import load_scene
+
+    scene = load_scene(args.scene or None)
+    streams, tour_ok = _listen(scene, args)
+    print(f"tracker_sim.check: scene {scene.path}")
+    if streams.statuses:
+        _print_status(streams.statuses)
+    if not streams.truth_stamps or not streams.received["tool"]:
+        print("no ground truth or no tool poses received: are lwr_sim and tracker_sim running "
+              "(same ROS_DOMAIN_ID), and is the tool visible?", file=sys.stderr)
+        return 2
+
+    all_ok = True
+    for name in ("tool", "base_drf"):
+        lines, ok = _compare(name, scene, streams, args.frames)
+        print("\n".join(lines))
+        all_ok = all_ok and ok
+    print("AGREES with ground truth within the noise" if all_ok else "DISAGREES with ground truth")
+    if args.tour > 0:
+        print("tour: the tool was visible at every pose" if tour_ok else "tour: the tool was NOT visible everywhere")
+    return 0 if all_ok and tour_ok else 1
+
+
+def _arguments(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="python -m tracker_sim.check", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--frames", type=int, default=500, help="tool poses to compare (default 500)")
@@ -97,120 +134,127 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--tour", type=int, default=0, metavar="N",
                         help="afterwards, move the robot (/lwr/move_to_pose) through N random SEEG-like "
                              "flange poses and report the tool's visibility at each, then back")
-    args = parser.parse_args(argv)
+    return parser.parse_args(argv)
 
+
+def _listen(scene, args: argparse.Namespace) -> tuple[_Streams, bool]:
+    """Receive ``args.frames`` tool poses (or until the timeout), then tour if asked. The DRF
+    poses returned are those before the tour; the ground truth runs on through it."""
     from geometry_msgs.msg import PoseStamped
 
     from targeting_core.ros_client import GraphClient
     from targeting_core.ros_conversions import pose_stamped_to_matrix
     from targeting_interfaces.msg import TrackerStatus
-    from tracker_sim.scene import load_scene
 
-    scene = load_scene(args.scene or None)
+    streams = _Streams()
     lock = threading.Lock()
-    truth_stamps: list[float] = []
-    truth_poses: list[np.ndarray] = []
-    received = {"tool": [], "base_drf": []}
-    statuses: list = []
     tour_ok = True
     with GraphClient("tracker_sim_check", num_threads=1, polled=False) as client:
 
         def on_truth(msg):
             with lock:
                 stamp = _stamp(msg)
-                if truth_stamps and stamp < truth_stamps[-1]:
-                    truth_stamps.clear()
-                    truth_poses.clear()
-                truth_stamps.append(stamp)
-                truth_poses.append(pose_stamped_to_matrix(msg, expected_frame=contract.LWR_BASE))
+                if streams.truth_stamps and stamp < streams.truth_stamps[-1]:
+                    streams.truth_stamps.clear()
+                    streams.truth_poses.clear()
+                streams.truth_stamps.append(stamp)
+                streams.truth_poses.append(pose_stamped_to_matrix(msg, expected_frame=contract.LWR_BASE))
 
         def on_pose(name):
             def callback(msg):
                 arrival = client.node.get_clock().now().nanoseconds * 1e-9
                 with lock:
-                    received[name].append((_stamp(msg), arrival, msg.header.frame_id,
-                                           pose_stamped_to_matrix(msg)))
+                    streams.received[name].append((_stamp(msg), arrival, msg.header.frame_id,
+                                                   pose_stamped_to_matrix(msg)))
             return callback
 
         client.subscribe(PoseStamped, contract.LWR_GROUND_TRUTH_TCP_POSE, on_truth, contract.SENSOR_DATA)
         client.subscribe(PoseStamped, contract.TRACKER_TOOL_POSE, on_pose("tool"))
         client.subscribe(PoseStamped, contract.TRACKER_BASE_DRF_POSE, on_pose("base_drf"))
-        client.subscribe(TrackerStatus, contract.TRACKER_STATUS, statuses.append, 50)  # reliable, as published
+        client.subscribe(TrackerStatus, contract.TRACKER_STATUS, streams.statuses.append, 50)  # reliable, as published
         deadline = time.monotonic() + args.timeout
         while time.monotonic() < deadline:
             with lock:
-                if len(received["tool"]) >= args.frames + 5:
+                if len(streams.received["tool"]) >= args.frames + 5:
                     break
             time.sleep(0.05)
         with lock:
-            snapshot = {name: list(values) for name, values in received.items()}
+            snapshot = {name: list(values) for name, values in streams.received.items()}
         if args.tour > 0:
-            tour_ok = _tour(client, scene, args.tour, lock, received, statuses)
-    received = snapshot
+            tour_ok = _tour(client, scene, args.tour, lock, streams.received, streams.statuses)
+    return dataclasses.replace(streams, received=snapshot), tour_ok
 
-    print(f"tracker_sim.check: scene {scene.path}")
-    if statuses:
-        last = statuses[-1]
-        for drf in (last.base_drf, last.tool):
-            print(f"  status {drf.name}: {drf.status} visible={drf.visible} markers {drf.markers_seen}/"
-                  f"{drf.markers_total} fit RMS {drf.fit_rms_mm:.3f} mm {drf.message}")
-        print(f"  noise          {last.noise_correlated_fraction:g} of the marker noise variance drifting "
-              f"(correlation time {last.noise_correlation_time_s:g} s) at {last.frame_rate_hz:g} Hz: a "
-              f"{AVERAGE_FRAMES}-frame mean scatters {mean_sd_factor(last):.3f} times one frame")
-        stamps = np.array([_stamp(s) for s in statuses])
-        numbers = np.array([s.frame_number for s in statuses])
-        if len(stamps) > 1 and stamps[-1] > stamps[0]:
-            span = stamps[-1] - stamps[0]
-            print(f"  frame rate {(numbers[-1] - numbers[0]) / span:.1f} Hz by frame numbers "
-                  f"over {span:.2f} s; {len(statuses)} status messages received "
-                  f"({(len(stamps) - 1) / span:.1f} Hz)")
-    if not truth_stamps or not received["tool"]:
-        print("no ground truth or no tool poses received: are lwr_sim and tracker_sim running "
-              "(same ROS_DOMAIN_ID), and is the tool visible?", file=sys.stderr)
-        return 2
 
-    stamps = np.array(truth_stamps)
-    poses = np.array(truth_poses)
-    all_ok = True
-    for name in ("tool", "base_drf"):
-        expected, measured, skipped, unmatched, latency = [], [], 0, 0, []
-        bad_frames = {r[2] for r in received[name]} - {contract.LOCALIZER}
-        if bad_frames:
-            print(f"  {name}: wrong frame_id(s) {sorted(bad_frames)}")
-            all_ok = False
-        for stamp, arrival, _, loc_T_measured in received[name][: args.frames]:
-            latency.append(arrival - stamp)
-            i = bisect.bisect_right(stamps, stamp) - 1
-            if i < 1 or i + 1 >= len(stamps):
-                unmatched += 1  # outside the ground truth received here (e.g. before discovery)
-                continue
-            # Skip frames while the robot moves: the truth sample may be one period off.
-            if np.max(np.abs(poses[i + 1][:3, 3] - poses[i - 1][:3, 3])) > 1e-6:
-                skipped += 1
-                continue
-            base_T_tcp = poses[i]
-            expected.append(scene.loc_T_drf if name == "base_drf" else scene.loc_T_tool(base_T_tcp))
-            measured.append(loc_T_measured)
-        if not expected:
-            print(f"  {name}: no frames to compare ({skipped} skipped while the robot moved, "
-                  f"{unmatched} outside the ground truth received here)")
-            all_ok = False
+def _print_status(statuses: list) -> None:
+    """The last status per DRF, the noise it states, and the frame rate over the statuses."""
+    last = statuses[-1]
+    for drf in (last.base_drf, last.tool):
+        print(f"  status {drf.name}: {drf.status} visible={drf.visible} markers {drf.markers_seen}/"
+              f"{drf.markers_total} fit RMS {drf.fit_rms_mm:.3f} mm {drf.message}")
+    print(f"  noise          {last.noise_correlated_fraction:g} of the marker noise variance drifting "
+          f"(correlation time {last.noise_correlation_time_s:g} s) at {last.frame_rate_hz:g} Hz: a "
+          f"{AVERAGE_FRAMES}-frame mean scatters {mean_sd_factor(last):.3f} times one frame")
+    stamps = np.array([_stamp(s) for s in statuses])
+    numbers = np.array([s.frame_number for s in statuses])
+    if len(stamps) > 1 and stamps[-1] > stamps[0]:
+        span = stamps[-1] - stamps[0]
+        print(f"  frame rate {(numbers[-1] - numbers[0]) / span:.1f} Hz by frame numbers "
+              f"over {span:.2f} s; {len(statuses)} status messages received "
+              f"({(len(stamps) - 1) / span:.1f} Hz)")
+
+
+def _compare(name: str, scene, streams: _Streams, frames: int) -> tuple[list[str], bool]:
+    """Report lines for one DRF's first ``frames`` poses against the truth, and whether it agrees."""
+    lines = []
+    bad_frames = {r[2] for r in streams.received[name]} - {contract.LOCALIZER}
+    if bad_frames:
+        lines.append(f"  {name}: wrong frame_id(s) {sorted(bad_frames)}")
+    pairs = _pair_with_truth(name, scene, streams, frames)
+    if not pairs.expected:
+        lines.append(f"  {name}: no frames to compare ({pairs.skipped} skipped while the robot moved, "
+                     f"{pairs.unmatched} outside the ground truth received here)")
+        return lines, False
+    body = scene.base_drf if name == "base_drf" else scene.tool
+    summary, ok = summarise(name, np.array(pairs.expected), np.array(pairs.measured),
+                            _predicted_rms(body, pairs.expected[-1], scene.tracker),
+                            mean_sd_factor(streams.statuses[-1] if streams.statuses else None))
+    latency_ms = np.array(pairs.latency) * 1e3
+    summary.append(f"  latency        stamp to arrival here: median {np.median(latency_ms):.3f} ms, "
+                   f"p99 {np.percentile(latency_ms, 99):.3f} ms"
+                   + (f"; {pairs.skipped} frames skipped while the robot moved" if pairs.skipped else "")
+                   + (f"; {pairs.unmatched} frames outside the ground truth received here" if pairs.unmatched else ""))
+    return lines + summary, ok and not bad_frames
+
+
+@dataclasses.dataclass
+class _Pairs:
+    """Tracker poses paired with the true ones they were measured from."""
+
+    expected: list[np.ndarray] = dataclasses.field(default_factory=list)
+    measured: list[np.ndarray] = dataclasses.field(default_factory=list)
+    latency: list[float] = dataclasses.field(default_factory=list)
+    skipped: int = 0
+    unmatched: int = 0
+
+
+def _pair_with_truth(name: str, scene, streams: _Streams, frames: int) -> _Pairs:
+    """Pair each pose with the newest true flange pose stamped at or before it; frames while
+    the robot moves are skipped (the truth sample may be one period off)."""
+    stamps = np.array(streams.truth_stamps)
+    poses = np.array(streams.truth_poses)
+    pairs = _Pairs()
+    for stamp, arrival, _, loc_T_measured in streams.received[name][:frames]:
+        pairs.latency.append(arrival - stamp)
+        i = bisect.bisect_right(stamps, stamp) - 1
+        if i < 1 or i + 1 >= len(stamps):
+            pairs.unmatched += 1  # outside the ground truth received here (e.g. before discovery)
             continue
-        body = scene.base_drf if name == "base_drf" else scene.tool
-        lines, ok = summarise(name, np.array(expected), np.array(measured),
-                              _predicted_rms(body, expected[-1], scene.tracker),
-                              mean_sd_factor(statuses[-1] if statuses else None))
-        latency_ms = np.array(latency) * 1e3
-        lines.append(f"  latency        stamp to arrival here: median {np.median(latency_ms):.3f} ms, "
-                     f"p99 {np.percentile(latency_ms, 99):.3f} ms"
-                     + (f"; {skipped} frames skipped while the robot moved" if skipped else "")
-                     + (f"; {unmatched} frames outside the ground truth received here" if unmatched else ""))
-        print("\n".join(lines))
-        all_ok = all_ok and ok
-    print("AGREES with ground truth within the noise" if all_ok else "DISAGREES with ground truth")
-    if args.tour > 0:
-        print("tour: the tool was visible at every pose" if tour_ok else "tour: the tool was NOT visible everywhere")
-    return 0 if all_ok and tour_ok else 1
+        if np.max(np.abs(poses[i + 1][:3, 3] - poses[i - 1][:3, 3])) > 1e-6:
+            pairs.skipped += 1
+            continue
+        pairs.expected.append(scene.loc_T_drf if name == "base_drf" else scene.loc_T_tool(poses[i]))
+        pairs.measured.append(loc_T_measured)
+    return pairs
 
 
 def seeg_poses(ready_base_T_tcp: np.ndarray, count: int, seed: int = 0) -> np.ndarray:
@@ -270,7 +314,8 @@ def _tour(client, scene, count, lock, received, statuses) -> bool:
             line += f", |measured - nominal target| {error_mm.mean():.2f} mm / {error_deg.mean():.2f} deg"
         view = scene.loc_T_tool(target)
         sight = -view[:3, 3] / np.linalg.norm(view[:3, 3])
-        line += f", DRF normal {np.degrees(np.arccos(np.clip(view[:3, 2] @ sight, -1, 1))):.1f} deg off the line of sight"
+        off_sight_deg = np.degrees(np.arccos(np.clip(view[:3, 2] @ sight, -1, 1)))
+        line += f", DRF normal {off_sight_deg:.1f} deg off the line of sight"
         print(line + ("" if last_status.status == 0 else f" ({last_status.message})"))
         ok_everywhere = ok_everywhere and last_status.status == 0
     return ok_everywhere

@@ -18,9 +18,10 @@ Each dynamic reference frame (DRF) is a rigid body of active markers. One tracke
 a missing ground truth (NO_GROUND_TRUTH), frame dropouts and a frozen stream.
 
 Everything is vectorised over the bodies and markers of a frame (no per-marker Python
-loops), so a frame with two DRFs costs well under a millisecond. Lengths are metres unless
-a name says ``_mm``; the localizer frame follows the Optotrak convention: z is the viewing
-axis, pointing away from the camera into the scene, the camera sits at the origin.
+loops), so a frame with two DRFs costs well under a millisecond. The bodies, volume, model
+and faults are :mod:`tracker_sim.tracker_config`'s, the fit and its predicted covariance
+:mod:`tracker_sim.pose_fit`'s; this module re-exports them. Lengths and the localizer frame
+are as in :mod:`tracker_sim.tracker_config`.
 """
 
 from __future__ import annotations
@@ -28,192 +29,19 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Mapping, Sequence
+from typing import NamedTuple
 
 import numpy as np
 
 from targeting_core.contract import DrfVisibility
+from tracker_sim.pose_fit import fit_rigid, predicted_pose_covariance
+from tracker_sim.tracker_config import MM, FaultConfig, MeasurementVolume, RigidBody, TrackerConfig
 
 __all__ = [
     "RigidBody", "MeasurementVolume", "TrackerConfig", "FaultConfig",
     "BodyMeasurement", "Frame", "Optotrak", "TrackerStream", "fit_rigid",
     "predicted_pose_covariance", "PoseCovarianceCache",
 ]
-
-MM = 1e-3
-"""Metres per millimetre."""
-
-
-# --------------------------------------------------------------------------- configuration
-
-@dataclasses.dataclass(frozen=True)
-class RigidBody:
-    """A DRF: marker positions ``(n, 3)`` [m] in its own frame and their emission axes.
-
-    ``normals`` are unit vectors ``(n, 3)`` (the direction each active marker emits in; a
-    planar DRF has one normal for all markers). Validated: at least three finite,
-    non-collinear markers.
-    """
-
-    name: str
-    markers: np.ndarray
-    normals: np.ndarray
-
-    def __post_init__(self) -> None:
-        markers = np.array(self.markers, dtype=float)
-        if markers.ndim != 2 or markers.shape[1] != 3 or markers.shape[0] < 3:
-            raise ValueError(f"rigid body '{self.name}': markers must be an (n >= 3, 3) array, "
-                             f"got shape {markers.shape}")
-        if not np.all(np.isfinite(markers)):
-            raise ValueError(f"rigid body '{self.name}': marker positions must be finite")
-        normals = np.array(self.normals, dtype=float)
-        normals = np.broadcast_to(normals, markers.shape).copy() if normals.shape == (3,) else normals
-        if normals.shape != markers.shape or not np.all(np.isfinite(normals)):
-            raise ValueError(f"rigid body '{self.name}': normals must be one finite (3,) vector "
-                             f"or one per marker, got shape {normals.shape}")
-        norms = np.linalg.norm(normals, axis=1)
-        if np.any(norms < 1e-9):
-            raise ValueError(f"rigid body '{self.name}': a marker normal is the zero vector")
-        centred = markers - markers.mean(axis=0)
-        singular = np.linalg.svd(centred, compute_uv=False)
-        if singular[1] < 1e-3 * max(singular[0], 1e-12) or singular[0] < 1e-6:
-            raise ValueError(f"rigid body '{self.name}': markers are (nearly) collinear or "
-                             f"coincident; a pose cannot be fitted to them")
-        markers.setflags(write=False)
-        normals = normals / norms[:, None]
-        normals.setflags(write=False)
-        object.__setattr__(self, "markers", markers)
-        object.__setattr__(self, "normals", normals)
-
-    @property
-    def marker_count(self) -> int:
-        return int(self.markers.shape[0])
-
-    def marker_distances(self) -> np.ndarray:
-        """Sorted pairwise marker distances [m] (a non-symmetric layout has distinct ones)."""
-        diff = self.markers[:, None, :] - self.markers[None, :, :]
-        upper = np.triu_indices(self.marker_count, k=1)
-        return np.sort(np.linalg.norm(diff, axis=-1)[upper])
-
-
-@dataclasses.dataclass(frozen=True)
-class MeasurementVolume:
-    """A frustum along the localizer z axis: depth in ``[near_m, far_m]`` and within the
-    horizontal (x) and vertical (y) half-angles of the viewing axis."""
-
-    near_m: float = 1.5
-    far_m: float = 6.0
-    half_angle_horizontal_deg: float = 25.0
-    half_angle_vertical_deg: float = 20.0
-
-    def __post_init__(self) -> None:
-        if not (0.0 < self.near_m < self.far_m) or not math.isfinite(self.far_m):
-            raise ValueError(f"measurement volume: need 0 < near_m < far_m, got "
-                             f"near_m={self.near_m}, far_m={self.far_m}")
-        for name in ("half_angle_horizontal_deg", "half_angle_vertical_deg"):
-            value = getattr(self, name)
-            if not (0.0 < value < 90.0):
-                raise ValueError(f"measurement volume: {name} must be in (0, 90), got {value}")
-
-    def contains(self, loc_points: np.ndarray) -> np.ndarray:
-        """Boolean array ``(...)``: which points ``(..., 3)`` (localizer frame) are inside."""
-        p = np.asarray(loc_points, dtype=float)
-        depth = p[..., 2]
-        return ((depth >= self.near_m) & (depth <= self.far_m)
-                & (np.abs(p[..., 0]) <= depth * math.tan(math.radians(self.half_angle_horizontal_deg)))
-                & (np.abs(p[..., 1]) <= depth * math.tan(math.radians(self.half_angle_vertical_deg))))
-
-    def describe_outside(self, loc_point: np.ndarray) -> str:
-        """Why one point is outside, e.g. ``'depth 1.20 m < near limit 1.50 m'``."""
-        x, y, z = (float(v) for v in loc_point)
-        if z < self.near_m:
-            return f"depth {z:.2f} m < near limit {self.near_m:.2f} m"
-        if z > self.far_m:
-            return f"depth {z:.2f} m > far limit {self.far_m:.2f} m"
-        horizontal = math.degrees(math.atan2(abs(x), z))
-        if horizontal > self.half_angle_horizontal_deg:
-            return f"{horizontal:.1f} deg off-axis horizontally > {self.half_angle_horizontal_deg:.1f} deg"
-        vertical = math.degrees(math.atan2(abs(y), z))
-        return f"{vertical:.1f} deg off-axis vertically > {self.half_angle_vertical_deg:.1f} deg"
-
-
-@dataclasses.dataclass(frozen=True)
-class TrackerConfig:
-    """The tracker's measurement model (Certus-like defaults)."""
-
-    noise_lateral_mm: float = 0.1
-    """Per-axis RMS marker noise across the view (localizer x and y) [mm]."""
-    noise_depth_mm: float = 0.15
-    """RMS marker noise along the viewing axis (localizer z) [mm]."""
-    resolution_mm: float = 0.01
-    """Marker coordinates are quantised to this step [mm]; 0 disables quantisation."""
-    visibility_cone_deg: float = 42.0
-    """A marker is seen only if its emission axis is within this angle of the camera."""
-    volume: MeasurementVolume = dataclasses.field(default_factory=MeasurementVolume)
-    max_marker_residual_mm: float = 0.5
-    """Markers whose fit residual exceeds this are rejected as outliers (leave-one-out)."""
-    min_markers: int = 3
-    """Fewest markers a pose is fitted from (3 is the minimum for a rigid body)."""
-    noise_correlation_time_s: float = 0.0
-    """Correlation time of the drifting share of the marker noise [s]; 0: all noise is white."""
-    noise_correlated_fraction: float = 0.0
-    """Share (0..1) of each marker coordinate's noise variance that drifts: an AR(1) process
-    with ``noise_correlation_time_s``; the total variance stays ``noise_*_mm ** 2``."""
-
-    def __post_init__(self) -> None:
-        for name in ("noise_lateral_mm", "noise_depth_mm", "resolution_mm", "noise_correlation_time_s"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0.0):
-                raise ValueError(f"tracker: {name} must be finite and >= 0, got {value}")
-        if not (0.0 <= self.noise_correlated_fraction <= 1.0):
-            raise ValueError(f"tracker: noise_correlated_fraction must be in [0, 1], got "
-                             f"{self.noise_correlated_fraction}")
-        if not (0.0 < self.visibility_cone_deg <= 90.0):
-            raise ValueError(f"tracker: visibility_cone_deg must be in (0, 90], got {self.visibility_cone_deg}")
-        if not (self.max_marker_residual_mm > 0.0):
-            raise ValueError(f"tracker: max_marker_residual_mm must be > 0, got {self.max_marker_residual_mm}")
-        if int(self.min_markers) < 3:
-            raise ValueError(f"tracker: min_markers must be >= 3, got {self.min_markers}")
-
-    @property
-    def sigma_m(self) -> np.ndarray:
-        """Per-axis marker noise ``(3,)`` [m] in the localizer frame."""
-        return np.array([self.noise_lateral_mm, self.noise_lateral_mm, self.noise_depth_mm]) * MM
-
-    @property
-    def drifts(self) -> bool:
-        """Whether a share of the noise is correlated in time (a zero correlation time is white)."""
-        return self.noise_correlated_fraction > 0.0 and self.noise_correlation_time_s > 0.0
-
-
-@dataclasses.dataclass(frozen=True)
-class FaultConfig:
-    """Fault injection, every fault off by default; random faults use the stream's seed."""
-
-    dropout_probability: float = 0.0
-    """Probability that a whole frame is lost (nothing published, frame number skips)."""
-    outlier_probability: float = 0.0
-    """Per seen marker and frame: probability of a reflection measured far from the marker."""
-    outlier_min_mm: float = 5.0
-    outlier_max_mm: float = 50.0
-    """An outlier is displaced by a uniform distance in [min, max] in a random direction."""
-    freeze_after_s: float = 0.0
-    """Seconds after the first frame at which the stream freezes (repeats the last frame
-    verbatim, as a hung driver does); 0 disables the freeze."""
-    freeze_duration_s: float = 0.0
-    """How long the freeze lasts; 0 means until the end."""
-
-    def __post_init__(self) -> None:
-        for name in ("dropout_probability", "outlier_probability"):
-            value = getattr(self, name)
-            if not (0.0 <= value <= 1.0):
-                raise ValueError(f"faults: {name} must be in [0, 1], got {value}")
-        if not (0.0 <= self.outlier_min_mm <= self.outlier_max_mm):
-            raise ValueError(f"faults: need 0 <= outlier_min_mm <= outlier_max_mm, got "
-                             f"{self.outlier_min_mm}, {self.outlier_max_mm}")
-        for name in ("freeze_after_s", "freeze_duration_s"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0.0):
-                raise ValueError(f"faults: {name} must be finite and >= 0, got {value}")
 
 
 # --------------------------------------------------------------------------- results
@@ -255,76 +83,7 @@ class Frame:
         raise KeyError(f"no rigid body '{name}' in this frame (have {[b.name for b in self.bodies]})")
 
 
-# --------------------------------------------------------------------------- fitting
-
-def fit_rigid(model_points: np.ndarray, measured_points: np.ndarray,
-              weights: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Weighted Kabsch fit, batched: the pose ``a_T_b`` minimising
-    ``sum_i w_i |a_T_b @ model_i - measured_i|^2``.
-
-    ``model_points`` and ``measured_points`` are ``(..., n, 3)``, ``weights`` ``(..., n)``
-    (0/1 masks select markers; None means all). Returns ``(a_T_b (..., 4, 4), residual
-    distances (..., n) for every point, ok (...))`` where ``ok`` is False for fits with
-    fewer than three weighted points or a degenerate (collinear) point set.
-    """
-    model = np.asarray(model_points, dtype=float)
-    measured = np.asarray(measured_points, dtype=float)
-    if weights is None:
-        w = np.ones(np.broadcast_shapes(model.shape[:-1], measured.shape[:-1]))
-    else:
-        w = np.asarray(weights, dtype=float)
-    count = (w > 0.0).sum(axis=-1)
-    wsum = w.sum(axis=-1, keepdims=True)
-    wn = (w / np.where(wsum == 0.0, 1.0, wsum))[..., None, :]  # (..., 1, n)
-    # matmul instead of reductions: fewer numpy calls, which dominate at this size.
-    centroid_model = (wn @ model)[..., 0, :]
-    centroid_meas = (wn @ measured)[..., 0, :]
-    cross = np.swapaxes(model - centroid_model[..., None, :], -1, -2) @ \
-        ((measured - centroid_meas[..., None, :]) * np.swapaxes(wn, -1, -2))
-    u, singular, vt = np.linalg.svd(cross)
-    v, ut = np.swapaxes(vt, -1, -2), np.swapaxes(u, -1, -2)
-    rot = v @ ut
-    # Reflection guard: force det(R) = +1 by flipping the axis of the smallest singular value.
-    reflected = np.linalg.det(rot) < 0.0
-    if reflected.any():
-        d = np.ones(cross.shape[:-2] + (3,))
-        d[..., 2] = np.where(reflected, -1.0, 1.0)
-        rot = (v * d[..., None, :]) @ ut
-    trans = centroid_meas - (rot @ centroid_model[..., :, None])[..., 0]
-    pose = np.zeros(rot.shape[:-2] + (4, 4))
-    pose[..., :3, :3] = rot
-    pose[..., :3, 3] = trans
-    pose[..., 3, 3] = 1.0
-    diff = model @ np.swapaxes(rot, -1, -2) + (trans[..., None, :] - measured)
-    residual = np.sqrt((diff * diff).sum(axis=-1))
-    ok = (count >= 3) & (singular[..., 1] > 1e-9 * np.maximum(singular[..., 0], 1e-300))
-    return pose, residual, ok
-
-
-def predicted_pose_covariance(body: RigidBody, loc_T_body: np.ndarray, config: TrackerConfig,
-                              used: np.ndarray | None = None) -> np.ndarray:
-    """Linearised covariance ``(6, 6)`` of the fitted pose error ``inv(loc_T_true) @
-    loc_T_fitted`` as a twist ``(v [m], omega [rad])`` in the body frame, for the
-    (unweighted) Kabsch fit of ``used`` markers under the tracker's anisotropic noise.
-
-    The fit is least squares with Jacobian ``J_i = R B_i``, ``B_i = [I, -[m_i]x]``, per marker,
-    so the covariance is ``(J^T J)^-1 J^T Sigma J (J^T J)^-1`` with ``Sigma`` the per-marker
-    noise (plus the quantisation variance ``resolution^2 / 12``); ``J^T J = sum B_i^T B_i``
-    and ``J^T Sigma J = sum B_i^T (R^T Sigma_i R) B_i``, the noise turned into the body frame.
-    """
-    rot = np.asarray(loc_T_body, dtype=float)[:3, :3]
-    markers = body.markers if used is None else body.markers[np.asarray(used, dtype=bool)]
-    basis = np.zeros((len(markers), 3, 6))
-    basis[:, 0, 0] = basis[:, 1, 1] = basis[:, 2, 2] = 1.0
-    basis[:, 0, 4], basis[:, 0, 5] = markers[:, 2], -markers[:, 1]
-    basis[:, 1, 3], basis[:, 1, 5] = -markers[:, 2], markers[:, 0]
-    basis[:, 2, 3], basis[:, 2, 4] = markers[:, 1], -markers[:, 0]
-    variance = config.sigma_m ** 2 + (config.resolution_mm * MM) ** 2 / 12.0
-    noise_body = (rot.T * variance) @ rot
-    flat = basis.reshape(-1, 6)
-    normal_inv = np.linalg.inv(flat.T @ flat)
-    return normal_inv @ (flat.T @ (noise_body @ basis).reshape(-1, 6)) @ normal_inv
-
+# --------------------------------------------------------------------------- the covariance cache
 
 class PoseCovarianceCache:
     """:func:`predicted_pose_covariance` of each fitted DRF, frame by frame, recomputed only
@@ -370,6 +129,16 @@ class PoseCovarianceCache:
 
 
 # --------------------------------------------------------------------------- the tracker
+
+class _Counts(NamedTuple):
+    """Per-body figures of one frame, as plain lists (indexing numpy per body costs more)."""
+
+    seen: list[int]
+    in_volume: list[int]
+    used: list[int]
+    rms_mm: list[float]
+    ok: list[bool]
+
 
 class Optotrak:
     """The measurement model for a fixed set of rigid bodies.
@@ -476,19 +245,49 @@ class Optotrak:
     def measure(self, loc_T_bodies, time_s: float | None = None) -> tuple[BodyMeasurement, ...]:
         """Simulate one frame for the bodies' true poses (sequence or name -> pose mapping),
         measured at ``time_s`` [s] (needed only for the drift to run on between frames)."""
-        cfg = self.config
         poses = self._as_poses(loc_T_bodies)
+        true, cos_view, in_volume, facing = self._view(poses)
+        seen = in_volume & facing
+        measured = self._measured(true, seen, time_s)
+        fit_pose, residual, ok, used, rejected = self._fit(measured, seen)
+
+        # Per-body summaries in one go, then plain Python per body (k is 2).
+        n_used = used.sum(axis=1)
+        rms_mm = np.sqrt((residual * residual * used).sum(axis=1) / np.maximum(n_used, 1)) / MM
+        positions = measured.copy()
+        positions[~seen] = np.nan
+        counts = _Counts(seen.sum(axis=1).tolist(), in_volume.sum(axis=1).tolist(), n_used.tolist(),
+                         rms_mm.tolist(), ok.tolist())
+        any_rejected = rejected.any(axis=1).tolist()
+        results = []
+        for i, body in enumerate(self.bodies):
+            n = body.marker_count
+            if counts.used[i] == n and counts.ok[i]:  # the common case: every marker seen and fitted
+                results.append(BodyMeasurement(body.name, DrfVisibility.OK, fit_pose[i], n, n, counts.rms_mm[i], "",
+                                               positions[i, :n], used[i, :n]))
+                continue
+            reasons = self._reasons(i, n, in_volume[i, :n], facing[i, :n], cos_view[i, :n],
+                                    true[i, :n], rejected[i, :n] if any_rejected[i] else None)
+            results.append(self._degraded(i, body, counts, reasons, fit_pose[i], positions[i, :n], used[i, :n]))
+        return tuple(results)
+
+    def _view(self, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """True marker positions ``(k, n_max, 3)``, the cosine of each marker's view angle, and
+        which markers are inside the volume and face the camera ``(k, n_max)``."""
         rot, trans = poses[:, :3, :3], poses[:, :3, 3]
         rot_t = np.swapaxes(rot, -1, -2)
         true = self._markers @ rot_t + trans[:, None, :]
         normals = self._normals @ rot_t
         cos_view = -np.sum(normals * true, axis=-1) / np.sqrt(np.sum(true * true, axis=-1))
         depth = true[..., 2]
-        in_volume = ((depth >= cfg.volume.near_m) & (depth <= cfg.volume.far_m) & self._exists
+        volume = self.config.volume
+        in_volume = ((depth >= volume.near_m) & (depth <= volume.far_m) & self._exists
                      & (np.abs(true[..., :2]) <= depth[..., None] * self._tan_xy).all(axis=-1))
-        facing = cos_view >= self._cos_cone
-        seen = in_volume & facing
+        return true, cos_view, in_volume, cos_view >= self._cos_cone
 
+    def _measured(self, true: np.ndarray, seen: np.ndarray, time_s: float | None) -> np.ndarray:
+        """The marker positions as measured: noise (white, then drift), outliers, quantisation."""
+        cfg = self.config
         measured = true + self._noise_rng.standard_normal(true.shape) * self._sigma
         if cfg.drifts:
             measured += self._drift_at(time_s, true.shape)
@@ -502,52 +301,42 @@ class Optotrak:
         if cfg.resolution_mm > 0.0:
             step = cfg.resolution_mm * MM
             measured = np.rint(measured * (1.0 / step)) * step
+        return measured
 
+    def _fit(self, measured: np.ndarray, seen: np.ndarray):
+        """The fit of every body to its seen markers, refitted without outliers where a
+        residual exceeds ``max_marker_residual_mm``: ``(pose, residual, ok, used, rejected)``."""
         used = seen.copy()
         fit_pose, residual, ok = fit_rigid(self._markers, measured, used)
-        threshold = cfg.max_marker_residual_mm * MM
+        threshold = self.config.max_marker_residual_mm * MM
         rejected = np.zeros_like(used)
         too_far = used & (residual > threshold)
         if too_far.any():  # rare path: only frames with outliers
             for i in np.flatnonzero(ok & too_far.any(axis=1)):
                 fit_pose[i], residual[i], ok[i], used[i], rejected[i] = self._reject_outliers(
                     self._markers[i], measured[i], used[i], threshold)
+        return fit_pose, residual, ok, used, rejected
 
-        # Per-body summaries in one go, then plain Python per body (k is 2).
-        n_used = used.sum(axis=1)
-        rms_mm = np.sqrt((residual * residual * used).sum(axis=1) / np.maximum(n_used, 1)) / MM
-        positions = measured.copy()
-        positions[~seen] = np.nan
-        n_seen = seen.sum(axis=1).tolist()
-        n_in_volume = in_volume.sum(axis=1).tolist()
-        n_used, rms_mm, ok = n_used.tolist(), rms_mm.tolist(), ok.tolist()
-        any_rejected = rejected.any(axis=1).tolist()
-        results = []
-        for i, body in enumerate(self.bodies):
-            n = body.marker_count
-            if n_used[i] == n and ok[i]:  # the common case: every marker seen and fitted
-                results.append(BodyMeasurement(body.name, DrfVisibility.OK, fit_pose[i], n, n, rms_mm[i], "",
-                                               positions[i, :n], used[i, :n]))
-                continue
-            reasons = self._reasons(i, n, in_volume[i, :n], facing[i, :n], cos_view[i, :n],
-                                    true[i, :n], rejected[i, :n] if any_rejected[i] else None)
-            if ok[i] and n_used[i] >= cfg.min_markers:
-                results.append(BodyMeasurement(body.name, DrfVisibility.PARTIALLY_VISIBLE, fit_pose[i],
-                                               n_used[i], n, rms_mm[i], "; ".join(reasons),
-                                               positions[i, :n], used[i, :n]))
-                continue
-            if n_in_volume[i] < cfg.min_markers:
-                status = DrfVisibility.OUT_OF_VOLUME
+    def _degraded(self, i: int, body: RigidBody, counts: _Counts, reasons: list[str], fit_pose: np.ndarray,
+                  positions: np.ndarray, used: np.ndarray) -> BodyMeasurement:
+        """The measurement of body ``i`` when not every marker counted: PARTIALLY_VISIBLE if a
+        pose was still fitted, else OUT_OF_VOLUME or NOT_VISIBLE with the reason."""
+        cfg = self.config
+        n = body.marker_count
+        if counts.ok[i] and counts.used[i] >= cfg.min_markers:
+            return BodyMeasurement(body.name, DrfVisibility.PARTIALLY_VISIBLE, fit_pose, counts.used[i], n,
+                                   counts.rms_mm[i], "; ".join(reasons), positions, used)
+        if counts.in_volume[i] < cfg.min_markers:
+            status = DrfVisibility.OUT_OF_VOLUME
+        else:
+            status = DrfVisibility.NOT_VISIBLE
+            if counts.seen[i] >= cfg.min_markers:
+                reasons.append(f"the {counts.seen[i]} markers seen do not fit the rigid body within "
+                               f"{cfg.max_marker_residual_mm:.2f} mm")
             else:
-                status = DrfVisibility.NOT_VISIBLE
-                if n_seen[i] >= cfg.min_markers:
-                    reasons.append(f"the {n_seen[i]} markers seen do not fit the rigid body within "
-                                   f"{cfg.max_marker_residual_mm:.2f} mm")
-                else:
-                    reasons.append(f"only {n_seen[i]} markers seen, {cfg.min_markers} needed for a pose")
-            results.append(BodyMeasurement(body.name, status, None, 0, n, float("nan"),
-                                           "; ".join(reasons), positions[i, :n], np.zeros(n, dtype=bool)))
-        return tuple(results)
+                reasons.append(f"only {counts.seen[i]} markers seen, {cfg.min_markers} needed for a pose")
+        return BodyMeasurement(body.name, status, None, 0, n, float("nan"), "; ".join(reasons), positions,
+                               np.zeros(n, dtype=bool))
 
     def _reject_outliers(self, model: np.ndarray, measured: np.ndarray, used: np.ndarray,
                          threshold: float):

@@ -21,12 +21,12 @@ import pathlib
 from typing import Any
 
 import numpy as np
-import yaml
 
 from targeting_core import se3
 from targeting_core.contract import BASE_DRF, LOCALIZER, PATIENT_DRF, TOOL
 from targeting_core.line import LineError, load_tool_definition
-from tracker_sim.optotrak import MM, MeasurementVolume, RigidBody, TrackerConfig
+from targeting_core.share_files import load_yaml_mapping, share_file
+from tracker_sim.tracker_config import MM, MeasurementVolume, RigidBody, TrackerConfig
 
 __all__ = ["Scene", "SceneError", "Phantom", "load_scene", "scene_from_dict", "default_scene_path"]
 
@@ -147,124 +147,116 @@ class Scene:
 def default_scene_path() -> pathlib.Path:
     """The default scene file: the package's ``config/scene.yaml`` (source tree when
     installed with symlinks, else ``share/tracker_sim/config/scene.yaml`` of the install)."""
-    here = pathlib.Path(__file__)
-    candidates = [here.resolve().parents[1] / _SCENE_RELATIVE]
-    # .../<prefix>/lib/pythonX.Y/site-packages/tracker_sim/scene.py -> <prefix>/share/...
-    if len(here.parents) > 4:
-        candidates.append(here.parents[4] / "share" / _PACKAGE / _SCENE_RELATIVE)
-    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
-        if prefix:
-            candidates.append(pathlib.Path(prefix) / "share" / _PACKAGE / _SCENE_RELATIVE)
-    for candidate in candidates:
-        if candidate.is_file():
-            return candidate
-    raise SceneError("default scene file not found; looked in: " + ", ".join(map(str, candidates)))
+    return share_file(_PACKAGE, _SCENE_RELATIVE, __file__, SceneError, "scene file")
 
 
 def load_scene(path: str | os.PathLike | None = None) -> Scene:
     """Load and validate a scene YAML (default: :func:`default_scene_path`)."""
     path = default_scene_path() if path is None or str(path) == "" else pathlib.Path(path)
-    try:
-        data = yaml.safe_load(pathlib.Path(path).read_text())
-    except OSError as exc:
-        raise SceneError(f"cannot read scene file {path}: {exc}") from exc
-    except yaml.YAMLError as exc:
-        raise SceneError(f"scene file {path} is not valid YAML: {exc}") from exc
-    return scene_from_dict(data, source=pathlib.Path(path))
+    return scene_from_dict(load_yaml_mapping(path, SceneError, "scene file"), source=pathlib.Path(path))
 
 
 def scene_from_dict(data: Any, source: str | os.PathLike = "<dict>") -> Scene:
     """Build a :class:`Scene` from the parsed YAML structure, with messages naming the key."""
     where = str(source)
+    read = _SceneReader(where)
+    read.check_keys(data, {"frames", "reference", "rigid_bodies", "tracker", "phantom"}, "")
+    frames = read.frames(read.need(data, "frames", ""))
+    loc_T_patient = frames["loc_T_patient"]
+    phantom = read.phantom(data["phantom"], loc_T_patient) if data.get("phantom") is not None else None
+    ready = read.ready(data["reference"]) if data.get("reference") is not None else None
+    bodies = read.bodies(read.need(data, "rigid_bodies", ""), loc_T_patient is not None)
+    tracker = read.tracker(data.get("tracker") or {})
+    return Scene(**frames, base_drf=bodies[BASE_DRF], tool=bodies[TOOL], tracker=tracker,
+                 ready_base_T_tcp=ready, patient_drf=bodies.get(PATIENT_DRF), phantom=phantom,
+                 path=None if where == "<dict>" else pathlib.Path(source))
 
-    def need(mapping: Any, key: str, context: str) -> Any:
+
+class _SceneReader:
+    """The parts of :func:`scene_from_dict`, each refusing with a message naming the file
+    (``where``) and the key."""
+
+    def __init__(self, where: str) -> None:
+        self.where = where
+
+    def need(self, mapping: Any, key: str, context: str) -> Any:
         if not isinstance(mapping, dict) or key not in mapping:
-            raise SceneError(f"{where}: missing '{context}{key}'")
+            raise SceneError(f"{self.where}: missing '{context}{key}'")
         return mapping[key]
 
-    def check_keys(mapping: Any, allowed: set[str], context: str) -> None:
+    def check_keys(self, mapping: Any, allowed: set[str], context: str) -> None:
         if not isinstance(mapping, dict):
-            raise SceneError(f"{where}: '{context or 'top level'}' must be a mapping")
+            raise SceneError(f"{self.where}: '{context or 'top level'}' must be a mapping")
         unknown = set(mapping) - allowed
         if unknown:
-            raise SceneError(f"{where}: unknown key(s) {sorted(unknown)} in '{context or 'top level'}' "
+            raise SceneError(f"{self.where}: unknown key(s) {sorted(unknown)} in '{context or 'top level'}' "
                              f"(allowed: {sorted(allowed)})")
 
-    def pose(mapping: Any, key: str, context: str) -> np.ndarray:
-        value = need(mapping, key, context)
+    def pose(self, mapping: Any, key: str, context: str) -> np.ndarray:
+        value = self.need(mapping, key, context)
         try:
             return se3.pose_from_dict(value)
         except (se3.PoseError, AttributeError) as exc:
-            raise SceneError(f"{where}: '{context}{key}': {exc}") from exc
+            raise SceneError(f"{self.where}: '{context}{key}': {exc}") from exc
 
-    check_keys(data, {"frames", "reference", "rigid_bodies", "tracker", "phantom"}, "")
-    frames = need(data, "frames", "")
-    check_keys(frames, {"loc_T_drf", "drf_T_base", "tcp_T_tool", "loc_T_patient", "tool_T_tip"}, "frames")
-    loc_T_drf = pose(frames, "loc_T_drf", "frames.")
-    drf_T_base = pose(frames, "drf_T_base", "frames.")
-    tcp_T_tool = pose(frames, "tcp_T_tool", "frames.")
-    loc_T_patient = pose(frames, "loc_T_patient", "frames.") if "loc_T_patient" in frames else None
-    try:
-        tool_T_tip = (pose(frames, "tool_T_tip", "frames.") if "tool_T_tip" in frames
-                      else load_tool_definition().tool_T_tip)
-    except LineError as exc:
-        raise SceneError(f"{where}: the true tool's guide: {exc}") from exc
-    phantom = None
-    if data.get("phantom") is not None:
-        check_keys(data["phantom"], {"center_mm", "radius_mm"}, "phantom")
+    def frames(self, frames: Any) -> dict[str, np.ndarray | None]:
+        """The :class:`Scene` poses of ``frames`` by field name (``loc_T_patient`` None if absent)."""
+        self.check_keys(frames, {"loc_T_drf", "drf_T_base", "tcp_T_tool", "loc_T_patient", "tool_T_tip"}, "frames")
+        poses = {name: self.pose(frames, name, "frames.") for name in ("loc_T_drf", "drf_T_base", "tcp_T_tool")}
+        poses["loc_T_patient"] = self.pose(frames, "loc_T_patient", "frames.") if "loc_T_patient" in frames else None
         try:
-            center = np.asarray(need(data["phantom"], "center_mm", "phantom."), dtype=float) * MM
-            radius = float(need(data["phantom"], "radius_mm", "phantom.")) * MM
+            poses["tool_T_tip"] = (self.pose(frames, "tool_T_tip", "frames.") if "tool_T_tip" in frames
+                                   else load_tool_definition().tool_T_tip)
+        except LineError as exc:
+            raise SceneError(f"{self.where}: the true tool's guide: {exc}") from exc
+        return poses
+
+    def phantom(self, phantom: Any, loc_T_patient: np.ndarray | None) -> Phantom:
+        self.check_keys(phantom, {"center_mm", "radius_mm"}, "phantom")
+        try:
+            center = np.asarray(self.need(phantom, "center_mm", "phantom."), dtype=float) * MM
+            radius = float(self.need(phantom, "radius_mm", "phantom.")) * MM
         except (TypeError, ValueError) as exc:
-            raise SceneError(f"{where}: phantom: {exc}") from exc
+            raise SceneError(f"{self.where}: phantom: {exc}") from exc
         if center.shape != (3,) or not np.all(np.isfinite(center)) or not radius > 0.0:
-            raise SceneError(f"{where}: phantom: need 3 finite center_mm and radius_mm > 0")
+            raise SceneError(f"{self.where}: phantom: need 3 finite center_mm and radius_mm > 0")
         if loc_T_patient is None:
-            raise SceneError(f"{where}: phantom: needs frames.loc_T_patient (it is given in patient_drf)")
-        phantom = Phantom(center, radius)
+            raise SceneError(f"{self.where}: phantom: needs frames.loc_T_patient (it is given in patient_drf)")
+        return Phantom(center, radius)
 
-    ready = None
-    if data.get("reference") is not None:
-        check_keys(data["reference"], {"ready_base_T_tcp"}, "reference")
-        if "ready_base_T_tcp" in data["reference"]:
-            ready = pose(data["reference"], "ready_base_T_tcp", "reference.")
+    def ready(self, reference: Any) -> np.ndarray | None:
+        self.check_keys(reference, {"ready_base_T_tcp"}, "reference")
+        return self.pose(reference, "ready_base_T_tcp", "reference.") if "ready_base_T_tcp" in reference else None
 
-    bodies_data = need(data, "rigid_bodies", "")
-    check_keys(bodies_data, {BASE_DRF, TOOL, PATIENT_DRF}, "rigid_bodies")
-    if (PATIENT_DRF in bodies_data) != (loc_T_patient is not None):
-        raise SceneError(f"{where}: rigid_bodies.{PATIENT_DRF} and frames.loc_T_patient go together")
-    bodies = {}
-    for name in (BASE_DRF, TOOL) + ((PATIENT_DRF,) if loc_T_patient is not None else ()):
-        body = need(bodies_data, name, "rigid_bodies.")
-        check_keys(body, {"markers_mm", "normal", "normals"}, f"rigid_bodies.{name}")
+    def bodies(self, bodies: Any, with_patient: bool) -> dict[str, RigidBody]:
+        self.check_keys(bodies, {BASE_DRF, TOOL, PATIENT_DRF}, "rigid_bodies")
+        if (PATIENT_DRF in bodies) != with_patient:
+            raise SceneError(f"{self.where}: rigid_bodies.{PATIENT_DRF} and frames.loc_T_patient go together")
+        names = (BASE_DRF, TOOL) + ((PATIENT_DRF,) if with_patient else ())
+        return {name: self.rigid_body(name, self.need(bodies, name, "rigid_bodies.")) for name in names}
+
+    def rigid_body(self, name: str, body: Any) -> RigidBody:
+        self.check_keys(body, {"markers_mm", "normal", "normals"}, f"rigid_bodies.{name}")
         try:
-            markers = np.asarray(need(body, "markers_mm", f"rigid_bodies.{name}."), dtype=float) * MM
+            markers = np.asarray(self.need(body, "markers_mm", f"rigid_bodies.{name}."), dtype=float) * MM
             if "normals" in body and "normal" in body:
                 raise ValueError("give either 'normal' (one for all markers) or 'normals', not both")
             normals = np.asarray(body.get("normals", body.get("normal", [0.0, 0.0, 1.0])), dtype=float)
-            bodies[name] = RigidBody(name, markers, normals)
+            return RigidBody(name, markers, normals)
         except (TypeError, ValueError) as exc:
-            raise SceneError(f"{where}: rigid_bodies.{name}: {exc}") from exc
+            raise SceneError(f"{self.where}: rigid_bodies.{name}: {exc}") from exc
 
-    tracker_data = data.get("tracker") or {}
-    fields = {f.name for f in dataclasses.fields(TrackerConfig)}
-    check_keys(tracker_data, fields, "tracker")
-    try:
-        values = dict(tracker_data)
-        if "volume" in values:
-            volume = values["volume"]
-            check_keys(volume, {f.name for f in dataclasses.fields(MeasurementVolume)}, "tracker.volume")
-            values["volume"] = MeasurementVolume(**{k: float(v) for k, v in volume.items()})
-        values = {k: (v if k == "volume" else (int(v) if k == "min_markers" else float(v)))
-                  for k, v in values.items()}
-        tracker = TrackerConfig(**values)
-    except SceneError:
-        raise
-    except (TypeError, ValueError) as exc:
-        raise SceneError(f"{where}: tracker: {exc}") from exc
+    def tracker(self, tracker: Any) -> TrackerConfig:
+        self.check_keys(tracker, {f.name for f in dataclasses.fields(TrackerConfig)}, "tracker")
+        try:
+            values = {"volume": self.volume(tracker["volume"])} if "volume" in tracker else {}
+            values.update({k: int(v) if k == "min_markers" else float(v) for k, v in tracker.items() if k != "volume"})
+            return TrackerConfig(**values)
+        except SceneError:
+            raise
+        except (TypeError, ValueError) as exc:
+            raise SceneError(f"{self.where}: tracker: {exc}") from exc
 
-    return Scene(loc_T_drf=loc_T_drf, drf_T_base=drf_T_base, tcp_T_tool=tcp_T_tool,
-                 base_drf=bodies[BASE_DRF], tool=bodies[TOOL], tracker=tracker,
-                 ready_base_T_tcp=ready, loc_T_patient=loc_T_patient, patient_drf=bodies.get(PATIENT_DRF),
-                 phantom=phantom, tool_T_tip=tool_T_tip,
-                 path=None if where == "<dict>" else pathlib.Path(source))
+    def volume(self, volume: Any) -> MeasurementVolume:
+        self.check_keys(volume, {f.name for f in dataclasses.fields(MeasurementVolume)}, "tracker.volume")
+        return MeasurementVolume(**{k: float(v) for k, v in volume.items()})
