@@ -9,6 +9,13 @@ import subprocess
 import sys
 import time
 
+CHILD = ("import json, dataclasses, importlib;"
+         "m = importlib.import_module('bench.{name}');"
+         "rows = m.run(quick={quick});"
+         "print('\\x1eROWS' + json.dumps([dataclasses.asdict(r) for r in rows],"
+         " default=lambda o: o.item() if hasattr(o, 'item') else str(o)))")
+"""The program of one benchmark's process: its rows as JSON on a line marked by \\x1e."""
+
 
 def main() -> int:
     parser = argparse.ArgumentParser(prog="make bench", description=__doc__)
@@ -28,11 +35,7 @@ def main() -> int:
         start = time.perf_counter()
         try:
             # Each benchmark in its own process: peak-memory figures stay per benchmark.
-            out = subprocess.run([sys.executable, "-c",
-                                  "import json, dataclasses, importlib, sys;"
-                                  f"m = importlib.import_module('bench.{name}');"
-                                  f"rows = m.run(quick={args.quick});"
-                                  "print('\\x1eROWS' + json.dumps([dataclasses.asdict(r) for r in rows], default=lambda o: o.item() if hasattr(o, 'item') else str(o)))"],
+            out = subprocess.run([sys.executable, "-c", CHILD.format(name=name, quick=args.quick)],
                                  cwd=here.parent, capture_output=True, text=True, check=False)
             marker = [line for line in out.stdout.split("\n") if line.startswith("\x1eROWS")]
             if out.returncode != 0 or not marker:

@@ -37,6 +37,7 @@ def _subscriber(mode: str, seconds: float) -> dict:
     from rclpy.qos import qos_profile_sensor_data
     from std_srvs.srv import Trigger
 
+    from graph_harness import wait_until
     from targeting_core.ros_conversions import pose_stamped_to_matrix
     from targeting_core.ros_node import PolledSubscriptions, deepened, tune_interpreter
 
@@ -62,10 +63,10 @@ def _subscriber(mode: str, seconds: float) -> dict:
             node.create_subscription(PoseStamped, topic, on_pose, qos)
     thread = threading.Thread(target=executor.spin, daemon=True)
     thread.start()
-    time.sleep(2.0)  # matched and flowing
+    wait_until(lambda: count[0] >= RATE_HZ * len(TOPICS), 30.0, "a second of every stream")  # matched, flowing
     count[0] = 0
     before, started = resource.getrusage(resource.RUSAGE_SELF), time.monotonic()
-    time.sleep(seconds)
+    time.sleep(seconds)  # the measurement window
     after, elapsed = resource.getrusage(resource.RUSAGE_SELF), time.monotonic() - started
     received = count[0]
     cpu_s = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
@@ -97,25 +98,22 @@ def _publish(stop: threading.Event) -> None:
 
 
 def run(quick: bool = False) -> list[Row]:
-    from targeting_core import testing
+    from graph_harness import private_domain
 
     seconds = 4.0 if quick else 10.0
-    lease = testing.DomainLease()
-    env = dict(os.environ, ROS_DOMAIN_ID=str(lease.domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    os.environ.update(ROS_DOMAIN_ID=env["ROS_DOMAIN_ID"], ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    stop = threading.Event()
-    publisher = threading.Thread(target=_publish, args=(stop,), daemon=True)
-    publisher.start()
     results = {}
-    try:
-        for mode in MODES:
-            out = subprocess.run([sys.executable, "-m", "bench.bench_executor", "--subscriber", mode, str(seconds)],
-                                 env=env, capture_output=True, text=True, check=True, timeout=60 + seconds)
-            results[mode] = json.loads(out.stdout.strip().splitlines()[-1])
-    finally:
-        stop.set()
-        publisher.join(timeout=5.0)
-        lease.release()
+    with private_domain():
+        stop = threading.Event()
+        publisher = threading.Thread(target=_publish, args=(stop,), daemon=True)
+        publisher.start()
+        try:
+            for mode in MODES:
+                out = subprocess.run([sys.executable, "-m", "bench.bench_executor", "--subscriber", mode, str(seconds)],
+                                     capture_output=True, text=True, check=True, timeout=60 + seconds)
+                results[mode] = json.loads(out.stdout.strip().splitlines()[-1])
+        finally:
+            stop.set()
+            publisher.join(timeout=5.0)
     expected_hz = RATE_HZ * len(TOPICS)
     rows = [Row("executor", f"CPU per message, {mode.replace('_', '-')}", r["cpu_ms_per_message"], "ms", "", None,
                 f"{r['received_hz']:.0f}/{expected_hz:.0f} msg/s received, {100 * r['cpu_share']:.0f} % of a core")

@@ -47,7 +47,8 @@ def ik_rows(quick: bool) -> list[Row]:
     times, results = _time_solves(nominal, workspace, [kin.READY] * n)
     ok = np.array([r.success for r in results])
     rows.append(Row(NAME, "IK median solve time, workspace poses from READY", float(np.median(times) * 1e3),
-                    "ms", "< 1 ms", bool(np.median(times) < 1e-3), f"{n} targets, p95 {np.percentile(times, 95) * 1e3:.2f} ms"))
+                    "ms", "< 1 ms", bool(np.median(times) < 1e-3),
+                    f"{n} targets, p95 {np.percentile(times, 95) * 1e3:.2f} ms"))
     rows.append(Row(NAME, "IK success, workspace poses from READY", float(ok.mean() * 100), "%", ">= 99.5 %",
                     bool(ok.mean() >= 0.995), f"median {np.median([r.iterations for r in results]):.0f} iterations"))
 
@@ -59,7 +60,8 @@ def ik_rows(quick: bool) -> list[Row]:
     ok = np.array([r.success for r in corrected])
     rows.append(Row(NAME, "IK median solve time, 1 mm corrections (warm start)", float(np.median(times) * 1e3),
                     "ms", "< 1 ms", bool(np.median(times) < 1e-3),
-                    f"success {ok.mean() * 100:.1f} %, median {np.median([r.iterations for r in corrected]):.0f} iterations"))
+                    f"success {ok.mean() * 100:.1f} %, "
+                    f"median {np.median([r.iterations for r in corrected]):.0f} iterations"))
 
     m = 300 if quick else 1000
     margin = np.radians(2.0)
@@ -75,7 +77,8 @@ def ik_rows(quick: bool) -> list[Row]:
     start = time.perf_counter()
     for _ in range(2000):
         nominal.forward(q)
-    rows.append(Row(NAME, "FK time per call", (time.perf_counter() - start) / 2000 * 1e6, "us", "", None, "4x4 numpy out"))
+    rows.append(Row(NAME, "FK time per call", (time.perf_counter() - start) / 2000 * 1e6, "us", "", None,
+                    "4x4 numpy out"))
     return rows
 
 
@@ -98,29 +101,28 @@ def error_rows() -> list[Row]:
 def joint_state_rows(quick: bool) -> list[Row]:
     from sensor_msgs.msg import JointState
 
-    from targeting_core import contract, testing
+    from graph_harness import NodeProcess, private_domain
+    from targeting_core import contract
     from targeting_core.ros_client import GraphClient
     from targeting_core.ros_conversions import stamp_to_seconds
 
-    lease = testing.DomainLease()
-    env = dict(os.environ, ROS_DOMAIN_ID=str(lease.domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    shm_before = testing.shm_snapshot()
-    log = pathlib.Path(tempfile.mkdtemp(prefix="bench_lwr_")) / "lwr_sim.log"
-    process = testing.NodeProcess("lwr_sim", "lwr_sim", [], env, log)
-    try:
-        with GraphClient("bench_lwr", domain_id=lease.domain_id, polled=False) as client:
-            arrivals: list[tuple[float, float]] = []
-            client.subscribe(JointState, contract.JOINT_STATES,
-                             lambda msg: arrivals.append((time.monotonic(), stamp_to_seconds(msg.header.stamp))), 100)
-            client.wait_until(lambda: len(arrivals) > 50, timeout=60.0, what=f"{contract.JOINT_STATES} flowing")
-            window = 3.0 if quick else 10.0
-            start = len(arrivals)
-            time.sleep(window)
-            sample = arrivals[start:]
-    finally:
-        process.stop()
-        testing.remove_new_shm(shm_before)
-        lease.release()
+    window = 3.0 if quick else 10.0
+    with private_domain() as domain_id:
+        log = pathlib.Path(tempfile.mkdtemp(prefix="bench_lwr_")) / "lwr_sim.log"
+        process = NodeProcess("lwr_sim", "lwr_sim", [], dict(os.environ), log)
+        try:
+            process.wait_ready()
+            with GraphClient("bench_lwr", domain_id=domain_id, polled=False) as client:
+                arrivals: list[tuple[float, float]] = []
+                client.subscribe(JointState, contract.JOINT_STATES,
+                                 lambda msg: arrivals.append((time.monotonic(), stamp_to_seconds(msg.header.stamp))),
+                                 100)
+                client.wait_until(lambda: len(arrivals) > 50, timeout=60.0, what=f"{contract.JOINT_STATES} flowing")
+                start = len(arrivals)
+                time.sleep(window)  # the measurement window
+                sample = arrivals[start:]
+        finally:
+            process.stop()
     received = np.array([a for a, _ in sample])
     stamps = np.array([s for _, s in sample])
     # Published rate from the stamps' span; messages lost on the way show as missing ones.
@@ -129,9 +131,11 @@ def joint_state_rows(quick: bool) -> list[Row]:
     arrival_jitter = float(np.std(np.diff(received)) * 1e3)
     worst = float(np.max(np.diff(stamps)) * 1e3)
     return [
-        Row(NAME, f"{contract.JOINT_STATES} rate (configured 100 Hz)", float(rate), "Hz", ">= 98 Hz", bool(rate >= 98.0),
+        Row(NAME, f"{contract.JOINT_STATES} rate (configured 100 Hz)", float(rate), "Hz", ">= 98 Hz",
+            bool(rate >= 98.0),
             f"{len(stamps)} received in {window:.0f} s (stamps span {stamps[-1] - stamps[0]:.2f} s)"),
-        Row(NAME, f"{contract.JOINT_STATES} jitter (header stamps)", stamp_jitter, "ms", "<= 1 ms", bool(stamp_jitter <= 1.0),
+        Row(NAME, f"{contract.JOINT_STATES} jitter (header stamps)", stamp_jitter, "ms", "<= 1 ms",
+            bool(stamp_jitter <= 1.0),
             f"std of intervals; worst interval {worst:.1f} ms"),
         Row(NAME, f"{contract.JOINT_STATES} jitter (arrivals)", arrival_jitter, "ms", "", None,
             f"std of arrival intervals, median {statistics.median(np.diff(received)) * 1e3:.2f} ms"),

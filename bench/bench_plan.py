@@ -17,10 +17,8 @@ trajectories lose the tool (TOOL_NOT_VISIBLE) with the roll chosen vs. the roll 
 from __future__ import annotations
 
 import argparse
-import os
 import statistics
 import tempfile
-import time
 
 import numpy as np
 
@@ -29,37 +27,23 @@ from bench.common import Row
 PLAN_SEED = 15
 
 
-def _true_calibration(client, scene) -> None:
-    from targeting_core import contract
-    from targeting_core.ros_conversions import matrix_to_pose_msg
-    from targeting_interfaces.msg import HandEyeCalibration
-
-    msg = HandEyeCalibration(method="scene-truth")
-    msg.tcp_t_tool = matrix_to_pose_msg(scene.tcp_T_tool)
-    msg.drf_t_base = matrix_to_pose_msg(scene.drf_T_base)
-    client.publish(HandEyeCalibration, contract.CALIBRATION_HAND_EYE, msg, subscribers=1)
-
-
-def _run(plan, time_scale: float | None, fixed_roll: bool, domain_id: int, scene) -> list[dict]:
+def _run(plan, time_scale: float | None, fixed_roll: bool) -> list[dict]:
     """One graph (lwr_sim, tracker_sim, targeting) running ``plan`` through scripts/plan's runner."""
     import io
 
+    from graph_harness import LiveGraph
     from targeting_bringup import plan_cli
-    from targeting_bringup.graph import Graph
     from targeting_core import contract
     from targeting_core import line as ln
-    from targeting_core.ros_client import GraphClient
     from targeting_interfaces.action import AlignTrajectory
 
     params = {"lwr_sim": {"time_scale": time_scale}} if time_scale is not None else {}
     args = plan_cli.build_parser().parse_args(["--fixed-roll"] if fixed_roll else [])
-    with tempfile.TemporaryDirectory() as run_dir, Graph(
-            nodes=("lwr_sim", "tracker_sim", "targeting"), run_dir=run_dir, log=lambda m: None,
-            extra_params=params), GraphClient("bench_plan", domain_id=domain_id, num_threads=3) as client:
-        _true_calibration(client, scene)
-        assert client.action(AlignTrajectory, contract.ALIGN_TRAJECTORY).wait_for_server(timeout_sec=30)
-        time.sleep(1.0)  # the calibration reaches the node
-        return plan_cli.run_plan(client, plan, ln.load_tool_definition(), args, scene, out=io.StringIO())
+    with tempfile.TemporaryDirectory() as run_dir, LiveGraph(run_dir, nodes=("lwr_sim", "tracker_sim", "targeting"),
+                                                             extra_params=params, client_name="bench_plan") as live:
+        live.publish_true_calibration()
+        live.ros.wait_for_action_server(AlignTrajectory, contract.ALIGN_TRAJECTORY, 30.0)
+        return plan_cli.run_plan(live.client, plan, ln.load_tool_definition(), args, live.scene, out=io.StringIO())
 
 
 def _random_plans(count: int, scene, checker, rng):
@@ -117,7 +101,6 @@ def run(quick: bool = False) -> list[Row]:
     from targeting_bringup import plan_cli
     from targeting_bringup.plan_check import PlanChecker
     from targeting_core import plan as pl
-    from targeting_core import testing
     from tracker_sim.scene import load_scene
 
     scene = load_scene()
@@ -126,18 +109,12 @@ def run(quick: bool = False) -> list[Row]:
     timed = pl.Plan(default.frame, default.head, default.trajectories[:3]) if quick else default
     rng = np.random.default_rng(PLAN_SEED)
     random_plans = _random_plans(1, scene, checker, rng)
-    lease = testing.DomainLease()
-    os.environ["ROS_DOMAIN_ID"] = str(lease.domain_id)
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    try:
-        real_time = _run(timed, 1.0, False, lease.domain_id, scene)
-        chosen = {"default": _run(default, None, False, lease.domain_id, scene)}
-        fixed = {"default": _run(default, None, True, lease.domain_id, scene)}
-        if not quick:
-            chosen["random"] = _run(random_plans[0], None, False, lease.domain_id, scene)
-            fixed["random"] = _run(random_plans[0], None, True, lease.domain_id, scene)
-    finally:
-        lease.release()
+    real_time = _run(timed, 1.0, False)
+    chosen = {"default": _run(default, None, False)}
+    fixed = {"default": _run(default, None, True)}
+    if not quick:
+        chosen["random"] = _run(random_plans[0], None, False)
+        fixed["random"] = _run(random_plans[0], None, True)
     lines, fixed_lost, best_lost = _offline(scene, checker, rng, 3 if quick else 10)
 
     times = [r["time_s"] for r in real_time]
@@ -158,7 +135,8 @@ def run(quick: bool = False) -> list[Row]:
         n = len(chosen[name])
         rows += [Row("plan", f"TOOL_NOT_VISIBLE, roll chosen ({name} plan)", _lost(chosen[name]), f"of {n}", "= 0",
                      _lost(chosen[name]) == 0,
-                     f"{sum(r['status'] == 'CONVERGED' for r in chosen[name])}/{n} CONVERGED" + _failures(chosen[name])),
+                     f"{sum(r['status'] == 'CONVERGED' for r in chosen[name])}/{n} CONVERGED"
+                     + _failures(chosen[name])),
                  Row("plan", f"TOOL_NOT_VISIBLE, roll kept ({name} plan)", _lost(fixed[name]), f"of {n}", "",
                      None, f"--fixed-roll baseline; {sum(r['status'] == 'CONVERGED' for r in fixed[name])}/{n} "
                            "CONVERGED" + _failures(fixed[name]))]

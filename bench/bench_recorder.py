@@ -8,8 +8,6 @@ from __future__ import annotations
 import os
 import pathlib
 import shutil
-import signal
-import subprocess
 import tempfile
 import time
 
@@ -56,99 +54,126 @@ def _cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / ticks
 
 
-def _recorder_under_load(folder: pathlib.Path, seconds: float) -> dict[str, float]:
-    from geometry_msgs.msg import PoseStamped
-    from sensor_msgs.msg import JointState
-
+def _recorded_counts(bag: pathlib.Path) -> dict[str, int]:
+    """Messages per topic in the bag's metadata, as of the recorder's last flush."""
     from targeting_bag import bagfile
-    from targeting_core import contract, testing
+
+    meta = bagfile._read_metadata(bag) or {}
+    return {t["topic_metadata"]["name"]: t["message_count"] for t in meta.get("topics_with_message_count", [])}
+
+
+class _Load:
+    """The graph's heaviest load, published from this process: both DRFs' poses and the tracker
+    status at TRACKER_HZ, joint states and both TCP poses at ROBOT_HZ (pre-built messages: the
+    publisher's own cost should not limit the load). ``sent`` counts what each topic got."""
+
+    def __init__(self, node) -> None:
+        from geometry_msgs.msg import PoseStamped
+        from sensor_msgs.msg import JointState
+
+        from targeting_core import contract
+        from targeting_core.ros_node import qos_profile
+        from targeting_interfaces.msg import TrackerStatus
+
+        self.tracker_topics = (contract.TRACKER_TOOL_POSE, contract.TRACKER_BASE_DRF_POSE)
+        self.robot_topics = (contract.LWR_TCP_POSE, contract.LWR_GROUND_TRUTH_TCP_POSE)
+        self.status_topic, self.joints_topic = contract.TRACKER_STATUS, contract.JOINT_STATES
+        sensor = qos_profile(contract.SENSOR_DATA)
+        self.pubs = {topic: node.create_publisher(msg_type, topic, qos) for topic, msg_type, qos in (
+            *((topic, PoseStamped, sensor) for topic in self.tracker_topics),
+            (self.status_topic, TrackerStatus, sensor), (self.joints_topic, JointState, 100),
+            *((topic, PoseStamped, 100) for topic in self.robot_topics))}
+        self.sent = {topic: 0 for topic in self.pubs}
+        self.pose = PoseStamped()
+        self.pose.header.frame_id = contract.LOCALIZER
+        self.pose.pose.orientation.w = 1.0
+        self.status = TrackerStatus()
+        self.joints = JointState(name=[f"lwr_joint_{i}" for i in range(1, 8)], position=[0.1] * 7,
+                                 velocity=[0.0] * 7, effort=[0.0] * 7)
+
+    def matched(self) -> bool:
+        return all(p.get_subscription_count() > 0 for p in self.pubs.values())
+
+    def tick(self, k: int) -> None:
+        """Tick ``k`` (a message's index, in its pose x, frame number or first joint)."""
+        self.pose.pose.position.x = float(k)
+        self.status.frame_number = k
+        self._publish(self.tracker_topics, self.pose)
+        self._publish((self.status_topic,), self.status)
+        if k % int(TRACKER_HZ / ROBOT_HZ) == 0:
+            self.joints.position[0] = float(k)
+            self._publish(self.robot_topics, self.pose)
+            self._publish((self.joints_topic,), self.joints)
+
+    def _publish(self, topics, msg) -> None:
+        for topic in topics:
+            self.pubs[topic].publish(msg)
+            self.sent[topic] += 1
+
+
+def _warm_up(load: _Load, bag: pathlib.Path, timeout: float = 60.0) -> None:
+    """Publish until the recorder has recorded every topic (discovery on a loaded machine can
+    take seconds); only the messages after it are counted, by their index."""
+    deadline = time.monotonic() + timeout
+    k = 0
+    while time.monotonic() < deadline:
+        load.tick(k)
+        k += 1
+        time.sleep(1.0 / TRACKER_HZ)
+        if k % 100 == 0 and all(_recorded_counts(bag).get(topic) for topic in load.pubs):
+            return
+
+
+def _publish_measured(load: _Load, seconds: float) -> float:
+    """``seconds`` of load at TRACKER_HZ ticks from FIRST_MEASURED; returns the wall time taken."""
+    wall_start, period = time.monotonic(), 1.0 / TRACKER_HZ
+    for i in range(int(seconds * TRACKER_HZ)):
+        delay = wall_start + i * period - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+        load.tick(FIRST_MEASURED + i)
+    return time.monotonic() - wall_start
+
+
+def _wait_recorded(load: _Load, bag: pathlib.Path, timeout: float = 5.0) -> None:
+    """Until the bag holds every message sent (what is lost never comes: at most ``timeout``)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        counts = _recorded_counts(bag)
+        if all(counts.get(topic, 0) >= sent for topic, sent in load.sent.items()):
+            return
+        time.sleep(0.1)
+
+
+def _recorder_under_load(folder: pathlib.Path, seconds: float) -> dict[str, float]:
+    from graph_harness import NodeProcess, private_domain, ros_args
     from targeting_core.ros_client import GraphClient
-    from targeting_core.ros_node import qos_profile
-    from targeting_interfaces.msg import TrackerStatus
 
-    lease = testing.DomainLease()
-    env = dict(os.environ, ROS_DOMAIN_ID=str(lease.domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    os.environ.update(ROS_DOMAIN_ID=env["ROS_DOMAIN_ID"], ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     bag = folder / "load"
-    log = open(folder / "recorder.log", "w")
-    root = pathlib.Path(__file__).resolve().parents[1]
-    proc = subprocess.Popen([str(root / "scripts" / "run"), "targeting_bag", "recorder", "--ros-args",
-                             "-p", f"output:={bag}"], env=env, stdout=log, stderr=subprocess.STDOUT,
-                            start_new_session=True)
-    client = GraphClient("bench_recorder_load", domain_id=lease.domain_id)
-    try:
-        node = client.node
-        pubs = {
-            topic: node.create_publisher(msg_type, topic, qos) for topic, msg_type, qos in (
-                (contract.TRACKER_TOOL_POSE, PoseStamped, qos_profile(contract.SENSOR_DATA)),
-                (contract.TRACKER_BASE_DRF_POSE, PoseStamped, qos_profile(contract.SENSOR_DATA)),
-                (contract.TRACKER_STATUS, TrackerStatus, qos_profile(contract.SENSOR_DATA)),
-                (contract.JOINT_STATES, JointState, 100),
-                (contract.LWR_TCP_POSE, PoseStamped, 100),
-                (contract.LWR_GROUND_TRUTH_TCP_POSE, PoseStamped, 100))
-        }
-        client.wait_until(lambda: all(p.get_subscription_count() > 0 for p in pubs.values()), timeout=60.0,
-                       what="the recorder subscribing")
-        time.sleep(1.0)
-        # Pre-built messages: the publisher's own cost should not limit the load.
-        pose = PoseStamped()
-        pose.header.frame_id = contract.LOCALIZER
-        pose.pose.orientation.w = 1.0
-        status = TrackerStatus()
-        joints = JointState(name=[f"lwr_joint_{i}" for i in range(1, 8)], position=[0.1] * 7,
-                            velocity=[0.0] * 7, effort=[0.0] * 7)
-        def publish_tick(k: int, counts: dict | None) -> None:
-            pose.pose.position.x = float(k)
-            for name in (contract.TRACKER_TOOL_POSE, contract.TRACKER_BASE_DRF_POSE):
-                pubs[name].publish(pose)
-            status.frame_number = k
-            pubs[contract.TRACKER_STATUS].publish(status)
-            sent = [contract.TRACKER_TOOL_POSE, contract.TRACKER_BASE_DRF_POSE, contract.TRACKER_STATUS]
-            if k % int(TRACKER_HZ / ROBOT_HZ) == 0:
-                for name in (contract.LWR_TCP_POSE, contract.LWR_GROUND_TRUTH_TCP_POSE):
-                    pubs[name].publish(pose)
-                joints.position[0] = float(k)
-                pubs[contract.JOINT_STATES].publish(joints)
-                sent += [contract.LWR_TCP_POSE, contract.LWR_GROUND_TRUTH_TCP_POSE, contract.JOINT_STATES]
-            if counts is not None:
-                for name in sent:
-                    counts[name] += 1
+    with private_domain() as domain_id:
+        recorder = NodeProcess("targeting_bag", "recorder", ros_args({"output": str(bag)}), dict(os.environ),
+                               folder / "recorder.log")
+        try:
+            with GraphClient("bench_recorder_load", domain_id=domain_id) as client:
+                load = _Load(client.node)
+                client.wait_until(load.matched, timeout=60.0, what="the recorder subscribing")
+                _warm_up(load, bag)
+                warm = dict(load.sent)
+                cpu_start = _cpu_seconds(recorder.process.pid)
+                wall = _publish_measured(load, seconds)
+                _wait_recorded(load, bag)
+                cpu = _cpu_seconds(recorder.process.pid) - cpu_start
+        finally:
+            recorder.stop(timeout=30.0)
+    published = {topic: load.sent[topic] - warm[topic] for topic in load.sent}
+    return _load_figures(bag, published, wall, cpu)
 
-        # Warm-up until the recorder has received every topic (discovery on a loaded machine
-        # can take seconds); only the messages after it are counted, by their index.
-        deadline = time.monotonic() + 60.0
-        k = 0
-        while time.monotonic() < deadline:
-            publish_tick(k, None)
-            k += 1
-            time.sleep(1.0 / TRACKER_HZ)
-            if k % 100 == 0:
-                meta = bagfile._read_metadata(bag) or {}
-                got = {t["topic_metadata"]["name"] for t in meta.get("topics_with_message_count", [])
-                       if t["message_count"]}
-                if set(pubs) <= got:
-                    break
-        published = {name: 0 for name in pubs}
-        cpu_start, wall_start = _cpu_seconds(proc.pid), time.monotonic()
-        period = 1.0 / TRACKER_HZ
-        ticks = int(seconds * TRACKER_HZ)
-        for i in range(ticks):
-            delay = wall_start + i * period - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-            publish_tick(FIRST_MEASURED + i, published)
-        wall = time.monotonic() - wall_start
-        time.sleep(1.0)
-        cpu = _cpu_seconds(proc.pid) - cpu_start
-        os.killpg(proc.pid, signal.SIGINT)
-        proc.wait(30.0)
-    finally:
-        client.close()
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(5.0)
-        log.close()
-        lease.release()
+
+def _load_figures(bag: pathlib.Path, published: dict[str, int], wall: float, cpu: float) -> dict[str, float]:
+    """Published against recorded (messages from FIRST_MEASURED on), rate, CPU and bag growth."""
+    from targeting_bag import bagfile
+    from targeting_core import contract
+
     recorded = {name: 0 for name in published}
     with bagfile.open_bag(bag) as opened:
         for record in opened.messages(list(published)):
@@ -159,10 +184,8 @@ def _recorder_under_load(folder: pathlib.Path, seconds: float) -> dict[str, floa
                 recorded[record.topic] += 1
     size = sum(p.stat().st_size for p in bag.iterdir())
     total_pub = sum(published.values())
-    total_rec = sum(recorded.get(name, 0) for name in published)
-    return {"published": total_pub, "recorded": total_rec, "rate": total_pub / wall,
-            "cpu_percent": 100.0 * cpu / wall, "mib_per_min": size / wall * 60.0 / 2**20,
-            "wall": wall}
+    return {"published": total_pub, "recorded": sum(recorded.values()), "rate": total_pub / wall,
+            "cpu_percent": 100.0 * cpu / wall, "mib_per_min": size / wall * 60.0 / 2**20, "wall": wall}
 
 
 def _analysis_time(folder: pathlib.Path) -> tuple[float, float, int]:

@@ -4,14 +4,14 @@ The real graph (lwr_sim, tracker_sim, targeting and the recorder, fast motion) w
 scene's true calibration runs N goals one after the other, each to a fresh target a few mm and
 degrees from where the tool is. Reported: the success rate (CONVERGED), each node's resident
 memory and thread count after the first decile of goals (the warm-up: caches, the middleware's
-buffers, the executors' worker threads, which start as they are first needed) and at the end, and the goal latency of the first decile against the last (a leak of
-time: queues, histories or timers that grow with the goals served).
+buffers, the executors' worker threads, which start as they are first needed) and at the end,
+and the goal latency of the first decile against the last (a leak of time: queues, histories
+or timers that grow with the goals served).
 """
 
 from __future__ import annotations
 
 import math
-import os
 import statistics
 import tempfile
 import time
@@ -37,51 +37,37 @@ def proc_status(pid: int) -> tuple[float, int]:
 
 
 def run(quick: bool = False) -> list[Row]:
-    from geometry_msgs.msg import PoseStamped
-
-    from targeting_bringup.graph import Graph
-    from targeting_core import contract, se3, testing
+    from graph_harness import LiveGraph
+    from targeting_core import contract, se3
     from targeting_core.contract import Status
-    from targeting_core.ros_client import GraphClient
-    from targeting_core.ros_conversions import matrix_to_pose_msg, matrix_to_pose_stamped, pose_stamped_to_matrix
+    from targeting_core.ros_conversions import matrix_to_pose_stamped
     from targeting_interfaces.action import IterativeTargeting
-    from targeting_interfaces.msg import HandEyeCalibration
-    from tracker_sim.scene import load_scene
 
     goals = QUICK_GOALS if quick else GOALS
-    scene = load_scene()
-    lease = testing.DomainLease()
-    os.environ["ROS_DOMAIN_ID"] = str(lease.domain_id)
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     rng = np.random.default_rng(2014)
     statuses, latencies, samples, failures = [], [], {}, []
-    with tempfile.TemporaryDirectory() as run_dir, Graph(
-            nodes=NODES[:3], run_dir=f"{run_dir}/run", record_dir=f"{run_dir}/bags", log=lambda m: None,
-            extra_params={"lwr_sim": {"time_scale": TIME_SCALE}, "targeting": {"default_law": "paper"}}) as graph, \
-            GraphClient("bench_soak", domain_id=lease.domain_id) as client:
-        pids = {name: graph.processes[name].pid for name in NODES}
-        msg = HandEyeCalibration(method="scene-truth", tcp_t_tool=matrix_to_pose_msg(scene.tcp_T_tool),
-                                 drf_t_base=matrix_to_pose_msg(scene.drf_T_base))
-        client.publish(HandEyeCalibration, contract.CALIBRATION_HAND_EYE, msg, subscribers=1)
-        home = pose_stamped_to_matrix(client.latest(PoseStamped, contract.LWR_GROUND_TRUTH_TCP_POSE, 20.0))
+    with tempfile.TemporaryDirectory() as run_dir, LiveGraph(
+            f"{run_dir}/run", nodes=NODES[:3], record_dir=f"{run_dir}/bags", client_name="bench_soak",
+            extra_params={"lwr_sim": {"time_scale": TIME_SCALE}, "targeting": {"default_law": "paper"}}) as live:
+        pids = {name: live.graph.processes[name].pid for name in NODES}
+        live.publish_true_calibration()
+        home = live.true_base_T_tcp(20.0)
         for i in range(goals):
             if i == goals // 10:
                 samples["warm"] = {name: proc_status(pid) for name, pid in pids.items()}
             # Targets wander around home, never far from it: every goal a few mm and degrees.
             offset = se3.make_pose(se3.axis_angle_rotation(rng.normal(size=3), math.radians(rng.uniform(1.0, 3.0))),
                                    rng.uniform(-15.0, 15.0, 3) * 1e-3)
-            target = scene.loc_T_tool(home @ offset)
+            target = live.scene.loc_T_tool(home @ offset)
             started = time.perf_counter()
-            result = client.send_goal(IterativeTargeting, contract.ITERATIVE_TARGETING,
-                                      IterativeTargeting.Goal(target=matrix_to_pose_stamped(target, contract.LOCALIZER)),
-                                      timeout=120.0).result
+            goal = IterativeTargeting.Goal(target=matrix_to_pose_stamped(target, contract.LOCALIZER))
+            result = live.client.send_goal(IterativeTargeting, contract.ITERATIVE_TARGETING, goal, timeout=120.0).result
             latencies.append(time.perf_counter() - started)
             statuses.append(result.status)
             if result.status != Status.CONVERGED:
                 failures.append(f"{Status(result.status).name}: {result.message}")
         samples["end"] = {name: proc_status(pid) for name, pid in pids.items()}
-        graph.check_alive()
-    lease.release()
+        live.graph.check_alive()
 
     decile = max(1, goals // 10)
     first, last = statistics.median(latencies[:decile]), statistics.median(latencies[-decile:])

@@ -18,16 +18,14 @@ simulator's ground truth, for ``stopping_rule`` 'point' with ``settle_samples`` 
 
 from __future__ import annotations
 
-import math
 import statistics
 import tempfile
-import time
 
 import numpy as np
 import scipy.stats
 
-from bench.common import Row
-from targeting_core import contract, law, se3
+from bench.common import Row, goal_graph, graph_goal, side_by_side, wall_time_row
+from targeting_core import contract, law
 from targeting_core.cell import SimulatedCell, stop_trials
 from targeting_core.loop import LoopConfig, run_targeting
 
@@ -110,19 +108,8 @@ def goal_rows(outcomes: list[tuple], config: LoopConfig, rule: str, injected_deg
             len(converged)), note=f"{where}; {_rate_note(false, len(converged), 'CONVERGED')}; "
                                   f"{len(converged)}/{len(outcomes)} converged; true error from the simulator"),
     ]
-    if wall_s is None:
-        rows.append(Row(NAME, f"{label}: modelled real-time wall time per goal", moves * MOTION_S + frames / TRACKER_HZ,
-                        "s", note=f"{where}; moves x {MOTION_S:g} s (the paper's motion) + frames / "
-                                  f"{TRACKER_HZ:g} Hz (the Certus)"))
-    else:
-        rows.append(Row(NAME, f"{label}: measured wall time per goal", statistics.mean(wall_s), "s",
-                        note=f"{where}; tracker at {TRACKER_HZ:g} Hz, motions at time_scale {TIME_SCALE:g}"))
+    rows.append(wall_time_row(NAME, label, where, MOTION_S, TRACKER_HZ, TIME_SCALE, wall_s, moves, frames))
     return rows
-
-
-def side_by_side(per_rule: list[list[Row]]) -> list[Row]:
-    """Each metric's rows of the rules next to each other."""
-    return [row for metric in zip(*per_rule, strict=True) for row in metric]
 
 
 def cell_rows(goals: int) -> list[Row]:
@@ -136,53 +123,28 @@ def cell_rows(goals: int) -> list[Row]:
 # --------------------------------------------------------------------------- the graph
 
 def graph_rows(goals: int) -> list[Row]:
-
-    from targeting_bringup.graph import Graph
-    from targeting_bringup.graph_runner import private_domain, publish_true_calibration, true_base_T_tcp
-    from targeting_core.ros_client import GraphClient
-    from targeting_core.ros_conversions import matrix_to_pose_stamped, stamp_to_seconds
-    from targeting_interfaces.action import IterativeTargeting
-    from tracker_sim.scene import load_scene
-
-    scene = load_scene()
     rows = []
-    with private_domain() as domain, tempfile.TemporaryDirectory() as run_dir, Graph(
-            nodes=("lwr_sim", "tracker_sim", "targeting"), run_dir=run_dir, log=lambda m: None,
-            extra_params={"lwr_sim": {"time_scale": TIME_SCALE},
-                          "tracker_sim": {"frame_rate_hz": TRACKER_HZ},
-                          "targeting": {"settle_samples": contract.SETTLE_SAMPLES,
-                                        "max_samples": contract.MAX_SAMPLES, "tool_pose_timeout": 5.0}}), \
-            GraphClient("bench_stopping", domain_id=domain) as client:
-        publish_true_calibration(client, scene, subscribers=1)
-        home = true_base_T_tcp(client, 0.0)
+    targeting = {"settle_samples": contract.SETTLE_SAMPLES, "max_samples": contract.MAX_SAMPLES,
+                 "tool_pose_timeout": 5.0}
+    with tempfile.TemporaryDirectory() as run_dir, goal_graph(run_dir, TIME_SCALE, TRACKER_HZ, targeting) as live:
+        home = live.true_base_T_tcp()
         for injected in INJECTED_DEG:
             per_rule = []
             for rule, config in RULES.items():
-                client.set_parameters("targeting", {"injected_calibration_error_deg": injected,
-                                                    "stopping_rule": "point" if config.point_estimate else "bound"})
+                stopping_rule = "point" if config.point_estimate else "bound"
+                live.client.set_parameters("targeting", {"injected_calibration_error_deg": injected,
+                                                         "stopping_rule": stopping_rule})
                 rng = np.random.default_rng(int(injected) + 11)  # the same goals for both rules
                 outcomes, walls = [], []
                 for _ in range(goals):
-                    client.set_parameters("targeting", {"injected_calibration_error_axis": rng.normal(size=3).tolist()})
-                    base_T_tcp = home @ se3.make_pose(
-                        se3.axis_angle_rotation(rng.normal(size=3), math.radians(rng.uniform(1, 5))),
-                        rng.uniform(-15, 15, 3) * 1e-3)
-                    loc_T_target = scene.loc_T_tool(base_T_tcp)
-                    goal = IterativeTargeting.Goal(target=matrix_to_pose_stamped(loc_T_target, contract.LOCALIZER),
-                                                   settle_samples=POINT_FRAMES if config.point_estimate else 0)
-                    started = time.perf_counter()
-                    result = client.send_goal(IterativeTargeting, contract.ITERATIVE_TARGETING, goal, 600.0).result
-                    walls.append(time.perf_counter() - started)
-                    loc_T_tool = scene.loc_T_tool(true_base_T_tcp(client, stamp_to_seconds(client.now())))
-                    true_mm, true_deg = se3.distance_mm_deg(loc_T_tool, loc_T_target)
-                    outcomes.append((result.status, result.iterations, result.frames, float(true_mm), float(true_deg)))
+                    outcome, wall = graph_goal(live, home, rng,
+                                               settle_samples=POINT_FRAMES if config.point_estimate else 0)
+                    outcomes.append(outcome)
+                    walls.append(wall)
                 per_rule.append(goal_rows(outcomes, config, rule, injected, "graph", walls))
             rows += side_by_side(per_rule)
     return rows
 
 
 def run(quick: bool = False) -> list[Row]:
-    rows = stop_rate_rows(1_000 if quick else 10_000)
-    rows += cell_rows(20 if quick else 200)
-    rows += graph_rows(1 if quick else 5)
-    return rows
+    return stop_rate_rows(1_000 if quick else 10_000) + cell_rows(20 if quick else 200) + graph_rows(1 if quick else 5)

@@ -165,37 +165,43 @@ def _run_node(rate_hz: float, window_s: float, base_T_tcp: np.ndarray, attempts:
     raise AssertionError("unreachable")
 
 
-def _run_node_once(rate_hz: float, window_s: float, base_T_tcp: np.ndarray) -> dict:
-    from targeting_core import testing
+def _wait_streaming(process, receiver: _Receiver, rate_hz: float) -> None:
+    """Until 50 tool poses have arrived, then until the node's stamps on them say half a second
+    more has passed: past start-up. TimeoutError when they never connect."""
+    from graph_harness import wait_until
 
-    lease = testing.DomainLease()
-    env = dict(os.environ, ROS_DOMAIN_ID=str(lease.domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    shm_before = testing.shm_snapshot()
-    log = pathlib.Path(tempfile.mkdtemp(prefix="bench_tracker_")) / f"tracker_sim_{rate_hz:g}.log"
-    process = testing.NodeProcess("tracker_sim", "tracker_sim",
-                                  testing.ros_args({"frame_rate_hz": float(rate_hz)}), env, log)
-    receiver = _Receiver(lease.domain_id, base_T_tcp)
+    def poses():
+        if process.returncode is not None:
+            raise RuntimeError(f"tracker_sim at {rate_hz:g} Hz exited: {process.log()[-500:]}")
+        return receiver.snapshot()[1]
+
     try:
-        deadline = time.monotonic() + 30.0
-        while len(receiver.snapshot()[1]) < 50:
-            if process.returncode is not None:
-                raise RuntimeError(f"tracker_sim at {rate_hz:g} Hz exited: {process.log()[-500:]}")
-            if time.monotonic() > deadline:
-                status, _ = receiver.snapshot()
-                raise TimeoutError(f"tracker_sim at {rate_hz:g} Hz: no tool poses after 30 s "
-                                   f"({len(status)} statuses received; last {status[-1:]})")
-            time.sleep(0.05)
-        time.sleep(0.5)  # past start-up
-        receiver.clear()
-        cpu_start, wall_start = _cpu_seconds(process.process.pid), time.monotonic()
-        time.sleep(window_s)
-        cpu = (_cpu_seconds(process.process.pid) - cpu_start) / (time.monotonic() - wall_start)
-        status, tool = receiver.snapshot()
-    finally:
-        receiver.close()
-        process.stop()
-        testing.remove_new_shm(shm_before)
-        lease.release()
+        wait_until(lambda: len(poses()) >= 50, 30.0, "50 tool poses", period=0.05)
+    except TimeoutError:
+        status, _ = receiver.snapshot()
+        raise TimeoutError(f"tracker_sim at {rate_hz:g} Hz: no tool poses after 30 s "
+                           f"({len(status)} statuses received; last {status[-1:]})") from None
+    wait_until(lambda: (tool := poses())[-1][1] - tool[49][1] >= 0.5e9, 30.0, "0.5 s of tool poses", period=0.05)
+
+
+def _run_node_once(rate_hz: float, window_s: float, base_T_tcp: np.ndarray) -> dict:
+    from graph_harness import NodeProcess, private_domain, ros_args
+
+    with private_domain() as domain_id:
+        log = pathlib.Path(tempfile.mkdtemp(prefix="bench_tracker_")) / f"tracker_sim_{rate_hz:g}.log"
+        process = NodeProcess("tracker_sim", "tracker_sim", ros_args({"frame_rate_hz": float(rate_hz)}),
+                              dict(os.environ), log)
+        receiver = _Receiver(domain_id, base_T_tcp)
+        try:
+            _wait_streaming(process, receiver, rate_hz)
+            receiver.clear()
+            cpu_start, wall_start = _cpu_seconds(process.process.pid), time.monotonic()
+            time.sleep(window_s)  # the measurement window
+            cpu = (_cpu_seconds(process.process.pid) - cpu_start) / (time.monotonic() - wall_start)
+            status, tool = receiver.snapshot()
+        finally:
+            receiver.close()
+            process.stop()
     numbers = np.array([n for n, _ in status])
     stamps = np.array([s for _, s in status]) * 1e-9
     span = stamps[-1] - stamps[0]

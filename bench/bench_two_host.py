@@ -42,7 +42,7 @@ with GraphClient("wire_probe", num_threads=1, polled=False) as client:
     except GraphError:
         pass  # reported as nothing received
     latencies.clear(); frames.clear()
-    time.sleep(duration)
+    time.sleep(duration)  # the measurement window
     lat = np.array(latencies) * 1e3
     received = set(frames)
 span = (max(received) - min(received) + 1) if received else 0
@@ -73,13 +73,13 @@ def _measure(hosts, env, config: pathlib.Path, duration: float, run_dir: pathlib
 
 
 def run(quick: bool = False) -> list[Row]:
-    from targeting_core import testing
+    from graph_harness import DomainLease, TwoHosts
 
-    ok, why = testing.TwoHosts.available()
+    ok, why = TwoHosts.available()
     if not ok:
         return [Row("two_host", "skipped", 0.0, "", note=why)]
-    lease = testing.DomainLease()
-    hosts = testing.TwoHosts(tag=f"ktb{os.getpid() % 10000}", index=lease.domain_id % 250)
+    lease = DomainLease()
+    hosts = TwoHosts(tag=f"ktb{os.getpid() % 10000}", index=lease.domain_id % 250)
     env = dict(os.environ, ROS_DOMAIN_ID=str(lease.domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET",
                FASTDDS_DEFAULT_PROFILES_FILE=str(CONFIG_DIR / "fastdds_udp_only.xml"))
     env.pop("ROS_STATIC_PEERS", None)

@@ -25,13 +25,12 @@ import statistics
 import numpy as np
 import pytest
 
-from targeting_bringup.graph import Graph
-from targeting_bringup.graph_runner import publish_true_calibration, true_base_T_tcp
-from targeting_core import contract, se3, testing
+from graph_harness import LiveGraph
+from targeting_bringup.graph_runner import true_base_T_tcp
+from targeting_core import contract, se3
 from targeting_core.contract import Status
 from targeting_core.ros_conversions import matrix_to_pose_stamped, stamp_to_seconds
 from targeting_interfaces.action import IterativeTargeting
-from tracker_sim.scene import load_scene
 
 pytestmark = [pytest.mark.graph]
 
@@ -48,17 +47,11 @@ FAST = {"lwr_sim": {"time_scale": 0.002},
 
 
 @pytest.fixture
-def graph_client(ros_domain, tmp_path):
+def graph_client(tmp_path):
     """The graph with FAST settings, the scene's true calibration published, and a client."""
-    graph = Graph(nodes=("lwr_sim", "tracker_sim", "targeting"), run_dir=tmp_path, log=lambda m: None,
-                  extra_params=FAST).start(timeout=60)
-    try:
-        with testing.RosHarness(ros_domain) as harness:
-            scene = load_scene()
-            publish_true_calibration(harness.client, scene, subscribers=1)
-            yield harness.client, scene
-    finally:
-        graph.stop()
+    with LiveGraph(tmp_path, nodes=("lwr_sim", "tracker_sim", "targeting"), extra_params=FAST) as live:
+        live.publish_true_calibration()
+        yield live.client, live.scene
 
 
 def run_goal(client, scene, rng, injected_deg: float, goal_law: int):

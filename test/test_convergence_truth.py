@@ -29,13 +29,12 @@ import math
 import numpy as np
 import pytest
 
-from targeting_bringup.graph import Graph
-from targeting_bringup.graph_runner import publish_true_calibration, true_base_T_tcp
-from targeting_core import contract, se3, testing
+from graph_harness import LiveGraph
+from targeting_bringup.graph_runner import true_base_T_tcp
+from targeting_core import contract, se3
 from targeting_core.contract import Status
 from targeting_core.ros_conversions import matrix_to_pose_stamped, stamp_to_seconds
 from targeting_interfaces.action import IterativeTargeting
-from tracker_sim.scene import load_scene
 
 pytestmark = [pytest.mark.graph, pytest.mark.slow]
 
@@ -56,11 +55,11 @@ judges the measurement whatever law made the moves, and the adaptive law reaches
 where the paper's needs ~14 at 40 deg (test_targeting_graph runs the paper's law through the graph)."""
 
 
-def run_goals(client, seed: int, rotation_tolerance_deg: float) -> list[tuple]:
+def run_goals(live, seed: int, rotation_tolerance_deg: float) -> list[tuple]:
     """GOALS targets near the robot's start pose, each with a fresh random axis of N; per
     goal the result and the tool's true (mm, deg) error when it ended."""
-    scene = load_scene()
-    publish_true_calibration(client, scene, subscribers=1)
+    client, scene = live.client, live.scene
+    live.publish_true_calibration()
     home = true_base_T_tcp(client, 0.0)
     rng = np.random.default_rng(seed)
     outcomes = []
@@ -95,17 +94,13 @@ def check_claims(outcomes: list[tuple], rotation_tolerance_deg: float) -> None:
 
 
 @pytest.fixture
-def graph_client(ros_domain, tmp_path, request):
+def graph_client(tmp_path, request):
     """The graph with FAST settings (and the tracker parameters of ``request.param``) and a
-    client on the test's domain."""
+    client on its private domain."""
     tracker = {**FAST["tracker_sim"], **getattr(request, "param", {})}
-    graph = Graph(nodes=("lwr_sim", "tracker_sim", "targeting"), run_dir=tmp_path, log=lambda m: None,
-                  extra_params={**FAST, "tracker_sim": tracker}).start(timeout=60)
-    try:
-        with testing.RosHarness(ros_domain) as harness:
-            yield harness.client
-    finally:
-        graph.stop()
+    with LiveGraph(tmp_path, nodes=("lwr_sim", "tracker_sim", "targeting"),
+                   extra_params={**FAST, "tracker_sim": tracker}) as live:
+        yield live
 
 
 def test_every_converged_goal_is_truly_within_tolerance(graph_client):

@@ -30,16 +30,14 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from sensor_msgs.msg import JointState
 
-from calibration import planning, procedure, storage, synthetic
+from calibration import procedure, storage, synthetic
+from graph_harness import LiveGraph
 from lwr_sim.kinematics import READY_BASE_T_TCP
-from targeting_bringup.graph import Graph
-from targeting_core import contract, se3, testing
+from targeting_core import contract, se3
 from targeting_core.contract import Status
-from targeting_core.ros_conversions import matrix_to_pose_msg, matrix_to_pose_stamped, pose_stamped_to_matrix
+from targeting_core.ros_conversions import matrix_to_pose_stamped, pose_stamped_to_matrix
 from targeting_interfaces.action import IterativeTargeting, MoveToPose
-from targeting_interfaces.msg import HandEyeCalibration
 from targeting_interfaces.srv import AddSample, ComputeCalibration, LoadCalibration, SaveCalibration
-from tracker_sim.scene import load_scene
 
 pytestmark = pytest.mark.graph
 
@@ -70,57 +68,29 @@ def tally(section: str, outcome: str) -> None:
     TALLY[section][outcome] += 1
 
 
-class LiveGraph:
-    """The module's graph, a client on its isolated domain and the topics the checks read."""
+class FuzzGraph(LiveGraph):
+    """The module's graph, with the robot-state topics the checks read and the goal runner."""
 
     def __init__(self, tmp_path) -> None:
+        super().__init__(tmp_path / "run", extra_params=FAST)
         self.tmp_path = tmp_path
-        self.scene = load_scene()
-        self.lease = testing.DomainLease()
-        self.shm = testing.shm_snapshot()
-        self._env = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
-        os.environ["ROS_DOMAIN_ID"] = str(self.lease.domain_id)
-        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-        self.graph = Graph(nodes=("lwr_sim", "tracker_sim", "calibration", "targeting"), run_dir=tmp_path / "run",
-                           extra_params=FAST, log=lambda m: None)
-        self.ros = None
         try:
-            self.graph.start(timeout=90)
-            self.ros = testing.RosHarness(self.lease.domain_id)
-            self.client = self.ros.client
             self.joints = self.client.collect(JointState, contract.JOINT_STATES)
-            self.truth = self.client.collect(PoseStamped, contract.LWR_GROUND_TRUTH_TCP_POSE)
-            self.client.wait_until(lambda: self.joints and self.truth, 20.0, "robot state")
+            self.ros.wait_for_message(PoseStamped, contract.LWR_GROUND_TRUTH_TCP_POSE, 20.0)
+            self.client.wait_until(lambda: self.joints, 20.0, "robot state")
         except BaseException:
             self.close()
             raise
-
-    def publish_true_calibration(self) -> None:
-        msg = HandEyeCalibration(method="scene-truth", tcp_t_tool=matrix_to_pose_msg(self.scene.tcp_T_tool),
-                                 drf_t_base=matrix_to_pose_msg(self.scene.drf_T_base))
-        self.client.publish(HandEyeCalibration, contract.CALIBRATION_HAND_EYE, msg, subscribers=1, timeout=20.0)
 
     def joints_now(self) -> np.ndarray:
         count = len(self.joints)
         self.client.wait_until(lambda: len(self.joints) > count, 5.0, "a fresh joint state")
         return np.array(self.joints[-1].position)
 
-    def true_base_T_tcp(self) -> np.ndarray:
-        count = len(self.truth)
-        self.client.wait_until(lambda: len(self.truth) > count, 5.0, "a fresh ground-truth pose")
-        return pose_stamped_to_matrix(self.truth[-1])
-
-    def target_near(self, offset_mm, angle_deg, axis=(0.3, 1.0, 0.2)) -> np.ndarray:
-        base_T_tcp = self.true_base_T_tcp() @ se3.make_pose(
-            se3.axis_angle_rotation(np.asarray(axis, dtype=float), math.radians(angle_deg)),
-            np.asarray(offset_mm, dtype=float) * 1e-3)
-        return self.scene.loc_T_tool(base_T_tcp)
-
     def run(self, action_type, name: str, goal, bound: float = RUN_BOUND_S):
         """Send ``goal``; returns ``(result, seconds to the result, canceled by the test)``. A goal
         not done within ``bound`` is canceled and must end within CANCEL_BOUND_S."""
-        action = self.client.action(action_type, name)
-        assert action.wait_for_server(timeout_sec=20.0), name
+        action = self.ros.wait_for_action_server(action_type, name, 20.0)
         started = time.monotonic()
         sent = action.send_goal_async(goal)
         assert action.wait(sent, INVALID_BOUND_S), f"{name}: goal not answered within {INVALID_BOUND_S} s"
@@ -136,22 +106,10 @@ class LiveGraph:
     def alive(self) -> None:
         self.graph.check_alive()
 
-    def close(self) -> None:
-        if self.ros is not None:
-            self.ros.shutdown()
-        self.graph.stop()
-        testing.remove_new_shm(self.shm)
-        self.lease.release()
-        for key, value in self._env.items():
-            if value is None:
-                os.environ.pop(key, None)
-            else:
-                os.environ[key] = value
-
 
 @pytest.fixture(scope="module")
 def live(tmp_path_factory):
-    graph = LiveGraph(tmp_path_factory.mktemp("fuzz_graph"))
+    graph = FuzzGraph(tmp_path_factory.mktemp("fuzz_graph"))
     graph.publish_true_calibration()
     yield graph
     graph.close()
@@ -183,6 +141,23 @@ TARGETING_CORRUPTIONS = {
 that far along the base's x axis: beyond the tool's reach, or absurdly far)."""
 
 
+def corrupt_target(target: PoseStamped, corruptions: dict) -> dict:
+    """Apply the ``position``, ``orientation`` and ``frame_id`` corruptions to a goal's
+    ``target``; returns the other corruptions (the goal's own fields)."""
+    rest = {}
+    for name, value in corruptions.items():
+        if name == "position":
+            setattr(target.pose.position, value[0], value[1])
+        elif name == "orientation":
+            o = target.pose.orientation
+            o.x, o.y, o.z, o.w = value
+        elif name == "frame_id":
+            target.header.frame_id = value
+        else:
+            rest[name] = value
+    return rest
+
+
 @st.composite
 def malformed_goals(draw):
     names = draw(st.lists(st.sampled_from(sorted(TARGETING_CORRUPTIONS)), min_size=1, max_size=3, unique=True))
@@ -198,17 +173,8 @@ def targeting_goal(live, corruptions: dict) -> IterativeTargeting.Goal:
         loc_T_target = live.scene.loc_T_tool(base_T_tcp)
     goal = IterativeTargeting.Goal(target=matrix_to_pose_stamped(loc_T_target, contract.LOCALIZER),
                                    translation_tolerance_mm=2.0, rotation_tolerance_deg=0.5)
-    for name, value in corruptions.items():
-        if name == "position":
-            setattr(goal.target.pose.position, value[0], value[1])
-        elif name == "orientation":
-            o = goal.target.pose.orientation
-            o.x, o.y, o.z, o.w = value
-        elif name == "frame_id":
-            goal.target.header.frame_id = value
-        elif name in ("distance_m", "out_of_reach_m"):
-            pass
-        else:
+    for name, value in corrupt_target(goal.target, corruptions).items():
+        if name not in ("distance_m", "out_of_reach_m"):
             setattr(goal, name, value)
     return goal
 
@@ -257,7 +223,7 @@ def test_a_cancel_mid_goal_stops_the_arm(live, delay):
                                                                  contract.LOCALIZER))
     sent = action.send_goal_async(goal)
     assert action.wait(sent, INVALID_BOUND_S) and sent.result().accepted
-    time.sleep(delay)
+    time.sleep(delay)  # the drawn moment of the cancel (the test's input, not a wait)
     future = sent.result().get_result_async()
     action.wait(sent.result().cancel_goal_async(), CANCEL_BOUND_S)
     assert action.wait(future, CANCEL_BOUND_S), f"no result {CANCEL_BOUND_S} s after the cancel"
@@ -335,16 +301,7 @@ def test_malformed_moves_are_refused_fast_and_never_move_the_arm(live, corruptio
     if "far" in corruptions:
         target[:3, 3] = corruptions["far"]
     goal = MoveToPose.Goal(target=matrix_to_pose_stamped(target, contract.LWR_BASE))
-    for name, value in corruptions.items():
-        if name == "position":
-            setattr(goal.target.pose.position, value[0], value[1])
-        elif name == "orientation":
-            o = goal.target.pose.orientation
-            o.x, o.y, o.z, o.w = value
-        elif name == "frame_id":
-            goal.target.header.frame_id = value
-        elif name == "duration_scale":
-            goal.duration_scale = value
+    goal.duration_scale = corrupt_target(goal.target, corruptions).get("duration_scale", goal.duration_scale)
     before = live.joints_now()
     result, seconds, canceled = live.run(MoveToPose, contract.MOVE_TO_POSE, goal)
     tally("malformed MoveToPose goals", str(result.status))
@@ -385,6 +342,11 @@ def call(live, srv_type, name, request, bound=INVALID_BOUND_S):
     return response, time.monotonic() - started
 
 
+def load(live, path):
+    """LoadCalibration of ``path``: ``(response, seconds)``."""
+    return call(live, LoadCalibration, contract.CALIBRATION_LOAD, LoadCalibration.Request(path=str(path)))
+
+
 @examples(8)
 @given(frames=st.one_of(st.integers(0, 20), st.integers(1001, 2**32 - 1)),
        timeout=st.one_of(huge, st.floats(-1e6, 1e6), st.just(0.0)))
@@ -412,12 +374,12 @@ def test_compute_answers_every_method(live, method, clear):
 
 
 def _good_file(path):
+    """A calibration file as the node saves it: five simulated samples, solved by Shah's method."""
     cell = synthetic.SimulatedCell(5)
-    samples = []
-    for base_T_tcp in planning.plan_poses(cell.base_T_tcp, 5, seed=5):
-        cell.move(base_T_tcp)
-        samples.append(cell.sample())
-    return storage.save(path, storage.StoredCalibration.from_result(procedure.solve(samples, "shah"), 1.0e9), samples)
+    outcome = procedure.auto_calibrate(cell.base_T_tcp, procedure.ProcedureConfig(pose_count=5, seed=5, method="shah"),
+                                       cell.move, cell.sample)
+    assert outcome.succeeded, outcome.message
+    return storage.save(path, storage.StoredCalibration.from_result(outcome.result, 1.0e9), outcome.samples)
 
 
 yaml_leaf = st.one_of(st.none(), st.booleans(), st.integers(-2**70, 2**70), st.floats(), st.text(max_size=20))
@@ -460,7 +422,7 @@ def test_load_refuses_every_bad_file_with_a_reason(live, good_calibration):
     def check(data):
         path = live.tmp_path / f"bad_{next(counter)}.yaml"
         path.write_bytes(data)
-        response, seconds = call(live, LoadCalibration, contract.CALIBRATION_LOAD, LoadCalibration.Request(path=str(path)))
+        response, seconds = load(live, path)
         tally("calibration files loaded", "success" if response.success else "refused")
         assert response.message and seconds < INVALID_BOUND_S, response.message
         if not response.success:
@@ -469,22 +431,21 @@ def test_load_refuses_every_bad_file_with_a_reason(live, good_calibration):
 
     check()
     for path in ("", "/", str(live.tmp_path), str(live.tmp_path / "missing.yaml"), "/proc/self/mem", "x" * 5000):
-        response, _ = call(live, LoadCalibration, contract.CALIBRATION_LOAD, LoadCalibration.Request(path=path))
+        response, _ = load(live, path)
         assert not response.success and response.message, (path, response.message)
-    loaded, _ = call(live, LoadCalibration, contract.CALIBRATION_LOAD, LoadCalibration.Request(path=str(good_calibration)))
+    loaded, _ = load(live, good_calibration)
     assert loaded.success, loaded.message
     live.alive()
 
 
 def test_save_answers_every_path(live, good_calibration):
-    call(live, LoadCalibration, contract.CALIBRATION_LOAD, LoadCalibration.Request(path=str(good_calibration)))
+    load(live, good_calibration)
     for path, ok in ((str(live.tmp_path / "saved.yaml"), True), (str(live.tmp_path / "no" / "dir" / "x.yaml"), None),
                      ("/proc/forbidden.yaml", False), (str(live.tmp_path), False), ("/" + "x" * 5000, False)):
         response, seconds = call(live, SaveCalibration, contract.CALIBRATION_SAVE, SaveCalibration.Request(path=path))
         assert response.message and seconds < INVALID_BOUND_S, (path, response.message)
         if ok is not None:
             assert response.success == ok, (path, response.message)
-    reloaded, _ = call(live, LoadCalibration, contract.CALIBRATION_LOAD,
-                       LoadCalibration.Request(path=str(live.tmp_path / "saved.yaml")))
+    reloaded, _ = load(live, live.tmp_path / "saved.yaml")
     assert reloaded.success, reloaded.message
     live.alive()

@@ -1,6 +1,7 @@
 """The packages form layers that only point down (docs/design.md §"Layers").
 
-    targeting_interfaces < targeting_core < {tracker_sim, lwr_sim, calibration} < targeting_bag < targeting_bringup
+    targeting_interfaces < targeting_core < {tracker_sim, lwr_sim, calibration, targeting_study} < targeting_bag
+        < targeting_bringup
 
 Read from the source of every module a package installs (its tests are not checked: a test
 may drive anything below or beside it):

@@ -20,15 +20,15 @@ import pytest
 from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import JointState
 
+from graph_harness import REPO_ROOT, RosHarness
 from targeting_bringup.graph import default_config
-from targeting_core import contract, se3, testing
+from targeting_core import contract, se3
 from targeting_core.ros_conversions import matrix_to_pose_msg, matrix_to_pose_stamped
 from targeting_interfaces.action import IterativeTargeting
 from targeting_interfaces.msg import HandEyeCalibration
 from tracker_sim.scene import load_scene
 
 pytestmark = pytest.mark.graph
-REPO_ROOT = testing.REPO_ROOT
 Result = IterativeTargeting.Result
 CONFIG = ("--ros-args", "--params-file", str(default_config()))
 ROBOT = {"time_scale": 0.02}
@@ -65,21 +65,27 @@ def test_a_goal_sent_while_the_robot_restarts_converges(ros, launch):
 
         robot.signal(signal.SIGKILL)
         robot.process.wait(10.0)
-        time.sleep(3.0)  # longer than robot_state_timeout + tool_pose_timeout: the robot is silent
-        # The goal is sent while no robot runs and the robot is started a second later: the goal
-        # must wait for it rather than count the silence before it as a failure.
+        # The scenario, not a wait: the robot stays silent for longer than robot_state_timeout +
+        # tool_pose_timeout.
+        time.sleep(3.0)
+        # The goal is sent while no robot runs and the robot is started once it is accepted: the
+        # goal must wait for it rather than count the silence before it as a failure.
         outcome: dict = {}
+        accepted = threading.Event()
         sender = threading.Thread(target=lambda: outcome.update(result=client.send_goal(
-            IterativeTargeting, contract.ITERATIVE_TARGETING, goal((-5, 10, 0), 2.0), timeout=90.0).result))
+            IterativeTargeting, contract.ITERATIVE_TARGETING, goal((-5, 10, 0), 2.0), timeout=90.0,
+            on_accepted=lambda _handle: accepted.set()).result))
         sent = time.monotonic()
         sender.start()
-        time.sleep(1.0)
+        assert accepted.wait(30.0), "the goal sent while the robot was down was not accepted"
         count = len(joints)
         restarted = launch("lwr_sim", "lwr_sim", params=ROBOT, args=CONFIG)
         sender.join(100.0)
         assert "result" in outcome, "the goal sent before the restart got no result"
         assert outcome["result"].status == Result.CONVERGED, outcome["result"].message
-        assert len(joints) > count and time.monotonic() - sent < 60.0
+        assert time.monotonic() - sent < 60.0
+        # This client discovers the new robot on its own schedule, maybe after /targeting did.
+        client.wait_until(lambda: len(joints) > count, 20.0, "joint states of the restarted robot")
     except BaseException:
         print("---- targeting log ----\n" + targeting.log()[-4000:])
         raise
@@ -112,7 +118,7 @@ def test_bringup_respawn_restarts_the_robot_and_targeting_takes_it_back(ros_doma
             se3.axis_angle_rotation([0.3, 1.0, 0.2], math.radians(3.0)), [0.02, -0.01, 0.01]) @ scene.tcp_T_tool,
             contract.LOCALIZER), **TOLERANCES)
     try:
-        with testing.RosHarness(ros_domain) as harness:
+        with RosHarness(ros_domain) as harness:
             client = harness.client
             client.wait_until(lambda: "graph is up" in out.read_text(), timeout=120.0, what="the graph")
             client.publish(HandEyeCalibration, contract.CALIBRATION_HAND_EYE, calibration, subscribers=1,
@@ -127,7 +133,9 @@ def test_bringup_respawn_restarts_the_robot_and_targeting_takes_it_back(ros_doma
             runner = threading.Thread(target=run, daemon=True)
             runner.start()
             assert moving.wait(30.0), "no feedback: the goal did not start moving"
-            time.sleep(0.3)  # inside the first correction
+            joints = client.collect(JointState, contract.JOINT_STATES)
+            client.wait_until(lambda: joints and any(v != 0.0 for v in joints[-1].velocity), timeout=30.0,
+                              what="the robot moving: inside the first correction")
             os.kill(_bringup_pids(out, "lwr_sim")[-1], signal.SIGKILL)
             runner.join(30.0)
             first = outcome["first"].result

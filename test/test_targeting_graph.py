@@ -2,30 +2,23 @@
 their own processes, with tracker noise and robot inaccuracy on.
 
 The test publishes the calibration itself (the scene's true X on /calibration/hand_eye,
-transient-local, as the calibration node would) so that every case starts at once;
+transient-local, as the calibration node would; each case waits until /targeting has stored it);
 the injected error N is set through the node's parameter, as the paper's runs do.
 """
 
 from __future__ import annotations
 
 import math
-import os
 import signal
-import time
+import threading
 
 import numpy as np
 import pytest
-from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
-from rcl_interfaces.srv import SetParameters
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from targeting_bringup.graph import Graph
-from targeting_core import se3, testing
-from targeting_core.ros_actions import SafeActionClient
-from targeting_core.ros_conversions import matrix_to_pose_msg, matrix_to_pose_stamped, pose_stamped_to_matrix
-from targeting_interfaces.action import IterativeTargeting
-from targeting_interfaces.msg import HandEyeCalibration
-from tracker_sim.scene import load_scene
+from graph_harness import LiveGraph
+from targeting_core import contract, se3
+from targeting_core.ros_conversions import matrix_to_pose_stamped
+from targeting_interfaces.action import IterativeTargeting, MoveToPose
 
 pytestmark = [pytest.mark.graph, pytest.mark.slow]
 Result = IterativeTargeting.Result
@@ -37,71 +30,24 @@ counts and divergence at N up to 55 deg, whose path leaves a 30 mm envelope; tes
 checks the envelope)."""
 
 
-class Cell:
-    """A running graph plus a client node on the same isolated domain."""
+class Cell(LiveGraph):
+    """lwr_sim, tracker_sim and targeting running, with a client on the same isolated domain."""
 
-    def __init__(self, tmp_path, nodes=("lwr_sim", "tracker_sim", "targeting"), extra=None):
-        self.scene = load_scene()
-        self.lease = testing.DomainLease()
-        self.shm = testing.shm_snapshot()
-        self._env = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
-        os.environ["ROS_DOMAIN_ID"] = str(self.lease.domain_id)
-        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-        self.graph = Graph(nodes=nodes, run_dir=tmp_path, extra_params={**FAST, **(extra or {})}, log=lambda m: None)
-        self.ros = None
+    def __init__(self, tmp_path, extra=None):
+        super().__init__(tmp_path, nodes=("lwr_sim", "tracker_sim", "targeting"),
+                         extra_params={**FAST, **(extra or {})})
         try:
-            self._connect()
+            self.action = self.ros.wait_for_action_server(IterativeTargeting, contract.ITERATIVE_TARGETING, 20.0)
         except BaseException:
             self.close()
             raise
 
-    def _connect(self):
-        self.graph.start(timeout=60)
-        self.ros = testing.RosHarness(self.lease.domain_id)
-        self.node = self.ros.node("targeting_test_client")
-        self.client = SafeActionClient(self.node, IterativeTargeting, "/targeting/iterative_targeting")
-        assert self.client.wait_for_server(timeout_sec=20)
-        self.truth = {}
-        self.node.create_subscription(
-            __import__("geometry_msgs.msg", fromlist=["PoseStamped"]).PoseStamped,
-            "/lwr/ground_truth/tcp_pose", lambda m: self.truth.__setitem__("pose", pose_stamped_to_matrix(m)), 10)
-        qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.calibration_pub = self.node.create_publisher(HandEyeCalibration, "/calibration/hand_eye", qos)
-        self.ros.wait_until(lambda: "pose" in self.truth, timeout=10, what="ground truth")
-
-    def publish_true_calibration(self):
-        msg = HandEyeCalibration(method="scene-truth", sample_count=0)
-        msg.tcp_t_tool = matrix_to_pose_msg(self.scene.tcp_T_tool)
-        msg.drf_t_base = matrix_to_pose_msg(self.scene.drf_T_base)
-        self.calibration_pub.publish(msg)
-
     def set_injected_error(self, angle_deg):
-        # One client for the whole cell: a service client created just before its first call
-        # can lose the response while DDS is still matching it.
-        if not hasattr(self, "_param_client"):
-            self._param_client = self.node.create_client(SetParameters, "/targeting/set_parameters")
-            assert self._param_client.wait_for_service(timeout_sec=10)
-            time.sleep(0.2)
-        request = SetParameters.Request(parameters=[Parameter(
-            name="injected_calibration_error_deg",
-            value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(angle_deg)))])
-        assert self.ros.wait(self._param_client.call_async(request)).results[0].successful
+        self.client.set_parameters("targeting", {"injected_calibration_error_deg": float(angle_deg)})
 
-    def loc_T_base(self):
-        return self.scene.loc_T_drf @ self.scene.drf_T_base
-
-    def target_from_flange(self, base_T_tcp):
-        return self.loc_T_base() @ base_T_tcp @ self.scene.tcp_T_tool
-
-    def target_near_current(self, offset_mm=(20.0, -15.0, 10.0), axis=(0.3, 1.0, 0.2), angle_deg=8.0):
-        base_T_tcp = self.truth["pose"] @ se3.make_pose(
-            se3.axis_angle_rotation(axis, math.radians(angle_deg)), np.asarray(offset_mm) * 1e-3)
-        return self.target_from_flange(base_T_tcp)
-
-    def send(self, loc_T_target, frame_id="localizer", **fields):
+    def send(self, loc_T_target, frame_id=contract.LOCALIZER, feedback=None, **fields):
         goal = IterativeTargeting.Goal(target=matrix_to_pose_stamped(loc_T_target, frame_id), **fields)
-        handle = self.ros.wait(self.client.send_goal_async(goal), timeout=10)
-        return handle
+        return self.ros.wait(self.action.send_goal_async(goal, feedback_callback=feedback), timeout=10)
 
     def run(self, loc_T_target, timeout=120, **fields):
         handle = self.send(loc_T_target, **fields)
@@ -109,22 +55,8 @@ class Cell:
         return self.ros.wait(handle.get_result_async(), timeout=timeout).result
 
     def true_error(self, loc_T_target):
-        time.sleep(0.1)
-        loc_T_tool = self.loc_T_base() @ self.truth["pose"] @ self.scene.tcp_T_tool
-        mm, deg = se3.distance_mm_deg(loc_T_tool, loc_T_target)
+        mm, deg = se3.distance_mm_deg(self.scene.loc_T_tool(self.true_base_T_tcp()), loc_T_target)
         return float(mm), float(deg)
-
-    def close(self):
-        if self.ros is not None:
-            self.ros.shutdown()  # stops the executor, then destroys the node and its clients
-        self.graph.stop()
-        testing.remove_new_shm(self.shm)
-        self.lease.release()
-        for key, value in self._env.items():
-            if value is None:
-                os.environ.pop(key, None)
-            else:
-                os.environ[key] = value
 
 
 @pytest.fixture(scope="module")
@@ -135,7 +67,7 @@ def cell(tmp_path_factory):
 
 
 def test_no_calibration_ends_the_goal(cell):
-    result = cell.run(cell.target_near_current())
+    result = cell.run(cell.target_near())
     assert result.status == Result.NO_CALIBRATION
     assert "calibrat" in result.message
 
@@ -146,14 +78,15 @@ def test_no_calibration_ends_the_goal(cell):
 ])
 def test_malformed_goals_are_invalid(cell, bad, field, match):
     cell.publish_true_calibration()
-    target = cell.target_near_current()
-    goal = IterativeTargeting.Goal(target=matrix_to_pose_stamped(target, "lwr_base" if bad == "frame" else "localizer"),
+    target = cell.target_near()
+    goal = IterativeTargeting.Goal(target=matrix_to_pose_stamped(target, contract.LWR_BASE if bad == "frame"
+                                                                 else contract.LOCALIZER),
                                    **(field or {}))
     if bad == "nan":
         goal.target.pose.position.y = math.nan
     if bad == "quat":
         goal.target.pose.orientation.w = 2.0
-    handle = cell.ros.wait(cell.client.send_goal_async(goal), timeout=10)
+    handle = cell.ros.wait(cell.action.send_goal_async(goal), timeout=10)
     result = cell.ros.wait(handle.get_result_async(), timeout=20).result
     assert result.status == Result.INVALID_GOAL
     assert match in result.message
@@ -165,7 +98,7 @@ def test_random_reachable_goals_converge_with_noise_and_robot_error(cell, inject
     cell.set_injected_error(injected_deg)
     rng = np.random.default_rng(int(injected_deg) + 1)
     for _ in range(2):
-        target = cell.target_near_current(offset_mm=rng.uniform(-30, 30, 3), axis=rng.normal(size=3),
+        target = cell.target_near(offset_mm=rng.uniform(-30, 30, 3), axis=rng.normal(size=3),
                                           angle_deg=rng.uniform(2, 10))
         result = cell.run(target)
         assert result.status == Result.CONVERGED, result.message
@@ -181,7 +114,7 @@ def test_iterations_grow_with_injected_error_as_the_law_predicts(cell):
     counts = {}
     for injected in (10.0, 45.0):
         cell.set_injected_error(injected)
-        target = cell.target_near_current(offset_mm=(25.0, 25.0, -10.0), axis=(1.0, -0.4, 0.3), angle_deg=12.0)
+        target = cell.target_near(offset_mm=(25.0, 25.0, -10.0), axis=(1.0, -0.4, 0.3), angle_deg=12.0)
         result = cell.run(target)
         assert result.status == Result.CONVERGED, result.message
         counts[injected] = result.iterations
@@ -198,10 +131,9 @@ def test_iterations_grow_with_injected_error_as_the_law_predicts(cell):
 def test_second_goal_is_rejected_and_cancel_stops_the_robot(cell):
     cell.publish_true_calibration()
     cell.set_injected_error(50.0)
-    target = cell.target_near_current(offset_mm=(40.0, 0.0, 0.0), angle_deg=15.0)
+    target = cell.target_near(offset_mm=(40.0, 0.0, 0.0), angle_deg=15.0)
     feedback = []
-    goal = IterativeTargeting.Goal(target=matrix_to_pose_stamped(target, "localizer"))
-    handle = cell.ros.wait(cell.client.send_goal_async(goal, feedback_callback=feedback.append), timeout=10)
+    handle = cell.send(target, feedback=feedback.append)
     assert handle.accepted
     cell.ros.wait_until(lambda: len(feedback) >= 1, timeout=20, what="first feedback")
     second = cell.send(target)
@@ -211,28 +143,25 @@ def test_second_goal_is_rejected_and_cancel_stops_the_robot(cell):
     assert result.status == Result.CANCELED
     cell.set_injected_error(0.0)
     # The node serves the next goal after a cancel.
-    assert cell.run(cell.target_near_current(offset_mm=(5.0, 5.0, 5.0), angle_deg=1.0)).status == Result.CONVERGED
+    assert cell.run(cell.target_near(offset_mm=(5.0, 5.0, 5.0), angle_deg=1.0)).status == Result.CONVERGED
 
 
 def test_tilting_the_tool_out_of_view_ends_tool_not_visible(cell):
     cell.publish_true_calibration()
     # Turn the tool 60 deg away from the tracker's line of sight: corrections are clamped to
     # 20 deg each, so the markers leave the 42 deg visibility cone on the way there.
-    away = cell.scene.tool_tilted(cell.truth["pose"], 60.0)
-    result = cell.run(cell.target_from_flange(away))
+    away = cell.scene.tool_tilted(cell.true_base_T_tcp(), 60.0)
+    result = cell.run(cell.scene.loc_T_tool(away))
     assert result.status == Result.TOOL_NOT_VISIBLE, result.message
     assert "NOT_VISIBLE" in result.message and result.iterations >= 1
     # Back in view, targeting works again.
     # The robot holds where the tool vanished: a tool that is not seen cannot be corrected.
     # Bring it back with the robot's own action; then targeting works again.
-    from targeting_interfaces.action import MoveToPose
-
-    robot = SafeActionClient(cell.node, MoveToPose, "/lwr/move_to_pose")
-    assert robot.wait_for_server(timeout_sec=10)
+    robot = cell.ros.wait_for_action_server(MoveToPose, contract.MOVE_TO_POSE, 10)
     handle = cell.ros.wait(robot.send_goal_async(MoveToPose.Goal(
-        target=matrix_to_pose_stamped(cell.scene.ready_base_T_tcp, "lwr_base"))), timeout=10)
+        target=matrix_to_pose_stamped(cell.scene.ready_base_T_tcp, contract.LWR_BASE))), timeout=10)
     assert cell.ros.wait(handle.get_result_async(), timeout=30).result.status == MoveToPose.Result.REACHED
-    home = cell.target_from_flange(cell.scene.ready_base_T_tcp)
+    home = cell.scene.loc_T_tool(cell.scene.ready_base_T_tcp)
     assert cell.run(home).status == Result.CONVERGED
 
 
@@ -242,10 +171,11 @@ def test_killed_robot_ends_robot_failed(tmp_path):
     try:
         cell.publish_true_calibration()
         cell.set_injected_error(55.0)
-        target = cell.target_near_current(offset_mm=(30.0, 10.0, 0.0), angle_deg=10.0)
-        handle = cell.send(target)
+        target = cell.target_near(offset_mm=(30.0, 10.0, 0.0), angle_deg=10.0)
+        moving = threading.Event()
+        handle = cell.send(target, feedback=lambda _feedback: moving.set())
         assert handle.accepted
-        time.sleep(0.5)
+        assert moving.wait(20.0), "no feedback: the goal did not start"
         cell.graph.processes["lwr_sim"].send_signal(signal.SIGKILL)
         result = cell.ros.wait(handle.get_result_async(), timeout=60).result
         assert result.status in (Result.ROBOT_FAILED, Result.TOOL_NOT_VISIBLE), result.message

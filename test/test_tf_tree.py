@@ -21,7 +21,6 @@ names and definitions (the RIHS01 hashes of rosbags' jazzy store, see test_tf2_m
 
 from __future__ import annotations
 
-import os
 import time
 
 import numpy as np
@@ -34,11 +33,11 @@ from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
 
 from calibration import storage
+from graph_harness import LiveGraph
 from lwr_sim import urdf_tree
 from targeting_bag import bagfile
 from targeting_bag.tf_tree import TfTree
-from targeting_bringup.graph import Graph
-from targeting_core import contract, se3, testing
+from targeting_core import contract, se3
 from targeting_core.ros_conversions import matrix_to_pose_stamped, pose_stamped_to_matrix
 from targeting_core.ros_node import topic_qos
 from targeting_interfaces.action import IterativeTargeting
@@ -66,29 +65,17 @@ def true_calibration_file(path, scene):
 
 
 @pytest.fixture
-def cell(tmp_path, monkeypatch):
-    lease = testing.DomainLease()
-    shm = testing.shm_snapshot()
-    monkeypatch.setenv("ROS_DOMAIN_ID", str(lease.domain_id))
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    scene = load_scene()
-    params = {**FAST, "calibration": {"calibration_file": str(true_calibration_file(tmp_path / "cal.yaml", scene))}}
-    graph = Graph(run_dir=tmp_path / "run", record_dir=tmp_path / "bags", extra_params=params, log=lambda m: None)
-    try:
-        graph.start(timeout=60)
-        with testing.RosHarness(lease.domain_id) as ros:
-            yield graph, ros, scene
-    finally:
-        graph.stop()
-        testing.remove_new_shm(shm)
-        lease.release()
-        os.environ.pop("ROS_DOMAIN_ID", None)
+def cell(tmp_path):
+    """The whole graph with the recorder, every node ready: everything latched is sent."""
+    params = {**FAST, "calibration": {"calibration_file": str(true_calibration_file(tmp_path / "cal.yaml",
+                                                                                      load_scene()))}}
+    with LiveGraph(tmp_path / "run", record_dir=tmp_path / "bags", extra_params=params) as live:
+        yield live.graph, live.ros, live.scene
 
 
 def test_late_subscriber_chains_the_tree_and_the_bag_has_it(cell):
     graph, ros, scene = cell
-    time.sleep(1.0)  # everything latched is sent by now; the subscriber below starts late
-    node = ros.node("tf_late_subscriber")
+    node = ros.node("tf_late_subscriber")  # subscribes late: after every node logged it is ready
     # Latched topics with several publishers: a history deeper than one keeps each publisher's
     # message (tf2's static listener does the same).
     latched = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -144,8 +131,7 @@ def test_late_subscriber_chains_the_tree_and_the_bag_has_it(cell):
     # A goal's start: its target on /tf (goal frame -> target), its axes on the markers.
     goal = IterativeTargeting.Goal(max_iterations=1)
     goal.target = matrix_to_pose_stamped(loc_T_tool @ se3.make_pose(np.eye(3), [0.002, 0.0, 0.0]), contract.LOCALIZER)
-    handle = ros.client.action(IterativeTargeting, contract.ITERATIVE_TARGETING)
-    assert handle.wait_for_server(timeout_sec=10)
+    handle = ros.wait_for_action_server(IterativeTargeting, contract.ITERATIVE_TARGETING, 10)
     result = handle.send_goal_async(goal)
     ros.wait_until(lambda: any(t.child_frame_id == contract.TARGET for m in list(moving) for t in m.transforms),
                    timeout=15, what="target on /tf")
@@ -158,8 +144,7 @@ def test_late_subscriber_chains_the_tree_and_the_bag_has_it(cell):
     assert targets[0].header.frame_id == contract.LOCALIZER
     assert abs(targets[0].transform.translation.x - goal.target.pose.position.x) < 1e-12
 
-    time.sleep(1.0)  # one recorder flush
-    graph.stop()
+    graph.stop()  # the recorder writes what it still holds, then closes the bag
     with bagfile.open_bag(graph.bag_path) as bag:
         recorded = bag.topics()
         counts = {topic: sum(1 for _ in bag.raw_messages([topic])) for topic in SCENE_TOPICS}

@@ -10,14 +10,13 @@ import math
 import os
 import signal
 import subprocess
-import time
 
 import pytest
 
-from targeting_core import se3, testing
-from targeting_core.testing import REPO_ROOT
+from graph_harness import REPO_ROOT, TwoHosts, wait_for_line
+from targeting_core import se3
 
-AVAILABLE, WHY = testing.TwoHosts.available()
+AVAILABLE, WHY = TwoHosts.available()
 pytestmark = [pytest.mark.graph, pytest.mark.slow,
               pytest.mark.skipif(not AVAILABLE, reason=f"two-host test skipped: {WHY}")]
 
@@ -26,14 +25,11 @@ UDP_ONLY = REPO_ROOT / "ros_ws" / "src" / "targeting_bringup" / "config" / "fast
 
 
 def _wait_for_line(path, text, proc, timeout):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if path.exists() and text in path.read_text(errors="replace"):
-            return
+    def running():
         if proc.poll() is not None:
             raise AssertionError(f"{path.name}: exited {proc.returncode}:\n{path.read_text(errors='replace')[-3000:]}")
-        time.sleep(0.2)
-    raise AssertionError(f"{path.name}: no '{text}' within {timeout} s:\n{path.read_text(errors='replace')[-3000:]}")
+
+    wait_for_line(path, text, timeout, check=running)
 
 
 def _stop(proc, timeout=30):
@@ -67,7 +63,7 @@ def test_calibrate_and_target_across_two_hosts(tmp_path, ros_domain):
     config = yaml.safe_load((REPO_ROOT / "ros_ws/src/targeting_bringup/config/default.yaml").read_text())
     config["targeting"]["ros__parameters"].update(settle_samples=20, tool_pose_timeout=5.0)
     (tmp_path / "config.yaml").write_text(yaml.safe_dump(config))
-    hosts = testing.TwoHosts(index=ros_domain % 250)
+    hosts = TwoHosts(index=ros_domain % 250)
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET", FASTDDS_DEFAULT_PROFILES_FILE=str(UDP_ONLY))
     env.pop("ROS_STATIC_PEERS", None)
     procs = []
@@ -149,9 +145,10 @@ def test_impaired_link_still_converges_and_a_cut_link_never_yields_a_wrong_pose(
                                                   injected_calibration_error_deg=40.0, default_law="paper")
     (tmp_path / "config.yaml").write_text(yaml.safe_dump(config))
     (tmp_path / "truth.yaml").write_text(yaml.safe_dump(
-        {"calibration": {"tcp_T_tool": se3.pose_to_dict(scene.tcp_T_tool), "drf_T_base": se3.pose_to_dict(scene.drf_T_base)}}))
+        {"calibration": {"tcp_T_tool": se3.pose_to_dict(scene.tcp_T_tool),
+                         "drf_T_base": se3.pose_to_dict(scene.drf_T_base)}}))
 
-    hosts = testing.TwoHosts(index=ros_domain % 250)
+    hosts = TwoHosts(index=ros_domain % 250)
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET", FASTDDS_DEFAULT_PROFILES_FILE=str(UDP_ONLY))
     env.pop("ROS_STATIC_PEERS", None)
     procs = []

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import os
 import pathlib
 import sys
 import time
@@ -42,8 +41,7 @@ from targeting_bringup.graph_protocol import (
     node_parameters,
     protocol_from_args,
 )
-from targeting_core import contract
-from targeting_core import perturbations as pert
+from targeting_core import contract, domains
 from targeting_core.ros_client import GoalRejected, GraphClient, GraphError
 from targeting_core.ros_conversions import (
     matrix_to_pose_msg,
@@ -51,9 +49,9 @@ from targeting_core.ros_conversions import (
     pose_stamped_to_matrix,
     stamp_to_seconds,
 )
-from targeting_core.testing import DomainLease
 from targeting_interfaces.action import AutoCalibrate, IterativeTargeting, MoveToPose
 from targeting_interfaces.msg import HandEyeCalibration
+from targeting_study import perturbations as pert
 
 REJECTED = "REJECTED"
 """Status of a run whose targeting goal the server did not accept (none of contract.Status)."""
@@ -108,21 +106,10 @@ class GoalProgress:
 def private_domain() -> Iterator[int]:
     """An exclusive ROS domain (leased like the tests'), localhost only, exported to the
     environment the graph's processes inherit: the sweep's graph never meets another graph
-    (a bringup, a test) on the same machine. Restores the environment on exit."""
-    lease = DomainLease()
-    keys = ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")
-    saved = {key: os.environ.get(key) for key in keys}
-    os.environ["ROS_DOMAIN_ID"] = str(lease.domain_id)
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    try:
-        yield lease.domain_id
-    finally:
-        lease.release()
-        for key, value in saved.items():
-            if value is None:
-                os.environ.pop(key, None)
-            else:
-                os.environ[key] = value
+    (a bringup, a test) on the same machine. Restores the environment on exit
+    (:func:`targeting_core.domains.private_domain`)."""
+    with domains.private_domain() as domain_id:
+        yield domain_id
 
 
 # --------------------------------------------------------------------------- one graph's requests
