@@ -7,7 +7,6 @@ import time
 
 import pytest
 from geometry_msgs.msg import PoseStamped
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from targeting_bag import analysis, bagfile, synthetic
 from targeting_core import contract
@@ -18,7 +17,12 @@ pytestmark = pytest.mark.graph
 TIME_SCALE = 0.02
 """Wall seconds per second of the synthetic run."""
 TYPES = {contract.LWR_GROUND_TRUTH_TCP_POSE: PoseStamped, contract.TARGETING_ITERATION: TargetingIteration,
-         contract.TARGETING_RESULT: TargetingResult, contract.CALIBRATION_HAND_EYE: HandEyeCalibration}
+         contract.TARGETING_RESULT: TargetingResult}
+"""The run's streamed topics; its calibration goes through the harness client (latched)."""
+
+
+def serialized(typestore, msg) -> bytes:
+    return bytes(typestore.serialize_cdr(msg, msg.__msgtype__))
 
 
 def test_analysis_of_a_recorded_run_reproduces_the_published_results(ros, launch, tmp_path):
@@ -26,22 +30,24 @@ def test_analysis_of_a_recorded_run_reproduces_the_published_results(ros, launch
     messages, goals, truth = synthetic.simulate_run(
         [synthetic.GoalSpec(0.0), synthetic.GoalSpec(30.0)], typestore=typestore)
     node = ros.node("recorded_run_publisher")
-    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    pubs = {topic: node.create_publisher(cls, topic, latched if topic == contract.CALIBRATION_HAND_EYE else 100)
-            for topic, cls in TYPES.items()}
+    pubs = {topic: node.create_publisher(cls, topic, 100) for topic, cls in TYPES.items()}
     bag = tmp_path / "run"
     recorder = launch("targeting_bag", "recorder", params={"output": str(bag), "flush_period": 0.1})
     ros.wait_until(lambda: all(p.get_subscription_count() > 0 for p in pubs.values()), timeout=30.0,
                    what="the recorder subscribing")
-    time.sleep(0.5)  # let the recorder's side of discovery finish too
+    # The recorder's side of discovery: the run opens with the latched calibration, whose
+    # publisher is announced after the others; the recorder acknowledges it once it matched that
+    # publisher, and so every one announced before it.
+    topic, t0_s, calibration = messages[0]
+    assert topic == contract.CALIBRATION_HAND_EYE
+    ros.client.publish(HandEyeCalibration, topic, serialized(typestore, calibration), subscribers=1, timeout=30.0)
 
-    start = time.monotonic()
-    for topic, t_s, msg in messages:
+    start = time.monotonic() - t0_s * TIME_SCALE
+    for topic, t_s, msg in messages[1:]:
         delay = start + t_s * TIME_SCALE - time.monotonic()
         if delay > 0:
             time.sleep(delay)
-        pubs[topic].publish(bytes(typestore.serialize_cdr(msg, msg.__msgtype__)))
+        pubs[topic].publish(serialized(typestore, msg))
     for pub in pubs.values():
         pub.wait_for_all_acked()
     expected = len(messages)
