@@ -151,6 +151,9 @@ class Status(enum.IntEnum):
     NO_CALIBRATION = 6
     CANCELED = 7
     REFERENCE_MOVED = 8
+    UNCONFIRMED = 9
+    """The tracker's stated noise leaves the tolerance unconfirmable at the goal's confidence
+    however many frames are taken: the goal ended early, with the bounds it reached."""
 
 
 class Law(enum.IntEnum):

@@ -29,6 +29,7 @@ import dataclasses
 import math
 import time
 from collections.abc import Callable
+from typing import NamedTuple
 
 import numpy as np
 
@@ -255,11 +256,25 @@ def _target_of(target: np.ndarray | TargetHook, frame_T_tool: np.ndarray, first_
     return frame_T_target
 
 
-def _decide(target, config: LoopConfig, measure) -> tuple[Measurement, np.ndarray, ErrorBounds, np.ndarray, bool, int]:
+class _Decision(NamedTuple):
+    """What one measurement decided (:func:`_decide`)."""
+
+    measurement: Measurement
+    tool_T_target: np.ndarray
+    bounds: ErrorBounds
+    base_T_tcp: np.ndarray
+    converged: bool
+    samples: int
+    floor: tuple[float, float] | None
+    """The bounds [mm, deg] of a zero error at the last look under the tracker's stated noise,
+    where they exceed a tolerance: CONVERGED can never be confirmed (None: it can)."""
+
+
+def _decide(target, config: LoopConfig, measure) -> _Decision:
     """Take frames look by look until the decision is clear; returns the measurement, the
-    residual, its bounds, the reported flange pose, whether CONVERGED may be claimed, and
-    the frames taken. ``target`` is a pose in the frames' frame or a :data:`TargetHook`,
-    asked at every look.
+    residual, its bounds, the reported flange pose, whether CONVERGED may be claimed, the
+    frames taken and whether the tolerance is confirmable at all. ``target`` is a pose in the
+    frames' frame or a :data:`TargetHook`, asked at every look.
 
     After an undecided look the next one is the first of the ladder at which the errors, if
     they were as small as their lower bounds say they may be, could be confirmed. When none
@@ -274,6 +289,7 @@ def _decide(target, config: LoopConfig, measure) -> tuple[Measurement, np.ndarra
     # Bonferroni over the looks that may declare CONVERGED; "surely out" only costs a move.
     eligible = _eligible_looks(looks, noise, config, alpha_t, alpha_r)
     converge_t, converge_r = alpha_t / len(eligible), alpha_r / len(eligible)
+    floor = None if config.point_estimate else _unconfirmable_floor(looks[-1], noise, config, converge_t, converge_r)
     while True:
         try:
             measurement = average_frames(frames, noise)
@@ -284,9 +300,9 @@ def _decide(target, config: LoopConfig, measure) -> tuple[Measurement, np.ndarra
         converge = error_bounds(tool_T_target, measurement.covariance, converge_t, converge_r)
         if config.point_estimate:
             converged = law.within_tolerance(tool_T_target, config.tolerance_mm, config.tolerance_deg)
-            return measurement, tool_T_target, converge, base_T_tcp, bool(converged), len(frames)
+            return _Decision(measurement, tool_T_target, converge, base_T_tcp, bool(converged), len(frames), None)
         if len(frames) in eligible and converge.within(config.tolerance_mm, config.tolerance_deg):
-            return measurement, tool_T_target, converge, base_T_tcp, True, len(frames)
+            return _Decision(measurement, tool_T_target, converge, base_T_tcp, True, len(frames), floor)
         outside = error_bounds(tool_T_target, measurement.covariance, alpha_t, alpha_r)
         next_look = None
         if not outside.outside(config.tolerance_mm, config.tolerance_deg):
@@ -294,13 +310,17 @@ def _decide(target, config: LoopConfig, measure) -> tuple[Measurement, np.ndarra
         if next_look is None:  # correcting is the way: with a measurement precise enough for it
             next_look = _precise_look(converge, len(frames), looks, noise, config)
             if next_look is None:
-                return measurement, tool_T_target, converge, base_T_tcp, False, len(frames)
+                return _Decision(measurement, tool_T_target, converge, base_T_tcp, False, len(frames), floor)
         more = measure(next_look - len(frames), False)
         more_frames, more_noise = more.in_target_frame()
         frames = np.concatenate([frames, more_frames])
         base_T_tcp, noise = more.base_T_tcp, more_noise if more_noise is not None else noise
 
 
+STALL_PATIENCE = 2
+STALL_IMPROVEMENT = 0.2
+"""A goal whose tolerance cannot be confirmed ends UNCONFIRMED once its measured error (normalised
+by the tolerances) did not shrink by this share of its best over the last STALL_PATIENCE moves."""
 PRECISION_OF_TOLERANCE = 0.5
 PRECISION_OF_ERROR = 0.5
 """A correction is made from a measurement whose noise (the norm's typical size √3 σ) is at
@@ -351,6 +371,21 @@ def _eligible_looks(looks: list[int], noise: FrameNoise | None, config: LoopConf
                 and norm_bound(0.0, sigma_r * math.sqrt(noise.variance_factor(n)), alpha_r / share)
                 < config.tolerance_deg}
     return eligible or {looks[-1]}
+
+
+def _unconfirmable_floor(samples: int, noise: FrameNoise | None, config: LoopConfig, alpha_t: float,
+                         alpha_r: float) -> tuple[float, float] | None:
+    """The bounds [mm, deg] of a measured error of 0 from ``samples`` frames at the converge
+    shares, under the tracker's stated noise, where one is not below its tolerance: no
+    measurement of this goal can then confirm CONVERGED (the correlated share of the noise does
+    not average out). None where the tolerances are confirmable, or no noise is stated."""
+    if noise is None:
+        return None
+    cov, factor = noise.frame_covariance, math.sqrt(noise.variance_factor(samples))
+    sigma_t = math.sqrt(float(np.linalg.eigvalsh(cov[:3, :3])[-1])) * 1e3 * factor
+    sigma_r = math.degrees(math.sqrt(float(np.linalg.eigvalsh(cov[3:, 3:])[-1]))) * factor
+    floor = (norm_bound(0.0, sigma_t, alpha_t), norm_bound(0.0, sigma_r, alpha_r))
+    return floor if floor[0] >= config.tolerance_mm or floor[1] >= config.tolerance_deg else None
 
 
 def _confirmable_look(bounds: ErrorBounds, samples: int, looks: list[int], noise: FrameNoise | None,
@@ -423,8 +458,8 @@ def run_targeting(loc_T_target: np.ndarray | TargetHook, tcp_T_tool_hat: np.ndar
         for j in range(config.max_iterations + 1):
             if should_cancel is not None and should_cancel():
                 raise TargetingAborted(Status.CANCELED, f"canceled before measurement {j}")
-            measurement, tool_T_target, bounds, base_T_tcp, converged, samples = _decide(
-                loc_T_target, config, measure)
+            decision = _decide(loc_T_target, config, measure)
+            measurement, tool_T_target, bounds, base_T_tcp, _, samples, _ = decision
             frames_total += samples
             it = Iteration(j, measurement.loc_T_tool, tool_T_target, base_T_tcp, bounds.translation_mm,
                            bounds.rotation_deg, bounds, samples, measurement.covariance, started=clock(),
@@ -434,7 +469,7 @@ def run_targeting(loc_T_target: np.ndarray | TargetHook, tcp_T_tool_hat: np.ndar
             history_deg.append(it.rotation_error_deg)
             correction_law.observe(it.loc_T_tool, base_T_tcp, it.covariance, divergence.grew(bounds))
             it.tcp_T_tool_hat = np.array(correction_law.tcp_T_tool_hat)
-            stop = _stop(it, converged, moves, divergence, config, history_mm, history_deg)
+            stop = _stop(it, decision, moves, divergence, config, history_mm, history_deg)
             if stop is not None:
                 _notify(on_iteration, it)
                 return outcome(*stop)
@@ -464,7 +499,17 @@ class _Divergence:
         self._config = config
         self.lower: list[float] = []
         self.upper: list[float] = []
+        self.point: list[float] = []
         self.growing = 0
+
+    def stalled(self) -> bool:
+        """Whether the point error stopped shrinking: none of the last :data:`STALL_PATIENCE`
+        measurements (each after a move) improved on the best before them by
+        :data:`STALL_IMPROVEMENT`."""
+        if len(self.point) <= STALL_PATIENCE:
+            return False
+        best_before = min(self.point[:-STALL_PATIENCE])
+        return min(self.point[-STALL_PATIENCE:]) > (1.0 - STALL_IMPROVEMENT) * best_before
 
     def grew(self, bounds: ErrorBounds) -> bool:
         """Whether ``bounds`` surely exceed the last measurement's (before :meth:`add`)."""
@@ -475,24 +520,38 @@ class _Divergence:
         """Record a measurement that did not converge; True when the goal diverged."""
         self.lower.append(_normalised(bounds.translation_lower_mm, bounds.rotation_lower_deg, self._config))
         self.upper.append(_normalised(bounds.translation_upper_mm, bounds.rotation_upper_deg, self._config))
+        self.point.append(_normalised(bounds.translation_mm, bounds.rotation_deg, self._config))
         self.growing = self.growing + 1 if len(self.lower) > 1 and self.lower[-1] > self.upper[-2] else 0
         return self.growing >= self._config.divergence_window and self.lower[-1] > self.upper[0]
 
 
-def _stop(it: Iteration, converged: bool, moves: int, divergence: _Divergence, config: LoopConfig,
+def _stop(it: Iteration, decision: _Decision, moves: int, divergence: _Divergence, config: LoopConfig,
           history_mm: list[float], history_deg: list[float]) -> tuple[Status, str] | None:
     """The status and message that end the goal at this measurement, or None to correct."""
-    if converged:
+    if decision.converged:
         return Status.CONVERGED, f"converged after {moves} corrective move(s): {_describe(it, config)}"
+    stalled = divergence.stalled()
     if divergence.add(it.bounds):
         return (Status.DIVERGED,
                 f"error grew beyond its confidence bounds for {divergence.growing} consecutive iterations "
                 f"({history_mm[0]:.2f} -> {it.translation_error_mm:.2f} mm, "
                 f"{history_deg[0]:.3f} -> {it.rotation_error_deg:.3f} deg)")
+    if decision.floor is not None and stalled:
+        return Status.UNCONFIRMED, _unconfirmed(it, decision.floor, moves, config)
     if it.index == config.max_iterations:
         return (Status.MAX_ITERATIONS,
                 f"not within tolerance after {moves} corrective moves ({_describe(it, config)})")
     return None
+
+
+def _unconfirmed(it: Iteration, floor: tuple[float, float], moves: int, config: LoopConfig) -> str:
+    floor_mm, floor_deg = floor
+    cannot = [f"{floor_mm:.3f} mm against {config.tolerance_mm:g} mm"] if floor_mm >= config.tolerance_mm else []
+    cannot += [f"{floor_deg:.4f} deg against {config.tolerance_deg:g} deg"] if floor_deg >= config.tolerance_deg else []
+    return (f"cannot confirm the tolerance at {config.confidence * 100:g} % confidence with this tracker: its stated "
+            f"noise bounds even a zero error at {' and '.join(cannot)} with {config.max_samples} frames, and the "
+            f"error stopped shrinking after {moves} corrective move(s) ({_describe(it, config)}); a tolerance "
+            f"above those bounds, a lower confidence or a tracker with less drift would confirm it")
 
 
 def _describe(it: Iteration, config: LoopConfig) -> str:
