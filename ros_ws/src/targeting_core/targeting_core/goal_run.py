@@ -24,6 +24,9 @@ from targeting_core.measurement import average_frames
 from targeting_core.reference import ReferenceWatch
 from targeting_core.safety import Envelope, GoalEnvelope, target_distance_problem
 
+GUIDE_AXIS = np.array([0.0, 0.0, 1.0])
+"""The guide's axis in the tip frame (``tool_T_tip``'s z)."""
+
 
 @dataclasses.dataclass(frozen=True)
 class RunLimits:
@@ -117,7 +120,11 @@ class GoalRun:
                                    f"(flange at {flange_mm} mm in {LWR_BASE}): {answer.messages[0]}")
         return GoalEnvelope.from_first_measurement(first.base_T_tcp, self.tcp_T_tool_hat, first.loc_T_tool,
                                                    first.tool_T_target, self.limits.envelope_mm,
-                                                   self.limits.envelope_deg)
+                                                   self.limits.envelope_deg, self._free_axis())
+
+    def _free_axis(self) -> np.ndarray | None:
+        """A line goal's free roll: its envelope bounds the guide axis (the tip's z), not the roll."""
+        return GUIDE_AXIS if self.kind.tool_T_tip is not None else None
 
     # ------------------------------------------------------------------ the loop's callables
 
@@ -183,7 +190,7 @@ class GoalRun:
             first = self._first
             self._envelope = dataclasses.replace(self._envelope, commanded=Envelope.around_goal(
                 first.base_T_tcp, latest.tcp_T_tool_hat, first.tool_T_target, self.limits.envelope_mm,
-                self.limits.envelope_deg))
+                self.limits.envelope_deg, self._free_axis()))
         started = time.monotonic()
         self.timings.motion_duration = self.robot.move(base_T_tcp_next, self.cancelled, self._envelope)
         self.timings.move_time = time.monotonic() - started

@@ -24,6 +24,7 @@ from targeting_core import se3
 
 __all__ = ["SafetyError", "Envelope", "GoalEnvelope", "target_distance_problem"]
 
+
 class SafetyError(ValueError):
     """An envelope that cannot be built (bad poses or limits)."""
 
@@ -39,6 +40,10 @@ class Envelope:
     angle_deg: float
     tcp_T_tool: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(4))
     """The tool on the flange (X̂), for :meth:`flange_problem`."""
+    free_axis: np.ndarray | None = None
+    """An axis of the tool frame whose rotation is free (a line goal's guide axis, its roll
+    about it chosen and re-chosen): the angle is then that of the axis from the arc its
+    direction sweeps, not of the whole orientation from the geodesic."""
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.radius_mm) and self.radius_mm > 0
@@ -50,15 +55,21 @@ class Envelope:
                 object.__setattr__(self, name, se3.validate_pose(np.array(getattr(self, name), dtype=float), name))
             except se3.PoseError as exc:
                 raise SafetyError(str(exc)) from None
+        if self.free_axis is not None:
+            axis = np.asarray(self.free_axis, dtype=float)
+            norm = float(np.linalg.norm(axis)) if axis.shape == (3,) and np.all(np.isfinite(axis)) else 0.0
+            if norm == 0.0:
+                raise SafetyError(f"free axis must be a finite nonzero 3-vector, got {self.free_axis!r}")
+            object.__setattr__(self, "free_axis", axis / norm)
 
     @classmethod
     def around_goal(cls, base_T_tcp_start: np.ndarray, tcp_T_tool_hat: np.ndarray, tool_T_target: np.ndarray,
-                    radius_mm: float, angle_deg: float) -> Envelope:
+                    radius_mm: float, angle_deg: float, free_axis: np.ndarray | None = None) -> Envelope:
         """The envelope of a goal from its first measurement: the tool model at the start and
         the target reached from it through the calibration."""
         base_T_tool = np.asarray(base_T_tcp_start, dtype=float) @ np.asarray(tcp_T_tool_hat, dtype=float)
         return cls(base_T_tool, base_T_tool @ np.asarray(tool_T_target, dtype=float), radius_mm, angle_deg,
-                   np.asarray(tcp_T_tool_hat, dtype=float))
+                   np.asarray(tcp_T_tool_hat, dtype=float), free_axis)
 
     def deviation(self, base_T_tool: np.ndarray) -> tuple[float, float]:
         """``(distance from the segment [mm], angle from the geodesic [deg])`` of a tool pose."""
@@ -68,7 +79,30 @@ class Envelope:
         length2 = float(ab @ ab)
         s = 0.0 if length2 == 0.0 else min(max(float((p - a) @ ab) / length2, 0.0), 1.0)
         distance_mm = float(np.linalg.norm(p - (a + s * ab))) * 1e3
+        if self.free_axis is not None:
+            return distance_mm, self._axis_angle_from_arc(pose[:3, :3] @ self.free_axis)
         return distance_mm, self._angle_from_geodesic(pose[:3, :3])
+
+    def _axis_angle_from_arc(self, direction: np.ndarray) -> float:
+        """The angle of a direction from the great-circle arc the free axis sweeps from its start
+        direction to its end direction [deg]."""
+        u0, u1 = self.base_T_start[:3, :3] @ self.free_axis, self.base_T_end[:3, :3] @ self.free_axis
+        d = direction / np.linalg.norm(direction)
+
+        def angle(u: np.ndarray, v: np.ndarray) -> float:
+            return math.atan2(float(np.linalg.norm(np.cross(u, v))), float(u @ v))
+
+        to_ends = min(angle(u0, d), angle(u1, d))
+        normal = np.cross(u0, u1)
+        if np.linalg.norm(normal) < 1e-12:
+            return math.degrees(to_ends)
+        normal /= np.linalg.norm(normal)
+        foot = d - (d @ normal) * normal
+        if np.linalg.norm(foot) < 1e-12:
+            return math.degrees(to_ends)
+        foot /= np.linalg.norm(foot)
+        on_arc = abs(angle(u0, foot) + angle(foot, u1) - angle(u0, u1)) < 1e-9
+        return math.degrees(math.asin(min(abs(float(d @ normal)), 1.0)) if on_arc else to_ends)
 
     def _angle_from_geodesic(self, rotation: np.ndarray) -> float:
         """Closed form: with unit quaternions, the geodesic is ``q(φ) = (cos φ, sin φ n)`` for
@@ -127,12 +161,15 @@ class GoalEnvelope:
 
     @classmethod
     def from_first_measurement(cls, base_T_tcp: np.ndarray, tcp_T_tool_hat: np.ndarray, frame_T_tool: np.ndarray,
-                               tool_T_target: np.ndarray, radius_mm: float, angle_deg: float) -> GoalEnvelope:
+                               tool_T_target: np.ndarray, radius_mm: float, angle_deg: float,
+                               free_axis: np.ndarray | None = None) -> GoalEnvelope:
         """From the goal's first measurement: the reported flange pose, the measured tool pose
-        (in the frame of the goal's target) and the residual ``tool_T_target``."""
+        (in the frame of the goal's target) and the residual ``tool_T_target``; ``free_axis``
+        as :attr:`Envelope.free_axis`."""
         frame_T_tool = np.asarray(frame_T_tool, dtype=float)
-        return cls(Envelope.around_goal(base_T_tcp, tcp_T_tool_hat, tool_T_target, radius_mm, angle_deg),
-                   Envelope(frame_T_tool, frame_T_tool @ np.asarray(tool_T_target, dtype=float), radius_mm, angle_deg))
+        return cls(Envelope.around_goal(base_T_tcp, tcp_T_tool_hat, tool_T_target, radius_mm, angle_deg, free_axis),
+                   Envelope(frame_T_tool, frame_T_tool @ np.asarray(tool_T_target, dtype=float), radius_mm, angle_deg,
+                            free_axis=free_axis))
 
     def flange_problem(self, base_T_tcp: np.ndarray) -> str:
         """Why a commanded flange pose is outside (the tool model it carries), or ''."""

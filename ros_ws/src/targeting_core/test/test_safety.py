@@ -152,3 +152,39 @@ def test_the_envelope_stops_the_papers_law_beyond_its_limit():
         assert all(envelope.measured_problem(loc_T_tool) == "" for loc_T_tool in true_tool[:-1])
         if true_tool:
             assert envelope.measured.deviation(true_tool[-1])[0] < 30.0 + 50.0
+
+
+Z = np.array([0.0, 0.0, 1.0])
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(roll_deg=st.floats(-180.0, 180.0), tilt_axis=vectors, tilt_deg=st.floats(0.0, 60.0), s=st.floats(0.0, 1.0))
+def test_a_free_axis_frees_the_roll_and_bounds_the_axis_direction(roll_deg, tilt_axis, tilt_deg, s):
+    """A line goal's envelope (free axis = the guide's z): any roll about the guide is inside; a
+    tilt of the guide counts as the angle of its direction from the arc of directions."""
+    end = START @ pose([1.0, 0.0, 0.0], 10.0, [0.02, 0.0, 0.0])
+    free = Envelope(START, end, 5.0, 3.0, free_axis=Z)
+    fixed = Envelope(START, end, 5.0, 3.0)
+    on_path = se3.make_pose(START[:3, :3] @ se3.axis_angle_rotation([1.0, 0.0, 0.0], math.radians(10.0 * s)),
+                            START[:3, 3] + s * (end[:3, 3] - START[:3, 3]))
+    rolled = on_path @ pose(Z, roll_deg, [0.0, 0.0, 0.0])
+    assert free.deviation(rolled)[1] == pytest.approx(0.0, abs=1e-6)
+    if abs(roll_deg) > 3.5:
+        assert fixed.problem(rolled), "without a free axis the roll counts"
+    tilted = rolled @ pose(tilt_axis, tilt_deg, [0.0, 0.0, 0.0])
+    direction = tilted[:3, :3] @ Z
+    arc = [(START[:3, :3] @ se3.axis_angle_rotation([1.0, 0.0, 0.0], math.radians(10.0 * t))) @ Z
+           for t in np.linspace(0.0, 1.0, 2001)]
+    expected = min(math.degrees(math.acos(min(1.0, float(direction @ u)))) for u in arc)
+    assert free.deviation(tilted)[1] == pytest.approx(expected, abs=0.02)
+
+
+def test_a_line_goals_envelope_lets_a_roll_change_through_and_stops_a_tilt():
+    first = pose([0.3, 1.0, 0.0], 40.0, [0.1, 0.2, 0.3])
+    envelope = GoalEnvelope.from_first_measurement(START, np.eye(4), first, pose(Z, 0.0, [0.0, 0.0, 0.01]),
+                                                   30.0, 20.0, free_axis=Z)
+    assert not envelope.measured_problem(first @ pose(Z, 150.0, [0.0, 0.0, 0.005]))
+    assert not envelope.flange_problem(START @ pose(Z, -120.0, [0.0, 0.0, 0.005]))
+    assert "deg from the straight path" in envelope.flange_problem(START @ pose([1.0, 0.0, 0.0], 25.0, [0.0, 0.0, 0.0]))
+    with pytest.raises(SafetyError, match="free axis"):
+        Envelope(START, START, 5.0, 3.0, free_axis=np.zeros(3))
