@@ -32,6 +32,8 @@ PAIRING_WAIT_PERIODS = 5.0
 """A reference DRF's frame may arrive just after the tool's: wait this many frame periods (plus
 0.1 s) for it before calling the frame unpaired."""
 NO_STATUS = "no tracker status received"
+TRACKER_SILENT_S = 0.5
+"""No tracker status for this long means the tracker stopped (it states one every frame)."""
 POLL_S = 0.05
 """Longest wait between two checks of the caller's ``check`` (cancel) while frames are awaited."""
 
@@ -72,7 +74,9 @@ class FrameBuffer:
     thread takes; the condition's lock is reentrant). ``references``: the DRFs whose frames are
     kept for pairing."""
 
-    def __init__(self, references: Iterable[str], capacity: int = 2 * contract.SAMPLES_LIMIT) -> None:
+    def __init__(self, references: Iterable[str], capacity: int = 2 * contract.SAMPLES_LIMIT,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self._clock = clock
         self._cond = threading.Condition()
         self._capacity = capacity
         self._tool: collections.deque[tuple[float, np.ndarray]] = collections.deque(maxlen=capacity)
@@ -80,6 +84,7 @@ class FrameBuffer:
         self._next: int | None = None
         self._tool_noise: FrameNoise | None = None
         self._tool_report: DrfReport | None = None
+        self._status_at = -math.inf
         self._references: dict[str, collections.OrderedDict[float, np.ndarray]] = {
             name: collections.OrderedDict() for name in references}
         self._reference_noise: dict[str, FrameNoise | None] = dict.fromkeys(self._references)
@@ -106,6 +111,7 @@ class FrameBuffer:
         """The tracker's latest status; a noise figure of None keeps the last one stated."""
         with self._cond:
             self._tool_report = tool
+            self._status_at = self._clock()
             if tool_noise is not None:
                 self._tool_noise = tool_noise
             for name, (report, noise) in references.items():
@@ -130,13 +136,22 @@ class FrameBuffer:
             return self._tool[-1][1] if self._tool else None
 
     def tool_says(self) -> str:
+        """The tracker's word on the tool, as a clause of an error message."""
         with self._cond:
-            return self._tool_report.says(markers=True) if self._tool_report is not None else NO_STATUS
+            return self._stopped() or (self._tool_report.says(markers=True) if self._tool_report else NO_STATUS)
 
     def reference_says(self, name: str) -> str:
         with self._cond:
             report = self._reference_report[name]
-        return report.says() if report is not None else NO_STATUS
+            return self._stopped() or (report.says() if report is not None else NO_STATUS)
+
+    def _stopped(self) -> str:
+        """Why the last status no longer speaks for the tracker (it went silent), or ''."""
+        silent = self._clock() - self._status_at
+        if self._tool_report is None or silent <= TRACKER_SILENT_S:
+            return ""
+        return (f"the tracker stopped: no {contract.TRACKER_STATUS} for {silent:.1f} s "
+                "(is the tracker's node running?)")
 
     # ------------------------------------------------------------------ measurement
 

@@ -6,7 +6,7 @@ import threading
 import numpy as np
 import pytest
 
-from targeting_core import se3
+from targeting_core import frame_buffer, se3
 from targeting_core.contract import BASE_DRF, PATIENT_DRF, DrfVisibility, Status
 from targeting_core.frame_buffer import DrfReport, FrameBuffer
 from targeting_core.loop import TargetingAborted
@@ -146,3 +146,15 @@ def test_latest_tool_and_the_status_before_any_report():
     assert buffer.reference_says(BASE_DRF) == "no tracker status received"
     buffer.add_tool(0.0, pose(0.002))
     assert buffer.latest_tool()[0, 3] == pytest.approx(0.002)
+
+
+def test_a_tracker_that_went_silent_is_said_to_have_stopped():
+    """A killed tracker must not be diagnosed by its last status (markers 'outside the volume')."""
+    now = [100.0]
+    buffer = FrameBuffer((BASE_DRF,), clock=lambda: now[0])
+    buffer.set_status(DrfReport("tool", DrfVisibility.OUT_OF_VOLUME, 2, 4, "beyond the volume"), None,
+                      {BASE_DRF: (DrfReport(BASE_DRF, DrfVisibility.OK), None)})
+    assert "OUT_OF_VOLUME" in buffer.tool_says()
+    now[0] += frame_buffer.TRACKER_SILENT_S + 1.0
+    assert buffer.tool_says().startswith("the tracker stopped: no /tracker/status for 1.5 s")
+    assert buffer.reference_says(BASE_DRF).startswith("the tracker stopped")
