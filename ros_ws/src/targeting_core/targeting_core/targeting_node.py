@@ -19,6 +19,7 @@ import uuid
 import numpy as np
 import yaml
 from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.action import CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
@@ -144,6 +145,7 @@ class TargetingNode(Node):
             self.get_logger().error(f"{contract.TOOL} -> {contract.TIP} not published: {exc.message}")
         if self._param("calibration_file"):
             self._use_calibration_file(self._param("calibration_file"))
+        self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._on_parameters_set)
         self.get_logger().info(f"ready: actions {contract.ITERATIVE_TARGETING}, {contract.ALIGN_TRAJECTORY}")
 
@@ -173,6 +175,22 @@ class TargetingNode(Node):
             self.get_logger().warn(line)
         else:
             self.get_logger().info(line)
+
+    def _check_parameters(self, parameters) -> SetParametersResult:
+        """Refuse, at set time, values a goal would fail on (naming the parameter and why)."""
+        values = {p.name: p.value for p in parameters}
+        try:
+            if "tool_T_tip" in values or "tool_drf_normal" in values:
+                self._tool_T_tip(values.get("tool_T_tip"), values.get("tool_drf_normal"))
+            if "injected_calibration_error_axis" in values:
+                _injected_axis(values["injected_calibration_error_axis"])
+            if "default_law" in values:
+                Law.from_label(values["default_law"], allow_default=False)
+            if "stopping_rule" in values and values["stopping_rule"] not in STOPPING_RULES:
+                raise ValueError(f"stopping_rule is {values['stopping_rule']!r}: one of {', '.join(STOPPING_RULES)}")
+        except (TargetingAborted, ValueError) as exc:
+            return SetParametersResult(successful=False, reason=getattr(exc, "message", str(exc)))
+        return SetParametersResult(successful=True)
 
     def _on_parameters_set(self, parameters) -> None:
         for parameter in parameters:
@@ -246,6 +264,8 @@ class TargetingNode(Node):
         axis = np.asarray(self._param("injected_calibration_error_axis"), dtype=float)
         try:
             outcome = self._run(handle, kind, goal_id, injected_deg, axis)
+        except TargetingAborted as exc:
+            outcome = Outcome(exc.status, exc.message)
         except Exception as exc:  # a bug must still end the goal, and the node must go on
             self.get_logger().error(f"targeting goal {goal_id} failed unexpectedly: {exc!r}")
             outcome = Outcome(Status.ROBOT_FAILED, f"internal error: {exc!r}")
@@ -279,7 +299,7 @@ class TargetingNode(Node):
                            f"{contract.CALIBRATION_HAND_EYE}, or set the calibration_file parameter)")
         tcp_T_tool_hat = hand_eye.tcp_T_tool
         if injected_deg != 0.0:
-            tcp_T_tool_hat = law.inject_calibration_error(tcp_T_tool_hat, injected_deg, axis)
+            tcp_T_tool_hat = law.inject_calibration_error(tcp_T_tool_hat, injected_deg, _injected_axis(axis))
         if kind.tool_T_tip is not None:
             tcp_T_tool_hat = tcp_T_tool_hat @ kind.tool_T_tip  # the loop runs on the tip (alignment module)
         config = kind.config
@@ -335,12 +355,13 @@ class TargetingNode(Node):
             "envelope_mm", "envelope_deg", "max_target_distance_mm", "tool_pose_timeout", "settle_time")},
             tool_drf_normal=np.asarray(self._param("tool_drf_normal"), dtype=float))
 
-    def _tool_T_tip(self) -> np.ndarray:
-        """The ``tool_T_tip`` parameter, checked (INVALID_GOAL naming it)."""
+    def _tool_T_tip(self, tool_T_tip=None, drf_normal=None) -> np.ndarray:
+        """The ``tool_T_tip`` parameter (or the values given), checked (INVALID_GOAL naming it)."""
+        tool_T_tip = self._param("tool_T_tip") if tool_T_tip is None else tool_T_tip
+        drf_normal = self._param("tool_drf_normal") if drf_normal is None else drf_normal
         try:
             return line.tool_definition_from_dict(
-                {"tool_T_tip": list(self._param("tool_T_tip")),
-                 "drf_normal": list(self._param("tool_drf_normal"))}, "parameters").tool_T_tip
+                {"tool_T_tip": list(tool_T_tip), "drf_normal": list(drf_normal)}, "parameters").tool_T_tip
         except line.LineError as exc:
             raise TargetingAborted(Status.INVALID_GOAL, f"tool_T_tip / tool_drf_normal: {exc}") from None
 
@@ -415,6 +436,16 @@ class TargetingNode(Node):
         msg.header.stamp = stamp
         msg.header.frame_id = kind.frame
         self._result_pub.publish(msg)
+
+
+def _injected_axis(values) -> np.ndarray:
+    """The ``injected_calibration_error_axis`` parameter, checked: three finite values, not all 0
+    (INVALID_GOAL naming it)."""
+    axis = np.asarray(values, dtype=float)
+    if axis.shape != (3,) or not np.all(np.isfinite(axis)) or not np.any(axis):
+        raise TargetingAborted(Status.INVALID_GOAL, "parameter injected_calibration_error_axis must be three finite "
+                               f"values, not all 0, got {list(np.atleast_1d(axis))}")
+    return axis
 
 
 def _report(name: str, drf: DrfStatus) -> DrfReport:
