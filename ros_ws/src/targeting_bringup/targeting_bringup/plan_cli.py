@@ -34,9 +34,12 @@ from typing import Any
 import numpy as np
 from ament_index_python.packages import get_package_share_directory
 from geometry_msgs.msg import Point, PointStamped, PoseStamped
+from sensor_msgs.msg import JointState
 
+from lwr_sim.kinematics import LwrKinematics
 from targeting_bag import analysis
 from targeting_bringup.graph_runner import move_to, true_base_T_tcp
+from targeting_bringup.transit import TransitRouter
 from targeting_core import contract, se3
 from targeting_core import line as ln
 from targeting_core import plan as pl
@@ -230,6 +233,7 @@ class PlanRunner:
         self.tcp_T_tool_hat = pose_msg_to_matrix(calibration.tcp_t_tool)
         self.drf_T_base_hat = pose_msg_to_matrix(calibration.drf_t_base)
         self.tcp_T_tip_hat = self.tcp_T_tool_hat @ self.tool.tool_T_tip
+        self.kinematics = LwrKinematics.nominal()  # lwr_sim's model: how it will drive each move
 
     # -------------------------------------------------------------- where things are
 
@@ -251,6 +255,27 @@ class PlanRunner:
 
     def base_T_tcp(self) -> np.ndarray:
         return self._latest_pose(contract.LWR_TCP_POSE)
+
+    def joints(self) -> np.ndarray:
+        """The arm's joint positions now (``/joint_states``), in the model's joint order."""
+        state = self.client.latest(JointState, contract.JOINT_STATES, timeout=5.0)
+        positions = dict(zip(state.name, state.position, strict=True))
+        missing = [n for n in self.kinematics.joint_names if n not in positions]
+        if missing:
+            raise GraphError(f"{contract.JOINT_STATES} lacks joint(s) {', '.join(missing)}")
+        return np.array([positions[n] for n in self.kinematics.joint_names], dtype=float)
+
+    def transit(self, base_T_frame: np.ndarray, frame_T_waypoints: list[np.ndarray]) -> tuple[bool, str]:
+        """Move the tip through the waypoints, each move first checked along the joint path the
+        arm will take (:class:`~targeting_bringup.transit.TransitRouter`: split where the tip would
+        come near the head, PlanError where it cannot be kept out)."""
+        router = TransitRouter(self.kinematics, base_T_frame, self.plan.head, self.tcp_T_tip_hat)
+        routed = router.route(self.joints(), [base_T_frame @ w for w in frame_T_waypoints])
+        for base_T_tip in routed.base_T_tips:
+            reached, message = self.move_tip(base_T_tip)
+            if not reached:
+                return False, message
+        return True, ""
 
     # -------------------------------------------------------------- the approach
 
@@ -293,18 +318,12 @@ class PlanRunner:
         frame_T_base = se3.inverse(base_T_frame)
         frame_T_tip = frame_T_base @ self.base_T_tcp() @ self.tcp_T_tip_hat
         roll = self.approach_roll(line, frame_T_tip, base_T_frame, loc_T_frame)
-        approach = ln.tip_pose_on_line(line, roll)
-        approach[:3, 3] = pl.approach_point(line, self.plan.head, self.clearance_m)
-        waypoints = pl.transition_poses(frame_T_tip, approach, self.plan.head, self.clearance_m)
-        closer = approach.copy()
-        closer[:3, 3] = line.tip_position - self.final_approach_m * line.direction
-        if (line.tip_position - approach[:3, 3]) @ line.direction > self.final_approach_m:
-            waypoints.append(closer)  # along the line, from outside: the closed loop makes the last stretch
-        for frame_T_waypoint in waypoints:
-            reached, message = self.move_tip(base_T_frame @ frame_T_waypoint)
-            if not reached:
-                return failed_record(trajectory.name, contract.Status.ROBOT_FAILED,
-                                     f"approach move failed: {message}", time.monotonic() - started)
+        waypoints = pl.approach_waypoints(frame_T_tip, line, roll, self.plan.head, self.clearance_m,
+                                          self.final_approach_m)
+        reached, message = self.transit(base_T_frame, waypoints)
+        if not reached:
+            return failed_record(trajectory.name, contract.Status.ROBOT_FAILED,
+                                 f"approach move failed: {message}", time.monotonic() - started)
         result = self.align(trajectory, on_feedback)
         truth = None
         if self.scene is not None:
@@ -324,7 +343,8 @@ class PlanRunner:
                                     confidence=float(self.confidence), name=trajectory.name,
                                     distance_tolerance_mm=float(self.tolerances[0]),
                                     angle_tolerance_deg=float(self.tolerances[1]),
-                                    fixed_roll=self.fixed_roll)
+                                    fixed_roll=self.fixed_roll, keep_out_center=point(self.plan.head.center_m).point,
+                                    keep_out_radius_mm=float(self.plan.head.radius_m * 1e3))
         return self.client.send_goal(AlignTrajectory, contract.ALIGN_TRAJECTORY, goal, self.timeout_s,
                                      on_feedback=on_feedback).result
 
@@ -333,7 +353,7 @@ class PlanRunner:
         base_T_frame, _ = self.base_T_frame()
         frame_T_tip = se3.inverse(base_T_frame) @ self.base_T_tcp() @ self.tcp_T_tip_hat
         point = pl.retreat_point(frame_T_tip, self.plan.head, self.clearance_m)
-        return self.move_tip(base_T_frame @ se3.make_pose(frame_T_tip[:3, :3], point))
+        return self.transit(base_T_frame, [se3.make_pose(frame_T_tip[:3, :3], point)])
 
 
 def run_plan(client, plan: pl.Plan, tool: ln.ToolDefinition, args: argparse.Namespace, scene=None,
@@ -361,7 +381,12 @@ def run_plan(client, plan: pl.Plan, tool: ln.ToolDefinition, args: argparse.Name
             record = failed_record(trajectory.name, contract.Status.ROBOT_FAILED, str(exc), 0.0)
         records.append(record)
         print(("\r" if live else "") + live_line(record), file=out, flush=True)
-    runner.retreat()
+    try:
+        reached, message = runner.retreat()
+    except (GraphError, se3.PoseError, pl.PlanError) as exc:
+        reached, message = False, str(exc)
+    if not reached:
+        print(f"plan: the final retreat was not made: {message}", file=sys.stderr, flush=True)
     return records
 
 
@@ -399,6 +424,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"plan refused: {exc}", file=sys.stderr)
         return 2
     if args.only:
+        args.only = [name.strip() for name in args.only]  # as the plan's names are
         unknown = sorted(set(args.only) - set(plan.names))
         if unknown:
             print(f"plan refused: --only names not in the plan: {', '.join(unknown)}", file=sys.stderr)

@@ -2,6 +2,10 @@
 records, the live line, the table and the exit code."""
 
 import json
+import os
+import pathlib
+import subprocess
+import threading
 import types
 
 import pytest
@@ -10,6 +14,8 @@ import yaml
 from targeting_bringup import plan_cli
 from targeting_core import contract
 from targeting_core.line import LineErrors
+
+REPO_ROOT = pathlib.Path(os.environ.get("KEYHOLE_TARGETING_ROOT", pathlib.Path(__file__).resolve().parents[4]))
 
 
 def _result(status=contract.Status.CONVERGED, **fields):
@@ -93,3 +99,69 @@ def test_truth_check_of_converged_trajectories():
     assert (check.converged, check.checked, len(check.outside)) == (4, 3, 2) and not check.ok
     assert check.outside[0].startswith("B: true entry 0.300 mm, target 0.850 mm")
     assert plan_cli.truth_check([within, lost]).ok
+
+
+BOMB = ("frame: patient_drf\nhead: {radius_mm: 90, center_mm: [&a [lol,lol,lol,lol,lol,lol,lol,lol,lol]"
+        + "".join(f", &{n} [{','.join([f'*{p}'] * 9)}]" for p, n in zip("abcde", "bcdef", strict=True))
+        + "]}\ntrajectories: []\n")
+"""A 278-byte plan whose head centre is 9**6 strings once its aliases are expanded (its repr: 4.3 MB)."""
+
+
+def _bad_plan_file(kind: str, tmp_path) -> str:
+    path = tmp_path / f"{kind}.yaml"
+    if kind == "fifo":
+        os.mkfifo(path)
+    elif kind == "zero":
+        return "/dev/zero"
+    elif kind == "bomb":
+        path.write_text(BOMB)
+    elif kind == "oversize":
+        path.write_bytes(b"frame: patient_drf\n" + b"#" * (2 << 20) + b"\n")
+    return str(path)
+
+
+BAD_FILES = [("fifo", "not a regular file (a FIFO)"), ("zero", "not a regular file (a character device)"),
+             ("bomb", "more than 100000 values with its aliases expanded"), ("oversize", "larger than 1048576 bytes")]
+
+
+def _main_in_thread(argv, timeout_s=20.0):
+    """plan_cli.main(argv) with a guard: a read that blocks (a FIFO) fails the test instead of hanging it."""
+    outcome = []
+    worker = threading.Thread(target=lambda: outcome.append(plan_cli.main(argv)), daemon=True)
+    worker.start()
+    worker.join(timeout_s)
+    if worker.is_alive():
+        if argv[0].endswith("fifo.yaml"):  # release the blocked reader
+            os.close(os.open(argv[0], os.O_WRONLY | os.O_NONBLOCK))
+        pytest.fail(f"scripts/plan {argv[0]} did not return within {timeout_s} s")
+    return outcome[0]
+
+
+@pytest.mark.parametrize("kind, words", BAD_FILES)
+def test_a_bad_plan_file_is_one_line_and_exit_2(tmp_path, capsys, monkeypatch, kind, words):
+    monkeypatch.setattr(plan_cli, "GraphClient", lambda *_a, **_k: pytest.fail("the graph was reached"))
+    path = _bad_plan_file(kind, tmp_path)
+    assert _main_in_thread([path]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("plan refused: ") and words in err and err.count("\n") == 1 and len(err) < 400, err[:500]
+
+
+@pytest.mark.parametrize("kind, words", [BAD_FILES[0], BAD_FILES[2]])
+def test_scripts_plan_refuses_a_bad_file(tmp_path, kind, words):
+    """The user's command itself: exit 2, one line on stderr, no traceback, promptly."""
+    done = subprocess.run([str(REPO_ROOT / "scripts" / "plan"), _bad_plan_file(kind, tmp_path)],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and done.stdout == "", (done.stdout[:500], done.stderr[:500])
+    assert words in done.stderr and done.stderr.count("\n") == 1 and len(done.stderr) < 400, done.stderr[:500]
+
+
+@pytest.mark.parametrize("name, words", [("L-HIPP\n| x", "trajectory 1: name must be printable"),
+                                         ("R-HIPP ", "trajectory 3: name: duplicate trajectory name 'R-HIPP'")])
+def test_bad_names_are_refused_on_one_line(tmp_path, capsys, name, words):
+    data = yaml.safe_load(plan_cli.default_plan_path().read_text())
+    data["trajectories"][0 if "\n" in name else 2]["name"] = name
+    path = tmp_path / "plan.yaml"
+    path.write_text(yaml.safe_dump(data))
+    assert plan_cli.main([str(path)]) == 2
+    err = capsys.readouterr().err
+    assert words in err and err.count("\n") == 1, err

@@ -6,10 +6,13 @@ from __future__ import annotations
 import math
 import types
 
+import numpy as np
 import pytest
+from geometry_msgs.msg import PoseStamped
 
 from targeting_bringup import target
-from targeting_core import contract
+from targeting_core import contract, se3
+from targeting_core.ros_conversions import matrix_to_pose_stamped, pose_msg_to_matrix
 
 
 def _feedback(**fields):
@@ -65,3 +68,53 @@ def test_node_refuses_bad_values_and_the_cli_says_which(launch, capsys):
         assert code == 1, (options, out, node.log()[-2000:])
         assert out.startswith("INVALID_GOAL: ") and says in out, (options, out)
         assert "iteration" not in out
+
+
+class _FakeClient:
+    """Stands for GraphClient: the tracker sees the tool at ``loc_T_tool``; goals are kept."""
+
+    def __init__(self, loc_T_tool):
+        self.loc_T_tool, self.goals = loc_T_tool, []
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *_):
+        return False
+
+    def now(self):
+        return PoseStamped().header.stamp
+
+    def latest(self, msg_type, topic, timeout=10.0, qos=None):
+        assert topic == contract.TRACKER_TOOL_POSE
+        return matrix_to_pose_stamped(self.loc_T_tool, contract.LOCALIZER, self.now())
+
+    def send_goal(self, action, name, goal, timeout, **_):
+        self.goals.append(pose_msg_to_matrix(goal.target.pose))
+        result = types.SimpleNamespace(status=int(contract.Status.CONVERGED), message="converged", samples=0)
+        return types.SimpleNamespace(result=result)
+
+
+def test_help_says_angle_deg_is_absolute_unless_relative(capsys):
+    with pytest.raises(SystemExit):
+        target.main(["--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "--relative" in text and "absolute" in text and "offset from the tool's current pose" in text
+
+
+@pytest.mark.parametrize("argv, tool_T_target", [
+    (["0", "0", "5", "--relative"], se3.make_pose(np.eye(3), [0.0, 0.0, 0.005])),
+    (["0", "0", "0", "--relative", "--angle-deg", "5"],
+     se3.make_pose(se3.axis_angle_rotation(np.array([0.0, 0.0, 1.0]), math.radians(5)), [0.0, 0.0, 0.0])),
+])
+def test_relative_target_is_an_offset_in_the_tool_frame(monkeypatch, capsys, argv, tool_T_target):
+    """--angle-deg 5 with --relative turns the tool 5 deg from where it is (absolute, the same
+    number set an orientation 148 deg away from the tool's)."""
+    loc_T_tool = se3.make_pose(se3.axis_angle_rotation([1.0, 2.0, 0.5], 2.4), [0.1, -0.05, 1.6])
+    fake = _FakeClient(loc_T_tool)
+    monkeypatch.setattr(target, "GraphClient", lambda *_a, **_k: fake)
+    assert target.main(argv) == 0
+    np.testing.assert_allclose(fake.goals[0], loc_T_tool @ tool_T_target, atol=1e-9)
+    moved = se3.inverse(loc_T_tool) @ fake.goals[0]
+    assert math.degrees(se3.rotation_angle(moved[:3, :3])) == pytest.approx(5.0 if "--angle-deg" in argv else 0.0)
+    assert "relative to the tool's measured pose" in capsys.readouterr().out

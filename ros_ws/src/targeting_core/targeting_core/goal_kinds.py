@@ -19,6 +19,7 @@ from targeting_core import contract, line, se3
 from targeting_core.alignment import Alignment, LineTarget, RollScorer, alignment_from_goal
 from targeting_core.contract import Law, Status
 from targeting_core.loop import Iteration, LoopConfig, Outcome, TargetingAborted, config_from_goal
+from targeting_core.plan import ENTRY_INSIDE_TOLERANCE_MM, Head
 from targeting_core.ros_conversions import matrix_to_pose_stamped, pose_stamped_to_matrix
 from targeting_interfaces.action import AlignTrajectory, IterativeTargeting
 
@@ -210,6 +211,8 @@ class LineGoal(GoalKind):
         super().__init__(goal)
         self.alignment: Alignment | None = None
         self.line_target: LineTarget | None = None
+        self.keep_out: Head | None = None
+        """The sphere the tip never enters (the plan's head), in :attr:`frame`; None: none."""
 
     @staticmethod
     def failure(message: str) -> AlignTrajectory.Result:
@@ -222,6 +225,7 @@ class LineGoal(GoalKind):
             _xyz(goal.target_point.point), goal.standoff_mm, goal.distance_tolerance_mm,
             goal.angle_tolerance_deg, goal.depth_tolerance_mm)
         self.frame = self.alignment.frame
+        self.keep_out = _keep_out(goal, self.alignment)
         self.tool_T_tip = defaults.tool_T_tip()
         self.config = defaults.config(*self.alignment.pose_tolerances(), goal)
         self.law = defaults.goal_law(goal.law)
@@ -279,6 +283,28 @@ class LineGoal(GoalKind):
             target.header.frame_id = goal.entry.header.frame_id
         return {"target": target, "trajectory": goal.name, "entry": goal.entry, "target_point": goal.target_point,
                 "roll_deg": self.roll_deg(), **line_fields(self.line_bounds(), bounds=True)}
+
+
+def _keep_out(goal: AlignTrajectory.Goal, alignment: Alignment) -> Head | None:
+    """The goal's keep-out sphere, checked: its planned tip place outside it, its entry on its
+    surface or outside (plan.ENTRY_INSIDE_TOLERANCE_MM); INVALID_GOAL naming what is wrong."""
+    radius_mm = goal.keep_out_radius_mm
+    if radius_mm == 0.0:
+        return None
+    center = np.array(_xyz(goal.keep_out_center))
+    if not (math.isfinite(radius_mm) and radius_mm > 0.0 and np.all(np.isfinite(center))):
+        raise TargetingAborted(Status.INVALID_GOAL, "keep_out_radius_mm must be > 0 (0: none) with a finite "
+                               f"keep_out_center, got {radius_mm} mm at {center.tolist()}")
+    head = Head(center, radius_mm * 1e-3)
+    plan = alignment.line
+    inside_mm = -head.distance_outside_m(plan.entry) * 1e3
+    if inside_mm > ENTRY_INSIDE_TOLERANCE_MM:
+        raise TargetingAborted(Status.INVALID_GOAL, f"entry {inside_mm:.1f} mm inside the keep-out sphere (the head): "
+                               "the entry is on its surface")
+    if head.distance_outside_m(plan.tip_position) < 0.0:
+        raise TargetingAborted(Status.INVALID_GOAL, "the tip's place before the entry (standoff "
+                               f"{plan.standoff_m * 1e3:g} mm) is inside the keep-out sphere (the head)")
+    return head
 
 
 def goal_kind(goal) -> GoalKind:

@@ -21,6 +21,7 @@ from targeting_core.contract import BASE_DRF, LOCALIZER, LWR_BASE, Status
 from targeting_core.goal_kinds import GoalKind
 from targeting_core.loop import Iteration, Outcome, TargetingAborted, ToolFrames, run_targeting
 from targeting_core.measurement import average_frames
+from targeting_core.plan import segment_clearance_m
 from targeting_core.reference import ReferenceWatch
 from targeting_core.safety import Envelope, GoalEnvelope, target_distance_problem
 
@@ -191,10 +192,28 @@ class GoalRun:
             self._envelope = dataclasses.replace(self._envelope, commanded=Envelope.around_goal(
                 first.base_T_tcp, latest.tcp_T_tool_hat, first.tool_T_target, self.limits.envelope_mm,
                 self.limits.envelope_deg, self._free_axis()))
+        self._check_keep_out(latest, base_T_tcp_next)
         started = time.monotonic()
         self.timings.motion_duration = self.robot.move(base_T_tcp_next, self.cancelled, self._envelope)
         self.timings.move_time = time.monotonic() - started
         self._motion_end = self.now()
+
+    def _check_keep_out(self, latest: Iteration, base_T_tcp_next: np.ndarray) -> None:
+        """A line goal's tip never enters its keep-out sphere: the straight tip path from where it
+        was measured to where the command takes it (through the law's X̂) must stay outside. At
+        the first move the goal asked for a path through the head (INVALID_GOAL: approach from
+        outside, as scripts/plan does); later the law did (DIVERGED); the robot holds its pose."""
+        head = getattr(self.kind, "keep_out", None)
+        if head is None:
+            return
+        tcp_T_tip = latest.tcp_T_tool_hat if latest.tcp_T_tool_hat is not None else self.tcp_T_tool_hat
+        frame_T_tip = latest.loc_T_tool
+        frame_T_tip_next = frame_T_tip @ se3.inverse(latest.base_T_tcp @ tcp_T_tip) @ base_T_tcp_next @ tcp_T_tip
+        clearance_mm = segment_clearance_m(frame_T_tip[:3, 3], frame_T_tip_next[:3, 3], head) * 1e3
+        if clearance_mm < 0.0:
+            status = Status.INVALID_GOAL if latest is self._first else Status.DIVERGED
+            raise TargetingAborted(status, f"the move would take the tip {-clearance_mm:.1f} mm into the keep-out "
+                                   "sphere (the head); approach the line from outside it; the robot holds its pose")
 
     def _on_iteration(self, it: Iteration) -> None:
         self._latest = self.kind.last = it

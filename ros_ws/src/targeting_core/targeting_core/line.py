@@ -29,7 +29,7 @@ import numpy as np
 from scipy.special import chndtrix
 
 from targeting_core import se3
-from targeting_core.share_files import load_yaml_mapping, share_file
+from targeting_core.share_files import load_yaml_mapping, quote, share_file
 
 __all__ = ["LineError", "Line", "LineErrors", "LineErrorBounds", "ViewVolume", "ToolDefinition",
            "REFERENCE_PARALLEL_COS", "tip_pose_on_line", "roll_of", "line_errors", "line_error_bounds",
@@ -368,15 +368,17 @@ def tool_definition_from_dict(data: Any, source: str = "<dict>") -> ToolDefiniti
         raise LineError(f"{source}: a tool definition must be a mapping")
     unknown = set(data) - {"tool_T_tip", "drf_normal"}
     if unknown:
-        raise LineError(f"{source}: unknown key(s) {sorted(unknown)} (allowed: drf_normal, tool_T_tip)")
+        raise LineError(f"{source}: unknown key(s) {quote(sorted(map(str, unknown)))} "
+                        "(allowed: drf_normal, tool_T_tip)")
     for key in ("tool_T_tip", "drf_normal"):
         if key not in data:
             raise LineError(f"{source}: missing '{key}'")
     try:
         numbers = np.asarray(data["tool_T_tip"], dtype=float)
         normal = np.asarray(data["drf_normal"], dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise LineError(f"{source}: tool_T_tip and drf_normal must be lists of numbers: {exc}") from exc
+    except (TypeError, ValueError):
+        raise LineError(f"{source}: tool_T_tip and drf_normal must be lists of numbers, got "
+                        f"{quote(data['tool_T_tip'], 100)} and {quote(data['drf_normal'], 100)}") from None
     if numbers.shape != (7,) or not np.all(np.isfinite(numbers)):
         raise LineError(f"{source}: tool_T_tip must be 7 finite numbers x y z qx qy qz qw")
     try:
@@ -384,7 +386,7 @@ def tool_definition_from_dict(data: Any, source: str = "<dict>") -> ToolDefiniti
     except se3.PoseError as exc:
         raise LineError(str(exc)) from exc
     if normal.shape != (3,) or not np.all(np.isfinite(normal)) or abs(np.linalg.norm(normal) - 1.0) > 1e-6:
-        raise LineError(f"{source}: drf_normal must be a unit 3-vector, got {data['drf_normal']}")
+        raise LineError(f"{source}: drf_normal must be a unit 3-vector, got {quote(data['drf_normal'])}")
     return ToolDefinition(se3.pose_from_xyz_quat(numbers[:3], quat), normal,
                           None if source == "<dict>" else pathlib.Path(source))
 

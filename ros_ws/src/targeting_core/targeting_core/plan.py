@@ -23,12 +23,13 @@ from typing import Any
 import numpy as np
 
 from targeting_core import contract, se3
-from targeting_core.line import Line
-from targeting_core.share_files import load_yaml_mapping
+from targeting_core.line import Line, tip_pose_on_line
+from targeting_core.share_files import load_yaml_mapping, quote
 
 __all__ = ["PlanError", "Head", "Trajectory", "Plan", "PLAN_FRAMES", "ENTRY_INSIDE_TOLERANCE_MM",
-           "load_plan", "plan_from_dict", "plan_to_dict", "retreat_point", "approach_point",
-           "path_around_head", "segment_clearance_m", "safe_sphere_radius", "transition_poses"]
+           "NAME_MAX_CHARS", "trajectory_name", "load_plan", "plan_from_dict", "plan_to_dict", "retreat_point",
+           "approach_point",
+           "path_around_head", "segment_clearance_m", "safe_sphere_radius", "transition_poses", "approach_waypoints"]
 
 PLAN_FRAMES = (contract.LOCALIZER, contract.BASE_DRF, contract.PATIENT_DRF)
 """Frames a plan may be expressed in."""
@@ -86,21 +87,21 @@ def _vector(value: Any, where: str) -> np.ndarray:
     try:
         vector = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise PlanError(f"{where} must be 3 numbers [mm], got {value!r}") from None
+        raise PlanError(f"{where} must be 3 numbers [mm], got {quote(value)}") from None
     if vector.shape != (3,):
-        raise PlanError(f"{where} must be 3 numbers [mm], got {value!r}")
+        raise PlanError(f"{where} must be 3 numbers [mm], got {quote(value)}")
     if not np.all(np.isfinite(vector)):
-        raise PlanError(f"{where} contains NaN or infinite values: {value!r}")
+        raise PlanError(f"{where} contains NaN or infinite values: {quote(value)}")
     return vector * 1e-3
 
 
 def _number(value: Any, where: str, minimum: float = 0.0, strict: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise PlanError(f"{where} must be a number, got {value!r}")
+        raise PlanError(f"{where} must be a number, got {quote(value)}")
     number = float(value)
     if not math.isfinite(number) or number < minimum or (strict and number == minimum):
         relation = ">" if strict else ">="
-        raise PlanError(f"{where} must be finite and {relation} {minimum:g}, got {value!r}")
+        raise PlanError(f"{where} must be finite and {relation} {minimum:g}, got {quote(value)}")
     return number
 
 
@@ -109,7 +110,7 @@ def _mapping(value: Any, where: str, allowed: set[str], required: tuple[str, ...
         raise PlanError(f"{where} must be a mapping, got {type(value).__name__}")
     unknown = set(value) - allowed
     if unknown:
-        raise PlanError(f"{where}: unknown field(s) {sorted(map(str, unknown))} (allowed: {sorted(allowed)})")
+        raise PlanError(f"{where}: unknown field(s) {quote(sorted(map(str, unknown)))} (allowed: {sorted(allowed)})")
     for key in required:
         if key not in value:
             raise PlanError(f"{where}: missing field '{key}'")
@@ -121,13 +122,14 @@ def plan_from_dict(data: Any, source: str = "<plan>") -> Plan:
     first problem as ``<source>: trajectory 'NAME': field: what``.
 
     Refused: missing or unknown fields, an unknown frame, a head radius <= 0, no trajectories,
-    a missing, empty or duplicate name, NaN, a negative standoff, entry = target, an entry more
-    than :data:`ENTRY_INSIDE_TOLERANCE_MM` inside the head, a target outside the head.
+    a bad or duplicate name (:func:`trajectory_name`), NaN, a negative standoff, entry = target,
+    an entry more than :data:`ENTRY_INSIDE_TOLERANCE_MM` inside the head, a target outside the
+    head. A trajectory whose name is refused is named by its index (``trajectory 3``).
     """
     top = _mapping(data, source, _TOP_KEYS, ("frame", "head", "trajectories"))
     frame = top["frame"]
     if frame not in PLAN_FRAMES:
-        raise PlanError(f"{source}: frame: unknown frame {frame!r} (allowed: {', '.join(PLAN_FRAMES)})")
+        raise PlanError(f"{source}: frame: unknown frame {quote(frame)} (allowed: {', '.join(PLAN_FRAMES)})")
     default_standoff_mm = _number(top.get("standoff_mm", 0.0), f"{source}: standoff_mm")
     head_data = _mapping(top["head"], f"{source}: head", _HEAD_KEYS, ("center_mm", "radius_mm"))
     head = Head(_vector(head_data["center_mm"], f"{source}: head: center_mm"),
@@ -135,33 +137,62 @@ def plan_from_dict(data: Any, source: str = "<plan>") -> Plan:
     entries = top["trajectories"]
     if not isinstance(entries, list) or not entries:
         raise PlanError(f"{source}: trajectories must be a non-empty list")
-    trajectories = []
-    seen: set[str] = set()
+    trajectories: list[Trajectory] = []
     for index, entry in enumerate(entries):
-        label = f"{source}: trajectory {index + 1}"
-        if isinstance(entry, dict) and isinstance(entry.get("name"), str) and entry["name"].strip():
-            label = f"{source}: trajectory '{entry['name']}'"
-        item = _mapping(entry, label, _TRAJECTORY_KEYS, ("name", "entry_mm", "target_mm"))
-        name = item["name"]
-        if not isinstance(name, str) or not name.strip():
-            raise PlanError(f"{label}: name must be a non-empty string, got {name!r}")
-        if name in seen:
-            raise PlanError(f"{label}: name: duplicate trajectory name {name!r}")
-        seen.add(name)
-        entry_m = _vector(item["entry_mm"], f"{label}: entry_mm")
-        target_m = _vector(item["target_mm"], f"{label}: target_mm")
-        standoff_m = _number(item.get("standoff_mm", default_standoff_mm), f"{label}: standoff_mm") * 1e-3
-        if np.linalg.norm(target_m - entry_m) < 1e-4:
-            raise PlanError(f"{label}: target_mm: entry = target, no line")
-        inside_mm = -head.distance_outside_m(entry_m) * 1e3
-        if inside_mm > ENTRY_INSIDE_TOLERANCE_MM:
-            raise PlanError(f"{label}: entry_mm: entry {inside_mm:.1f} mm inside the head (the entry is on the "
-                            f"skull, within {ENTRY_INSIDE_TOLERANCE_MM:g} mm of the head sphere)")
-        outside_mm = head.distance_outside_m(target_m) * 1e3
-        if outside_mm > 0.0:
-            raise PlanError(f"{label}: target_mm: target {outside_mm:.1f} mm outside the head")
-        trajectories.append(Trajectory(name, Line(entry_m, target_m, standoff_m).validate()))
+        trajectories.append(_trajectory(entry, source, index + 1, head, default_standoff_mm,
+                                        {t.name for t in trajectories}))
     return Plan(frame, head, tuple(trajectories), None if source == "<plan>" else pathlib.Path(source))
+
+
+NAME_MAX_CHARS = 40
+"""Longest trajectory name (it is a table column, a log field and the goal's ``name``)."""
+
+
+def trajectory_name(name: Any) -> str:
+    """The trajectory name ``name`` stripped of surrounding blanks; ValueError (its message says
+    why) unless it is a non-empty string of printable characters (no newline, tab or control
+    character) of at most :data:`NAME_MAX_CHARS`."""
+    if not isinstance(name, str):
+        raise ValueError(f"must be a string, got {quote(name)}")
+    stripped = name.strip()
+    if not stripped:
+        raise ValueError(f"must not be empty, got {quote(name)}")
+    if not stripped.isprintable():
+        raise ValueError(f"must be printable characters on one line (no newline, tab or control character), "
+                         f"got {quote(name)}")
+    if len(stripped) > NAME_MAX_CHARS:
+        raise ValueError(f"must be at most {NAME_MAX_CHARS} characters, got {len(stripped)}: {quote(name, 60)}")
+    return stripped
+
+
+def _trajectory(entry: Any, source: str, number: int, head: Head, default_standoff_mm: float,
+                taken: set[str]) -> Trajectory:
+    """The ``number``-th trajectory of the plan, named in messages by its index until its name
+    is known good, by its name after."""
+    label, name = f"{source}: trajectory {number}", None
+    if isinstance(entry, dict) and "name" in entry:
+        try:
+            name = trajectory_name(entry["name"])
+        except ValueError as exc:
+            raise PlanError(f"{label}: name {exc}") from None
+        if name in taken:
+            raise PlanError(f"{label}: name: duplicate trajectory name {quote(name)} (names are compared "
+                            f"without surrounding blanks)")
+        label = f"{source}: trajectory '{name}'"
+    item = _mapping(entry, label, _TRAJECTORY_KEYS, ("name", "entry_mm", "target_mm"))
+    entry_m = _vector(item["entry_mm"], f"{label}: entry_mm")
+    target_m = _vector(item["target_mm"], f"{label}: target_mm")
+    standoff_m = _number(item.get("standoff_mm", default_standoff_mm), f"{label}: standoff_mm") * 1e-3
+    if np.linalg.norm(target_m - entry_m) < 1e-4:
+        raise PlanError(f"{label}: target_mm: entry = target, no line")
+    inside_mm = -head.distance_outside_m(entry_m) * 1e3
+    if inside_mm > ENTRY_INSIDE_TOLERANCE_MM:
+        raise PlanError(f"{label}: entry_mm: entry {inside_mm:.1f} mm inside the head (the entry is on the "
+                        f"skull, within {ENTRY_INSIDE_TOLERANCE_MM:g} mm of the head sphere)")
+    outside_mm = head.distance_outside_m(target_m) * 1e3
+    if outside_mm > 0.0:
+        raise PlanError(f"{label}: target_mm: target {outside_mm:.1f} mm outside the head")
+    return Trajectory(name, Line(entry_m, target_m, standoff_m).validate())
 
 
 def load_plan(path: str | os.PathLike) -> Plan:
@@ -292,3 +323,18 @@ def transition_poses(frame_T_tip: np.ndarray, frame_T_tip_approach: np.ndarray, 
         poses.append(se3.make_pose(frame_T_tip[:3, :3] @ se3.so3_exp(share * turn), point))
     poses.append(frame_T_tip_approach)
     return poses
+
+
+def approach_waypoints(frame_T_tip: np.ndarray, line: Line, roll: float, head: Head, clearance_m: float,
+                       final_approach_m: float) -> list[np.ndarray]:
+    """The tip poses of a whole transit from ``frame_T_tip`` onto ``line`` at ``roll``:
+    :func:`transition_poses` to the line's :func:`approach_point`, then along the line to
+    ``final_approach_m`` before its tip position (left out when the approach point is nearer)."""
+    approach = tip_pose_on_line(line, roll)
+    approach[:3, 3] = approach_point(line, head, clearance_m)
+    waypoints = transition_poses(frame_T_tip, approach, head, clearance_m)
+    if (line.tip_position - approach[:3, 3]) @ line.direction > final_approach_m:
+        closer = approach.copy()
+        closer[:3, 3] = line.tip_position - final_approach_m * line.direction
+        waypoints.append(closer)  # along the line, from outside: the closed loop makes the last stretch
+    return waypoints

@@ -4,6 +4,7 @@ feedback, result and recorded fields they build (message classes only, no ROS gr
 
 import dataclasses
 import math
+import re
 
 import numpy as np
 import pytest
@@ -336,3 +337,31 @@ def test_line_fields_of_errors_and_of_bounds():
     assert [values[name] for name in BOUND_FIELDS] == [1.5, 2.5, 0.375, 3.5]
     assert values["entry_error_mm"] == bounds.errors.entry_mm
     assert line_fields(bounds)["depth_error_mm"] == bounds.errors.depth_mm
+
+
+def _direction() -> np.ndarray:
+    direction = np.asarray(TARGET_M, dtype=float) - np.asarray(ENTRY_M, dtype=float)
+    return direction / np.linalg.norm(direction)
+
+
+@pytest.mark.parametrize("center_shift_mm, radius_mm, words", [
+    (40.0, 90.0, "entry 50.0 mm inside the keep-out sphere"),  # the entry deep inside the head
+    (-95.0, 90.0, "tip's place before the entry (standoff 10 mm) is inside the keep-out sphere"),
+    (90.0, -5.0, "keep_out_radius_mm must be > 0"),
+    (90.0, float("nan"), "keep_out_radius_mm must be > 0"),
+])
+def test_a_keep_out_sphere_the_plan_cannot_respect_is_an_invalid_goal(center_shift_mm, radius_mm, words):
+    center = np.asarray(ENTRY_M, dtype=float) + center_shift_mm * 1e-3 * _direction()
+    goal = line_goal(keep_out_center=Point(x=float(center[0]), y=float(center[1]), z=float(center[2])),
+                     keep_out_radius_mm=radius_mm)
+    with pytest.raises(TargetingAborted, match=re.escape(words)) as caught:
+        set_up(LineGoal(goal))
+    assert caught.value.status == Status.INVALID_GOAL
+
+
+def test_an_entry_on_the_keep_out_spheres_surface_is_taken():
+    center = np.asarray(ENTRY_M, dtype=float) + 0.09 * _direction()
+    kind = set_up(LineGoal(line_goal(keep_out_center=Point(x=float(center[0]), y=float(center[1]),
+                                                          z=float(center[2])), keep_out_radius_mm=90.0)))
+    assert kind.keep_out.radius_m == pytest.approx(0.09)
+    assert set_up(LineGoal(line_goal())).keep_out is None

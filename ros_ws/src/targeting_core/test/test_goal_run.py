@@ -300,19 +300,24 @@ def _point(xyz, frame: str) -> PointStamped:
     return point
 
 
-def line_setup(reach=all_reachable, fixed_roll: bool = False):
-    """A line goal in the localizer a few mm from the tip's start (the loop runs on the tip)."""
+def line_setup(reach=all_reachable, fixed_roll: bool = False, shift_m=(0.002, -0.001, 0.0), keep_out=None):
+    """A line goal in the localizer ``shift_m`` (tip frame) from the tip's start (the loop runs on
+    the tip); ``keep_out(loc_p_tip_start, loc_T_planned, entry) -> (center, radius_mm)``."""
     cell = ReferencedCell(seed=5)
     # The camera 0.5 m farther away, so that the tool is inside the tracker's stated volume.
     cell.loc_T_base = se3.make_pose(np.eye(3), [0.0, 0.0, 0.5]) @ cell.loc_T_base
     loc_T_tip = cell.loc_T_tool_true() @ TOOL_T_TIP
-    offset = se3.make_pose(se3.axis_angle_rotation([1.0, 0.5, 0.0], math.radians(1.0)), [0.002, -0.001, 0.0])
+    offset = se3.make_pose(se3.axis_angle_rotation([1.0, 0.5, 0.0], math.radians(1.0)), shift_m)
     loc_T_planned = loc_T_tip @ offset
     entry = loc_T_planned[:3, 3] + 0.01 * loc_T_planned[:3, 2]
     target = entry + 0.06 * loc_T_planned[:3, 2]
     goal = AlignTrajectory.Goal(entry=_point(entry, LOCALIZER), target_point=_point(target, LOCALIZER),
                                 standoff_mm=10.0, distance_tolerance_mm=1.5, angle_tolerance_deg=0.3,
                                 depth_tolerance_mm=2.0, max_iterations=10, fixed_roll=fixed_roll)
+    if keep_out is not None:
+        center, radius_mm = keep_out(loc_T_tip[:3, 3], loc_T_planned, entry)
+        goal.keep_out_center = Point(x=float(center[0]), y=float(center[1]), z=float(center[2]))
+        goal.keep_out_radius_mm = float(radius_mm)
     kind = LineGoal(goal)
     kind.set_up(DEFAULTS)
     robot = FakeRobot(cell, FrameBuffer((BASE_DRF, PATIENT_DRF)), reach=reach)
@@ -366,3 +371,25 @@ def test_once_the_adaptive_law_learnt_its_x_hat_the_commands_are_judged_through_
     for envelope, x_hat in zip(envelopes, learnt, strict=False):
         np.testing.assert_array_equal(envelope.commanded.tcp_T_tool, x_hat)  # the X̂ of that command
         assert envelope.measured is envelopes[0].measured  # the tool's own path stays the goal's start's
+
+
+def test_a_line_goal_whose_first_move_crosses_the_keep_out_sphere_is_refused_before_moving():
+    def between(start, planned, _entry):  # a 5 mm sphere halfway along the tip's 20 mm path
+        return 0.5 * (start + planned[:3, 3]), 5.0
+
+    _, robot, run = line_setup(fixed_roll=True, shift_m=(0.02, 0.0, 0.0), keep_out=between)
+    outcome = run.run(PaperLaw(run.tcp_T_tool_hat))
+    assert outcome.status == Status.INVALID_GOAL, outcome.message
+    assert "into the keep-out sphere (the head)" in outcome.message
+    assert robot.moves == []
+
+
+def test_a_line_goal_beside_the_keep_out_sphere_converges_without_entering_it():
+    def beyond_entry(_start, planned, entry):  # the head behind the entry, the entry on its surface
+        return entry + 0.03 * planned[:3, 2], 30.0
+
+    cell, robot, run = line_setup(fixed_roll=True, keep_out=beyond_entry)
+    outcome = run.run(PaperLaw(run.tcp_T_tool_hat))
+    assert outcome.status == Status.CONVERGED, outcome.message
+    head = run.kind.keep_out
+    assert head.distance_outside_m((cell.loc_T_tool_true() @ TOOL_T_TIP)[:3, 3]) > 0.0

@@ -239,3 +239,15 @@ def test_tool_file_errors_are_line_errors(tmp_path):
     (tmp_path / "list.yaml").write_text("[1, 2]\n")
     with pytest.raises(ln.LineError, match="tool file .*list.yaml must be a mapping"):
         ln.load_tool_definition(tmp_path / "list.yaml")
+
+
+@pytest.mark.parametrize("data", [
+    {"tool_T_tip": ["x" * 10**6] * 7, "drf_normal": [0, 0, 1]},
+    {"tool_T_tip": [0, 0, 0, 0, 0, 0, 1], "drf_normal": [0.5] * 10**6},
+    {"tool_T_tip": [0, 0, 0, 0, 0, 0, 1], "drf_normal": [0, 0, 1], **{k: 1 for k in range(10**5)}, "x": 2},
+])
+def test_tool_errors_quote_values_short(data):
+    """A huge value (or many unknown keys of mixed types) is quoted in a short one-line message."""
+    with pytest.raises(ln.LineError) as raised:
+        ln.tool_definition_from_dict(data, "tool.yaml")
+    assert len(str(raised.value)) < 400 and "\n" not in str(raised.value)

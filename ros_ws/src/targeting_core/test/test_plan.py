@@ -62,8 +62,15 @@ def test_good_plan():
     (("trajectories", 0, "entry_mm"), KeyError, "trajectory 'L-HIPP': missing field 'entry_mm'"),
     (("trajectories", 0, "target_mm"), KeyError, "trajectory 'L-HIPP': missing field 'target_mm'"),
     (("trajectories", 0, "name"), KeyError, "trajectory 1: missing field 'name'"),
-    (("trajectories", 0, "name"), "", "trajectory 1: name must be a non-empty string"),
-    (("trajectories", 1, "name"), "L-HIPP", "trajectory 'L-HIPP': name: duplicate"),
+    (("trajectories", 0, "name"), "", "trajectory 1: name must not be empty"),
+    (("trajectories", 0, "name"), "   ", "trajectory 1: name must not be empty"),
+    (("trajectories", 0, "name"), 7, "trajectory 1: name must be a string, got 7"),
+    (("trajectories", 1, "name"), "L-HIPP", "trajectory 2: name: duplicate trajectory name 'L-HIPP'"),
+    (("trajectories", 1, "name"), "L-HIPP ", "trajectory 2: name: duplicate trajectory name 'L-HIPP'"),
+    (("trajectories", 1, "name"), "\tL-HIPP", "trajectory 2: name: duplicate trajectory name 'L-HIPP'"),
+    (("trajectories", 1, "name"), "R-\nHIPP", "trajectory 2: name must be printable characters on one line"),
+    (("trajectories", 1, "name"), "R-HIPP\x00", "trajectory 2: name must be printable"),
+    (("trajectories", 1, "name"), "R" * 41, "trajectory 2: name must be at most 40 characters, got 41"),
     (("trajectories", 0, "entry_mm"), [0.0, math.nan, 0.0], "trajectory 'L-HIPP': entry_mm contains NaN"),
     (("trajectories", 0, "target_mm"), [0.0, "x", 0.0], "trajectory 'L-HIPP': target_mm must be 3 numbers"),
     (("trajectories", 0, "entry_mm"), [0.0, 90.0], "trajectory 'L-HIPP': entry_mm must be 3 numbers"),
@@ -78,6 +85,28 @@ def test_good_plan():
 def test_bad_plans_are_refused_naming_trajectory_and_field(path, value, words):
     with pytest.raises(pl.PlanError, match=words.replace("(", r"\(")):
         pl.plan_from_dict(_with(path, value), "plan.yaml")
+
+
+def test_names_are_stripped():
+    plan = pl.plan_from_dict(_with(("trajectories", 1, "name"), "  R-HIPP \t"))
+    assert plan.names == ["L-HIPP", "R-HIPP"]
+
+
+def test_a_bad_name_never_reaches_the_message():
+    """The message names the trajectory by its index, on one line."""
+    with pytest.raises(pl.PlanError) as raised:
+        pl.plan_from_dict(_with(("trajectories", 1, "name"), "R-HIPP\n| CONVERGED |"), "plan.yaml")
+    assert "\n" not in str(raised.value) and str(raised.value).startswith("plan.yaml: trajectory 2: name ")
+
+
+@pytest.mark.parametrize("path", [("trajectories", 0, "entry_mm"), ("head", "center_mm"), ("frame",),
+                                  ("trajectories", 1, "name"), ("standoff_mm",)])
+def test_a_huge_value_is_quoted_short(path):
+    """A value of a million numbers (or a million-character string) is quoted in at most ~200 characters."""
+    value = "x" * 1_000_000 if path[-1] in ("frame", "name") else [[0.5] * 1000] * 1000
+    with pytest.raises(pl.PlanError) as raised:
+        pl.plan_from_dict(_with(path, value), "plan.yaml")
+    assert len(str(raised.value)) < 400 and "\n" not in str(raised.value)
 
 
 def test_plan_file_errors_are_plan_errors(tmp_path):
