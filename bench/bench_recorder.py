@@ -8,6 +8,7 @@ from __future__ import annotations
 import os
 import pathlib
 import shutil
+import signal
 import tempfile
 import time
 
@@ -67,7 +68,7 @@ class _Load:
     status at TRACKER_HZ, joint states and both TCP poses at ROBOT_HZ (pre-built messages: the
     publisher's own cost should not limit the load). ``sent`` counts what each topic got."""
 
-    def __init__(self, node) -> None:
+    def __init__(self, node, robot_every: int = int(TRACKER_HZ / ROBOT_HZ)) -> None:
         from geometry_msgs.msg import PoseStamped
         from sensor_msgs.msg import JointState
 
@@ -84,6 +85,8 @@ class _Load:
             (self.status_topic, TrackerStatus, sensor), (self.joints_topic, JointState, 100),
             *((topic, PoseStamped, 100) for topic in self.robot_topics))}
         self.sent = {topic: 0 for topic in self.pubs}
+        self.robot_every = robot_every
+        """The robot's topics are published every this many ticks."""
         self.pose = PoseStamped()
         self.pose.header.frame_id = contract.LOCALIZER
         self.pose.pose.orientation.w = 1.0
@@ -91,8 +94,8 @@ class _Load:
         self.joints = JointState(name=[f"lwr_joint_{i}" for i in range(1, 8)], position=[0.1] * 7,
                                  velocity=[0.0] * 7, effort=[0.0] * 7)
 
-    def matched(self) -> bool:
-        return all(p.get_subscription_count() > 0 for p in self.pubs.values())
+    def matched(self, subscribers: int = 1) -> bool:
+        return all(p.get_subscription_count() >= subscribers for p in self.pubs.values())
 
     def tick(self, k: int) -> None:
         """Tick ``k`` (a message's index, in its pose x, frame number or first joint)."""
@@ -100,7 +103,7 @@ class _Load:
         self.status.frame_number = k
         self._publish(self.tracker_topics, self.pose)
         self._publish((self.status_topic,), self.status)
-        if k % int(TRACKER_HZ / ROBOT_HZ) == 0:
+        if k % self.robot_every == 0:
             self.joints.position[0] = float(k)
             self._publish(self.robot_topics, self.pose)
             self._publish((self.joints_topic,), self.joints)
@@ -169,6 +172,74 @@ def _recorder_under_load(folder: pathlib.Path, seconds: float) -> dict[str, floa
     return _load_figures(bag, published, wall, cpu)
 
 
+RESPAWN_HZ = 100.0
+"""Rate of every topic while the recorder is killed and respawned."""
+
+
+def _indices(bag: pathlib.Path, topics) -> dict[str, list[int]]:
+    """The message indices (see :meth:`_Load.tick`) per topic of a bag, cut short or not."""
+    from targeting_bag import bagfile
+    from targeting_core import contract
+
+    found = {topic: [] for topic in topics}
+    with bagfile.open_bag(bag) as opened:
+        for record in opened.messages(list(topics)):
+            msg = record.msg
+            found[record.topic].append(int(msg.frame_number if record.topic == contract.TRACKER_STATUS else
+                                           msg.position[0] if record.topic == contract.JOINT_STATES
+                                           else msg.pose.position.x))
+    return found
+
+
+def _longest_hole(before: list[int], after: list[int], first: int, last: int) -> int:
+    """Most consecutive indices in ``first..last`` that neither bag holds."""
+    held, longest, run = set(before) | set(after), 0, 0
+    for i in range(first, last + 1):
+        run = 0 if i in held else run + 1
+        longest = max(longest, run)
+    return longest
+
+
+def _kill_and_respawn(folder: pathlib.Path, seconds: float) -> dict[str, float]:
+    """``scripts/bringup --record --respawn``'s recorder SIGKILLed in the middle of a RESPAWN_HZ
+    stream of every load topic, supervised as bringup does: the longest run of messages in
+    neither bag (max over topics, in seconds), duplicates, and whether the cut bag reads."""
+    from graph_harness import private_domain, wait_for_line
+    from targeting_bag import bagfile
+    from targeting_bringup.graph import STANDBY_READY, Graph
+    from targeting_core.ros_client import GraphClient
+
+    with private_domain() as domain_id, Graph(nodes=("recorder",), run_dir=folder / "respawn_run",
+                                              record_dir=folder / "respawn", respawn=1, log=lambda _m: None) as graph:
+        wait_for_line(graph.run_dir / "logs" / "recorder_1.log", STANDBY_READY, 60.0)
+        with GraphClient("bench_recorder_respawn", domain_id=domain_id) as client:
+            load = _Load(client.node, robot_every=1)
+            client.wait_until(lambda: load.matched(2), timeout=60.0, what="the recorder and its standby subscribing")
+            _warm_up(load, graph.bag_path)
+            start, period, killed_at = time.monotonic(), 1.0 / RESPAWN_HZ, None
+            for i in range(int(2 * seconds * RESPAWN_HZ)):
+                delay = start + i * period - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+                load.tick(FIRST_MEASURED + i)
+                if killed_at is None and i * period >= seconds:
+                    os.killpg(graph.processes["recorder"].pid, signal.SIGKILL)
+                    killed_at = i
+                if i % int(0.2 * RESPAWN_HZ) == 0:  # bringup's watch period
+                    graph.supervise()
+            restarted = graph.restarts.get("recorder", 0)
+    cut, new = (_indices(graph.bag_path, load.pubs), _indices(pathlib.Path(f"{graph.bag_path}_1"), load.pubs))
+    last = FIRST_MEASURED + i
+    holes = {t: _longest_hole([k for k in cut[t] if k >= FIRST_MEASURED], new[t], FIRST_MEASURED, last)
+             for t in load.pubs}
+    with bagfile.open_bag(graph.bag_path) as opened:
+        readable = opened.cut_short and sum(1 for _ in opened.messages()) > 0
+    return {"gap_s": max(holes.values()) / RESPAWN_HZ, "restarts": restarted, "readable": readable,
+            "topics": len(holes),
+            "duplicates": sum(len(set(cut[t]) & set(new[t])) for t in load.pubs),
+            "cut_messages": sum(len(v) for v in cut.values()), "new_messages": sum(len(v) for v in new.values())}
+
+
 def _load_figures(bag: pathlib.Path, published: dict[str, int], wall: float, cpu: float) -> dict[str, float]:
     """Published against recorded (messages from FIRST_MEASURED on), rate, CPU and bag growth."""
     from targeting_bag import bagfile
@@ -223,6 +294,14 @@ def run(quick: bool) -> list[Row]:
                         "< 50", load["cpu_percent"] < 50.0))
         rows.append(Row("recorder", "bag growth at that load", load["mib_per_min"], "MiB/min",
                         note="zstd chunks"))
+        respawn = _kill_and_respawn(folder, 1.0 if quick else 3.0)
+        rows.append(Row("recorder", "longest loss on a topic, recorder SIGKILLed and respawned", respawn["gap_s"], "s",
+                        "<= 0.5", respawn["gap_s"] <= 0.5 and respawn["restarts"] == 1,
+                        f"{RESPAWN_HZ:.0f} Hz on {respawn['topics']:.0f} topics, bringup --record --respawn; "
+                        f"{respawn['duplicates']:.0f} messages in both bags"))
+        rows.append(Row("recorder", "the cut bag reads (targeting_bag.bagfile)", float(respawn["readable"]), "bool",
+                        "1", bool(respawn["readable"]),
+                        f"{respawn['cut_messages']:.0f} messages in it, {respawn['new_messages']:.0f} in the new bag"))
         elapsed, mib, count = _analysis_time(folder)
         rows.append(Row("recorder", "analyse a 3-goal run with 400 Hz tracker data", elapsed, "s",
                         "< 5", elapsed < 5.0, f"{mib:.2f} MiB bag, {count} messages"))

@@ -358,6 +358,28 @@ def _read_metadata(bag_dir: pathlib.Path) -> dict | None:
         return None
 
 
+def last_flushed_ns(bag: pathlib.Path) -> int:
+    """Bag time of the last message on disk in ``bag`` (directory or ``.mcap``), cut short or
+    not: the latest end time of its complete chunks (0: none, or no bag). Read from the chunk
+    headers, not metadata.yaml, which lags a chunk closed by size or a kill mid-flush."""
+    try:
+        mcap, _ = _mcap_of(pathlib.Path(bag))
+        valid_end = scan_mcap(mcap).valid_end
+        latest = 0
+        with open(mcap, "rb") as handle:
+            pos = 8
+            while pos + 9 + 16 <= valid_end:
+                handle.seek(pos)
+                header = handle.read(9 + 16)
+                op, length = header[0], struct.unpack_from("<Q", header, 1)[0]
+                if op == _OP_CHUNK:
+                    latest = max(latest, struct.unpack_from("<Q", header, 9 + 8)[0])
+                pos += 9 + length
+        return latest
+    except (BagError, OSError):
+        return 0
+
+
 @dataclasses.dataclass
 class _Scan:
     valid_end: int          # offset just past the last complete record before any damage

@@ -81,3 +81,17 @@ class Pacer:
     def bag_time_ns(self, wall: float) -> int:
         """The bag time that corresponds to ``wall`` (for /clock while waiting)."""
         return self.bag_start_ns + int(max(0.0, wall - self.wall_start) * self.rate * 1e9)
+
+
+LIVE_CHECK_S = 1.0
+"""Least time replay watches the graph for live publishers of its topics before the first
+message (discovery of the graph's participants takes a fraction of this)."""
+
+
+def live_publishers_error(live: dict[str, list[str]], domain_id: str) -> str:
+    """The one-line refusal of a replay whose topics have live publishers (``{topic: [node,
+    ...]}``): recorded poses fed into a running graph make its goals act on the past."""
+    named = "; ".join(f"{topic} ({', '.join(sorted(set(nodes)))})" for topic, nodes in sorted(live.items()))
+    return (f"topics of the bag already have live publishers on ROS_DOMAIN_ID={domain_id}: {named}; "
+            "replaying would feed the running nodes recorded data: replay on a fresh domain "
+            "(ROS_DOMAIN_ID=N scripts/replay ...) or pass --into-live-graph to replay anyway")

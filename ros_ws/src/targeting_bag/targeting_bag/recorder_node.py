@@ -9,13 +9,22 @@ fraction of one executor wake-up per message. The bag is flushed every ``flush_p
 seconds to a state rosbags can read (see :class:`targeting_bag.bagfile.CrashSafeWriter`);
 SIGINT / SIGTERM close it with its full summary; after a SIGKILL it is readable up to its
 last flush.
+
+With ``standby`` it is the launcher's warm replacement for a recorder that may die
+(``scripts/bringup --record --respawn``): started, subscribed and matched beforehand, it keeps
+the last ``standby_buffer_s`` of messages in memory and writes nothing; SIGUSR1 makes it open
+its bag with the buffered messages received after the last one the dead recorder flushed
+(``follows``), so a SIGKILL costs no start-up, discovery or matching time (a cold restart
+lost ~1.9 s of every topic).
 """
 
 from __future__ import annotations
 
+import collections
 import datetime
 import importlib
 import pathlib
+import signal
 import threading
 
 from rclpy.exceptions import InvalidHandle
@@ -70,57 +79,116 @@ PARAMETERS = (
     Param("chunk_size_kib", 256, "MCAP chunk size [KiB]: a chunk is closed when it grows past this",
           4, 65536, read_only=True),
     Param("compression", "zstd", "MCAP chunk compression: 'zstd' or 'none'", read_only=True),
+    Param("standby", False, "Start as a warm standby: subscribed, keeping the last standby_buffer_s of messages "
+          "in memory and writing nothing until SIGUSR1, then recording (the launcher's replacement for a "
+          "recorder that dies: no start-up, discovery or matching when it is needed)", read_only=True),
+    Param("follows", "", "Standby: the bag of the recorder it replaces; on taking over, only messages received "
+          "after the last one flushed there are written (empty: every buffered message)", read_only=True),
+    Param("standby_buffer_s", 5.0, "Standby: seconds of messages kept (must cover the replaced recorder's "
+          "flush_period and the launcher's reaction)", 1.0, 60.0, read_only=True),
 )
 
 
 class RecorderNode(Node):
-    """Records the configured topics into one MCAP bag until shut down."""
+    """Records the configured topics into one MCAP bag until shut down; with ``standby``, a
+    warm replacement that buffers until SIGUSR1 tells it to take over."""
 
     def __init__(self) -> None:
         super().__init__("recorder")
         value = declare_parameters(self, PARAMETERS)
-        specs = [topics.parse_topic_entry(entry) for entry in value["topics"]]
-        names = [s.name for s in specs]
+        self._specs = [topics.parse_topic_entry(entry) for entry in value["topics"]]
+        names = [s.name for s in self._specs]
         if len(set(names)) != len(names):
             raise ValueError(f"topics lists a topic twice: {names}")
-        output = pathlib.Path(value["output"]) if value["output"] else (
-            pathlib.Path(value["output_dir"])
-            / datetime.datetime.now().strftime("targeting_%Y%m%d_%H%M%S"))
-        self.bag_path = output.resolve()
+        self._value = value
+        self.bag_path = self._output_path() if value["output"] or not value["standby"] else None
         self._use_sim_time = bool(self.get_parameter("use_sim_time").value)
         self._typestore = bagfile.make_typestore()
         classes = {}
-        for spec in specs:
+        for spec in self._specs:
             bagfile.ensure_type(self._typestore, spec.msgtype)
             classes[spec.name] = message_class(spec.msgtype)
-
-        self.bag_path.parent.mkdir(parents=True, exist_ok=True)
+        self._custom_data = {"run_config": value["run_config"], "seed": value["seed"],
+                             "git_describe": value["git_describe"] or git_describe()}
         self._lock = threading.Lock()
         self._last_stamp_ns = 0
-        self._writer = bagfile.CrashSafeWriter(self.bag_path, compression=value["compression"],
-                                               chunk_size=value["chunk_size_kib"] * 1024)
-        self._writer.set_custom_data("run_config", value["run_config"])
-        self._writer.set_custom_data("seed", value["seed"])
-        self._writer.set_custom_data("git_describe", value["git_describe"] or git_describe())
-        self._writer.set_custom_data("recorder_started",
-                                     datetime.datetime.now().astimezone().isoformat(timespec="seconds"))
-        self._writer.open()
+        self._writer = None
         self._connections = {}
-        for spec in specs:
-            self._connections[spec.name] = self._writer.add_connection(
-                spec.name, spec.msgtype, typestore=self._typestore,
-                offered_qos_profiles=[topics.rosbags_qos(spec.qos)])
-        self._writer.flush()
+        self._buffer: collections.deque = collections.deque()
+        """Standby: (stamp, topic, CDR bytes) of the last standby_buffer_s, oldest first."""
+        self._takeover = threading.Event()
+        if value["standby"]:
+            signal.signal(signal.SIGUSR1, lambda *_: self._takeover.set())
+        else:
+            self._open_bag()
         # Never added to an executor: its subscriptions only queue, and _take_all empties them.
         self._inputs = Node(f"{self.get_name()}_inputs", context=self.context,
                             start_parameter_services=False)
         self._subscription_by_topic = {}
-        for spec in specs:
+        for spec in self._specs:
             self._subscription_by_topic[spec.name] = self._inputs.create_subscription(
                 classes[spec.name], spec.name, lambda *_: None, rclpy_qos(spec.qos), raw=True)
         self._take_timer = self.create_timer(value["take_period"], self._take_all)
         self._flush_timer = self.create_timer(value["flush_period"], self.flush)
-        self.get_logger().info(f"recording {len(specs)} topics to {self.bag_path}")
+        if value["standby"]:
+            self.get_logger().info(
+                f"standby: subscribed to {len(self._specs)} topics, keeping the last "
+                f"{value['standby_buffer_s']:g} s; SIGUSR1 starts the bag {self.bag_path or 'in output_dir'}")
+        else:
+            self.get_logger().info(f"recording {len(self._specs)} topics to {self.bag_path}")
+
+    def _output_path(self) -> pathlib.Path:
+        value = self._value
+        output = pathlib.Path(value["output"]) if value["output"] else (
+            pathlib.Path(value["output_dir"]) / datetime.datetime.now().strftime("targeting_%Y%m%d_%H%M%S"))
+        return output.resolve()
+
+    def _open_bag(self) -> None:
+        """Create the bag with a connection per topic, flushed: readable from the start."""
+        if self.bag_path is None:
+            self.bag_path = self._output_path()
+        self.bag_path.parent.mkdir(parents=True, exist_ok=True)
+        writer = bagfile.CrashSafeWriter(self.bag_path, compression=self._value["compression"],
+                                         chunk_size=self._value["chunk_size_kib"] * 1024)
+        for key, text in self._custom_data.items():
+            writer.set_custom_data(key, text)
+        writer.set_custom_data("recorder_started",
+                               datetime.datetime.now().astimezone().isoformat(timespec="seconds"))
+        writer.open()
+        for spec in self._specs:
+            self._connections[spec.name] = writer.add_connection(
+                spec.name, spec.msgtype, typestore=self._typestore,
+                offered_qos_profiles=[topics.rosbags_qos(spec.qos)])
+        writer.flush()
+        self._writer = writer
+
+    def _take_over(self) -> None:
+        """Standby told to record (caller holds the lock): open the bag and write what was
+        received after the last message the recorder it replaces flushed (``follows``)."""
+        follows = self._value["follows"]
+        cutoff_ns = bagfile.last_flushed_ns(pathlib.Path(follows)) if follows else 0
+        try:
+            self._open_bag()
+        except (bagfile.BagError, OSError) as exc:
+            self.get_logger().error(f"standby cannot take over: {exc}")
+            raise SystemExit(2) from None
+        batch = [*self._buffer, *self._collect()]
+        self._buffer.clear()
+        kept = [item for item in batch if item[0] > cutoff_ns]
+        for stamp_ns, topic, data in kept:
+            self._write(self._connections[topic], stamp_ns, data)
+        self._writer.flush()
+        after = f" after the last one {follows} flushed" if follows else ""
+        self.get_logger().info(f"recording {len(self._specs)} topics to {self.bag_path} (standby taking over: "
+                               f"{len(kept)} buffered messages received{after})")
+
+    def _buffer_queued(self) -> None:
+        """Standby: keep what arrived, dropping what is older than standby_buffer_s."""
+        self._buffer.extend(self._collect())
+        if self._buffer:
+            oldest_ns = self._buffer[-1][0] - int(self._value["standby_buffer_s"] * 1e9)
+            while self._buffer[0][0] < oldest_ns:
+                self._buffer.popleft()
 
     def _stamp(self, info) -> int:
         """Bag time of a message: when the middleware received it (system time, as rosbag2
@@ -130,14 +198,18 @@ class RecorderNode(Node):
         return int(info["received_timestamp"])
 
     def _take_all(self) -> None:
-        """Timer: record what arrived since the last take."""
+        """Timer: record (or, in standby, buffer) what arrived since the last take."""
         with self._lock:
-            if self._writer.storage is not None:
+            if self._writer is None:
+                if self._takeover.is_set():
+                    self._take_over()
+                else:
+                    self._buffer_queued()
+            elif self._writer.storage is not None:
                 self._take_queued()
 
-    def _take_queued(self) -> int:
-        """Write every message queued on any topic, in reception order (caller holds the
-        lock); returns how many."""
+    def _collect(self) -> list[tuple[int, str, bytes]]:
+        """(stamp, topic, CDR bytes) of every message queued on any topic, in reception order."""
         batch = []
         for topic, subscription in self._subscription_by_topic.items():
             try:
@@ -145,11 +217,16 @@ class RecorderNode(Node):
             except Exception as exc:  # noqa: BLE001 - middleware already gone: keep what we have
                 self.get_logger().warning(f"{topic}: could not take queued messages: {exc}")
                 continue
-            connection = self._connections[topic]
-            batch += [(stamp_ns, connection, data) for stamp_ns, data in taken]
+            batch += [(stamp_ns, topic, data) for stamp_ns, data in taken]
         batch.sort(key=lambda item: item[0])
-        for stamp_ns, connection, data in batch:
-            self._write(connection, stamp_ns, data)
+        return batch
+
+    def _take_queued(self) -> int:
+        """Write every message queued on any topic, in reception order (caller holds the
+        lock); returns how many."""
+        batch = self._collect()
+        for stamp_ns, topic, data in batch:
+            self._write(self._connections[topic], stamp_ns, data)
         return len(batch)
 
     def _write(self, connection, stamp_ns: int, data: bytes) -> None:
@@ -178,13 +255,14 @@ class RecorderNode(Node):
     def flush(self) -> None:
         """Put everything received so far on disk as a readable bag."""
         with self._lock:
-            self._writer.flush()
+            if self._writer is not None:
+                self._writer.flush()
 
     def close_bag(self) -> None:
         """Record what is still queued, then write the bag's summary and final metadata;
         idempotent."""
         with self._lock:
-            if self._writer.storage is None:
+            if self._writer is None or self._writer.storage is None:
                 return
             drained = self._take_queued()
             if drained:

@@ -1,15 +1,21 @@
-"""``scripts/replay BAG [--rate R] [--topics ...] [--loop]``: republish a recorded bag.
+"""``scripts/replay BAG [--rate R] [--topics ...] [--loop] [--into-live-graph]``: republish a recorded bag.
 
 Every recorded topic (or those given) is published again with the QoS it was recorded with,
 each message's CDR bytes as recorded, at its recorded time scaled by ``1/R``; ``/clock``
 (rosgraph_msgs/Clock) carries the recorded time so nodes with ``use_sim_time`` follow it.
 Stops at the end of the bag (or, with ``--loop``, starts again until Ctrl-C).
+
+Before the first message it watches the graph: if another node already publishes one of
+those topics (a live graph on this domain), it refuses without publishing anything, naming
+them, unless ``--into-live-graph`` is given (recorded poses fed to live nodes make their goals
+act on the past).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import pathlib
 import signal
 import sys
@@ -33,6 +39,9 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--clock-hz", type=float, default=100.0, metavar="HZ",
                         help="how often /clock is published while playing, in wall time "
                              "(default 100; 0: no /clock)")
+    parser.add_argument("--into-live-graph", action="store_true",
+                        help="replay even when other nodes on this domain already publish the bag's topics "
+                             "(default: refuse, naming them; replay on a fresh ROS_DOMAIN_ID instead)")
     return parser
 
 
@@ -144,6 +153,45 @@ def _publishers(node, plans) -> dict:
     return publishers
 
 
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
+"""rmw's node name of an endpoint discovered before its node's name."""
+
+
+def _live_publishers(node, topics) -> dict[str, list[str]]:
+    """``{topic: [node, ...]}`` of the publishers of ``topics`` that are not this node's."""
+    own = (node.get_name(), node.get_namespace())
+    live = {}
+    for topic in topics:
+        nodes = [f"{info.node_namespace.rstrip('/')}/{info.node_name}" if info.node_name != UNKNOWN_NODE
+                 else "a node not yet named" for info in node.get_publishers_info_by_topic(topic)
+                 if (info.node_name, info.node_namespace) != own]
+        if nodes:
+            live[topic] = nodes
+    return live
+
+
+def _wait_to_start(args, node, topics, stop: _StopFlag) -> dict[str, list[str]]:
+    """Wait ``--delay`` (at least LIVE_CHECK_S unless ``--into-live-graph``) for subscribers to
+    discover the publishers, watching for live publishers of ``topics``; returns those found
+    (once their nodes' names are known, or a second later), empty when the replay may start."""
+    from targeting_bag.playback import LIVE_CHECK_S
+
+    if args.into_live_graph:
+        stop.sleep(args.delay)
+        return {}
+    deadline = time.monotonic() + max(args.delay, LIVE_CHECK_S)
+    while True:
+        live = _live_publishers(node, topics)
+        if live and not any("a node not yet named" in nodes for nodes in live.values()):
+            return live
+        if live:
+            deadline = min(deadline, time.monotonic() + 1.0)
+        left = deadline - time.monotonic()
+        if left <= 0:
+            return live
+        stop.sleep(min(left, 0.05))
+
+
 def _play_once(args, publishers: dict, counts: dict[str, int], clock: _ClockPublisher, stop: _StopFlag) -> None:
     """The bag once through, each message at its recorded time scaled by ``1/rate``."""
     from targeting_bag.bagfile import open_bag
@@ -171,28 +219,28 @@ def _play_once(args, publishers: dict, counts: dict[str, int], clock: _ClockPubl
 
 def _play(args, plans, stop: _StopFlag) -> int:
     import rclpy
-    from rclpy.duration import Duration
     from rclpy.node import Node
-    from rclpy.qos import ReliabilityPolicy
     from rclpy.signals import SignalHandlerOptions
 
+    from targeting_bag.playback import live_publishers_error
+
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    node = Node("replay")
+    node = Node(f"replay_{os.getpid()}")  # its own name: other nodes' publishers are told apart by name
     publishers = _publishers(node, plans)
     clock = _ClockPublisher(node, args.clock_hz)
     counts = {name: 0 for name in publishers}
     node.get_logger().info(f"replaying {args.bag} at rate {args.rate:g}: "
                            f"{', '.join(f'{p.name} ({p.count})' for p in plans if p.name in publishers)}")
     started = time.monotonic()
+    code = 0
     try:
-        stop.sleep(args.delay)
-        _play_once(args, publishers, counts, clock, stop)
-        while args.loop:
-            _play_once(args, publishers, counts, clock, stop)
-        # Give reliable subscribers time to receive the last messages before the publishers go.
-        for pub in publishers.values():
-            if pub.qos_profile.reliability == ReliabilityPolicy.RELIABLE:
-                pub.wait_for_all_acked(Duration(seconds=2.0))
+        live = _wait_to_start(args, node, [*publishers, *(["/clock"] if args.clock_hz > 0 else [])], stop)
+        if live:
+            print(f"replay: error: {live_publishers_error(live, os.environ.get('ROS_DOMAIN_ID', '0'))}",
+                  file=sys.stderr, flush=True)
+            code = 1
+        else:
+            _play_all(args, publishers, counts, clock, stop)
     except (_Stop, KeyboardInterrupt):
         pass
     finally:
@@ -201,7 +249,21 @@ def _play(args, plans, stop: _StopFlag) -> int:
               f"({', '.join(f'{t} {n}' for t, n in counts.items() if n) or 'none'})", flush=True)
         node.destroy_node()
         rclpy.try_shutdown()
-    return 0
+    return code
+
+
+def _play_all(args, publishers: dict, counts: dict[str, int], clock: _ClockPublisher, stop: _StopFlag) -> None:
+    """The bag once (or, with ``--loop``, until stopped), then the reliable topics acknowledged."""
+    from rclpy.duration import Duration
+    from rclpy.qos import ReliabilityPolicy
+
+    _play_once(args, publishers, counts, clock, stop)
+    while args.loop:
+        _play_once(args, publishers, counts, clock, stop)
+    # Give reliable subscribers time to receive the last messages before the publishers go.
+    for pub in publishers.values():
+        if pub.qos_profile.reliability == ReliabilityPolicy.RELIABLE:
+            pub.wait_for_all_acked(Duration(seconds=2.0))
 
 
 if __name__ == "__main__":

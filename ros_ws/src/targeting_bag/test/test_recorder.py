@@ -174,6 +174,7 @@ def test_sigkill_leaves_a_bag_readable_up_to_its_last_flush(ros, launch, tmp_pat
         assert reader.storage.metadata.custom[bagfile.STATE_KEY] == "recording"
         read = [(c.topic, ts) for c, ts, _ in reader.messages()]
     assert len(read) == flushed
+    assert bagfile.last_flushed_ns(bag) == max(ts for _, ts in read)  # where a standby takes over
     assert sum(1 for topic, _ in read if topic == contract.TRACKER_TOOL_POSE) == 30 + warmups
     with bagfile.open_bag(bag) as opened:
         assert "did not close" in opened.cut_short_reason

@@ -107,3 +107,25 @@ def test_loop_replays_until_interrupted(ros, recorded):
     assert proc.returncode == 0, err
     published = int(out.split("published ")[1].split()[0])
     assert published > sum(counts.values()), out  # more than one pass
+
+
+def test_replay_refuses_a_domain_where_its_topics_have_live_publishers(ros, recorded):
+    """A live tracker on the domain: replay names it and how to override, exits 1 and
+    publishes nothing; --into-live-graph replays anyway."""
+    bag, counts, _ = recorded
+    node = ros.node("live_tracker")
+    node.create_publisher(PoseStamped, contract.TRACKER_TOOL_POSE, 10)  # kept by the node
+    results = ros.collect(ros.node("replay_test_live"), TargetingResult, contract.TARGETING_RESULT,
+                          QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+    command = [sys.executable, "-m", "targeting_bag.replay", str(bag), "--rate", "50", "--delay", "3"]
+    refused = subprocess.run(command, env=dict(os.environ), capture_output=True, text=True, timeout=60)
+    assert refused.returncode == 1, refused.stderr
+    error = [line for line in refused.stderr.splitlines() if line.startswith("replay: error:")]
+    assert len(error) == 1 and "Traceback" not in refused.stderr
+    assert f"{contract.TRACKER_TOOL_POSE} (/live_tracker)" in error[0]
+    assert "--into-live-graph" in error[0] and "ROS_DOMAIN_ID" in error[0]
+    assert "published 0 messages" in refused.stdout and results == []  # the replayer is gone: nothing can come
+    forced = subprocess.run([*command, "--into-live-graph", "--topics", contract.TARGETING_RESULT],
+                            env=dict(os.environ), capture_output=True, text=True, timeout=60)
+    assert forced.returncode == 0, forced.stderr
+    ros.wait_until(lambda: len(results) == counts[contract.TARGETING_RESULT], timeout=10.0, what="the results")

@@ -76,14 +76,21 @@ class NodeDied(RuntimeError):
 
 
 RESPAWN_DELAY_S = 1.0
-"""Wait before restarting a node that died (a node that dies at once does not spin)."""
+"""Wait before restarting a node that died within this long of its start (a node that dies at
+once does not spin); one that ran longer is restarted at once."""
+STANDBY_READY = "]: standby: "
+"""The log line of a standby recorder that is subscribed and may be told to take over."""
 
 
 class Graph:
     """The running node graph. Use as a context manager, or call start()/stop().
 
     With ``respawn`` > 0, :meth:`supervise` restarts a node that died after the graph was up,
-    at most ``respawn`` times per node (like launch's ``respawn``), logging each restart."""
+    at most ``respawn`` times per node (like launch's ``respawn``), logging each restart. A
+    recorder writing a known bag then has a warm standby (``recorder_N``, already subscribed and
+    buffering): when the recorder dies, the standby takes over at once with a new bag
+    ``BAG_N`` that starts where the dead one's last flush ended, instead of a cold start that
+    would lose seconds of every topic."""
 
     def __init__(self, nodes: Iterable[str] = ("lwr_sim", "tracker_sim", "calibration", "targeting"),
                  config: pathlib.Path | None = None, run_dir: pathlib.Path | None = None,
@@ -112,6 +119,10 @@ class Graph:
         self.respawn = int(respawn)
         self.restarts: dict[str, int] = {}
         self._died_at: dict[str, float] = {}
+        self._started_at: dict[str, float] = {}
+        self._log_paths: dict[str, pathlib.Path] = {}
+        self._standby: subprocess.Popen | None = None
+        """The recorder's warm replacement (with respawn and a known bag path)."""
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -130,32 +141,74 @@ class Graph:
             self._spawn(name)
         self.wait_until_up(timeout)
 
-    def _spawn(self, name: str) -> None:
-        spec = NODES[name]
-        args = [str(executable_path(spec)), "--ros-args", "--params-file", str(self.config)]
-        params = dict(self.extra_params.get(name, {}))
-        if name == "recorder" and self.bag_path is not None:
-            self.record_dir.mkdir(parents=True, exist_ok=True)
-            # A restarted recorder writes a new bag beside the first (the first stays readable).
-            suffix = f"_{self.restarts[name]}" if self.restarts.get(name) else ""
-            params.setdefault("output", f"{self.bag_path}{suffix}")
+    def _launch(self, name: str, params: dict, log_name: str, extra_args: tuple[str, ...] = ()) -> subprocess.Popen:
+        """Start node ``name``'s executable with the config, ``extra_args`` and ``params``, its
+        output in ``logs/LOG_NAME.log`` (appended to on a restart)."""
+        args = [str(executable_path(NODES[name])), "--ros-args", "--params-file", str(self.config), *extra_args]
         for key, value in params.items():
             args += ["-p", f"{key}:={_yaml_value(value)}"]
-        if name in self._logs:
-            self._logs[name].close()
-        log = open(self.run_dir / "logs" / f"{name}.log", "a" if name in self._logs else "w")
-        self._logs[name] = log
-        self.processes[name] = subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT,
-                                                start_new_session=True, env=dict(os.environ))
+        if log_name in self._logs:
+            self._logs[log_name].close()
+        path = self.run_dir / "logs" / f"{log_name}.log"
+        log = open(path, "a" if log_name in self._logs else "w")
+        self._logs[log_name] = log
+        self._log_paths[log_name] = path
+        return subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
+                                env=dict(os.environ))
+
+    def _recorder_output(self, restart: int) -> str | None:
+        """The bag of the recorder's ``restart``-th start (a restart writes a new bag beside the
+        first, which stays readable); None when the recorder names its own."""
+        base = self.extra_params.get("recorder", {}).get("output") or self.bag_path
+        if base is None:
+            return None
+        return f"{base}_{restart}" if restart else str(base)
+
+    def _spawn(self, name: str) -> None:
+        params = dict(self.extra_params.get(name, {}))
+        if name == "recorder" and self._recorder_output(0) is not None:
+            if self.record_dir is not None:
+                self.record_dir.mkdir(parents=True, exist_ok=True)
+            params["output"] = self._recorder_output(self.restarts.get(name, 0))
+        self.processes[name] = self._launch(name, params, name)
+        self._started_at[name] = time.monotonic()
         self._log(f"started {name} (pid {self.processes[name].pid})")
+        if name == "recorder":
+            self._spawn_standby()
+
+    def _spawn_standby(self) -> None:
+        """A standby for the recorder's next restart, if it has one left and a known bag."""
+        restart = self.restarts.get("recorder", 0) + 1
+        if self._standby is not None or restart > self.respawn or self._recorder_output(0) is None:
+            return
+        node = f"recorder_{restart}"
+        params = {**self.extra_params.get("recorder", {}), "standby": True,
+                  "output": self._recorder_output(restart), "follows": self._recorder_output(restart - 1)}
+        remap = ("-r", f"recorder:__node:={node}")  # the node only, not its unspun _inputs helper
+        self._standby = self._launch("recorder", params, node, (*remap, *self._config_as(node)))
+        self._started_at[node] = time.monotonic()
+        self._log(f"started {node}, standby of the recorder (pid {self._standby.pid})")
+
+    def _config_as(self, node: str) -> tuple[str, ...]:
+        """``--params-file`` of the config's recorder section for the renamed node ``node``."""
+        import yaml
+
+        section = (yaml.safe_load(self.config.read_text()) or {}).get("recorder")
+        if not section:
+            return ()
+        path = self.run_dir / "logs" / f"{node}.params.yaml"
+        path.write_text(yaml.safe_dump({node: section}))
+        return ("--params-file", str(path))
 
     def supervise(self) -> None:
-        """Restart the nodes that died, each after :data:`RESPAWN_DELAY_S` and at most
-        ``respawn`` times; raise NodeDied naming a node past its limit (or any dead node
-        without ``respawn``)."""
+        """Restart the nodes that died, at most ``respawn`` times each: at once, or after
+        :data:`RESPAWN_DELAY_S` if one died that soon after its start; a dead recorder is
+        replaced by its standby. Raise NodeDied naming a node past its limit (or any dead
+        node without ``respawn``)."""
         if self.respawn == 0:
             self.check_alive()
             return
+        self._supervise_standby()
         now = time.monotonic()
         for name, proc in list(self.processes.items()):
             code = proc.poll()
@@ -165,14 +218,50 @@ class Graph:
             if done >= self.respawn:
                 raise NodeDied(f"node {name} exited with code {code} after {done} restart(s), the limit "
                                f"(--respawn {self.respawn}); last log lines:\n" + self.tail(name))
+            if name == "recorder" and self._standby_takes_over(code):
+                continue
             died = self._died_at.setdefault(name, now)
+            delay = RESPAWN_DELAY_S if died - self._started_at.get(name, died) < RESPAWN_DELAY_S else 0.0
             if died == now:
-                self._log(f"{name} exited with code {code}: restarting it in {RESPAWN_DELAY_S:g} s "
-                          f"(restart {done + 1} of {self.respawn})")
-            if now - died >= RESPAWN_DELAY_S:
+                self._log(f"{name} exited with code {code}: restarting it "
+                          f"{f'in {delay:g} s' if delay else 'now'} (restart {done + 1} of {self.respawn})")
+            if now - died >= delay:
                 del self._died_at[name]
                 self.restarts[name] = done + 1
                 self._spawn(name)
+
+    def _standby_takes_over(self, code: int) -> bool:
+        """The dead recorder's standby, once it is ready, made the recorder (SIGUSR1); True
+        if the standby has it (or will, once ready), False if there is none to take over."""
+        standby = self._standby
+        if standby is None or standby.poll() is not None:
+            return False
+        node = f"recorder_{self.restarts.get('recorder', 0) + 1}"
+        if STANDBY_READY not in _read(self._log_paths[node]):
+            return True  # still starting: sooner ready than a new recorder
+        os.kill(standby.pid, signal.SIGUSR1)
+        self._logs.pop("recorder").close()
+        self._logs["recorder"] = self._logs.pop(node)
+        self._log_paths["recorder"] = self._log_paths[node]
+        self.processes["recorder"], self._standby = standby, None
+        self._started_at["recorder"] = time.monotonic()
+        self.restarts["recorder"] = self.restarts.get("recorder", 0) + 1
+        self._log(f"recorder exited with code {code}: {node} took over (restart {self.restarts['recorder']} "
+                  f"of {self.respawn}), recording to {self._recorder_output(self.restarts['recorder'])}")
+        self._spawn_standby()
+        return True
+
+    def _supervise_standby(self) -> None:
+        """Replace a standby that died (after :data:`RESPAWN_DELAY_S`; its own limit: ``respawn``)."""
+        if self._standby is None or self._standby.poll() is None:
+            return
+        done = self.restarts.get("recorder_standby", 0)
+        self._log(f"the recorder's standby exited with code {self._standby.returncode}"
+                  + ("; starting another" if done < self.respawn else "; no standby any more (limit reached)"))
+        self._standby = None
+        if done < self.respawn:
+            self.restarts["recorder_standby"] = done + 1
+            self._spawn_standby()
 
     def wait_until_up(self, timeout: float) -> None:
         """Block until every node's topics, services and actions are visible on the graph."""
@@ -216,11 +305,8 @@ class Graph:
                                + self.tail(name))
 
     def tail(self, name: str, lines: int = 15) -> str:
-        path = self.run_dir / "logs" / f"{name}.log"
-        try:
-            return "\n".join(path.read_text(errors="replace").splitlines()[-lines:])
-        except OSError:
-            return "(no log)"
+        path = self._log_paths.get(name, self.run_dir / "logs" / f"{name}.log")
+        return "\n".join(_read(path).splitlines()[-lines:]) or "(no log)"
 
     def stop(self, timeout: float = 10.0) -> dict[str, int]:
         """Stop the nodes in order (recorder last): SIGINT, then SIGKILL after ``timeout``."""
@@ -242,6 +328,11 @@ class Graph:
             codes[name] = proc.returncode
             self._logs[name].close()
         self.processes.clear()
+        if self._standby is not None:
+            _stop_process(self._standby, timeout)
+            self._standby = None
+        for log in self._logs.values():
+            log.close()
         return codes
 
     def __enter__(self) -> Graph:
@@ -249,6 +340,25 @@ class Graph:
 
     def __exit__(self, *exc) -> None:
         self.stop()
+
+
+def _read(path: pathlib.Path) -> str:
+    try:
+        return path.read_text(errors="replace")
+    except OSError:
+        return ""
+
+
+def _stop_process(proc: subprocess.Popen, timeout: float) -> None:
+    """SIGINT to the process group, SIGKILL after ``timeout``."""
+    try:
+        os.killpg(proc.pid, signal.SIGINT)
+        proc.wait(timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(5.0)
+    except ProcessLookupError:
+        pass
 
 
 def _yaml_value(value) -> str:
@@ -281,16 +391,19 @@ def main(argv: list[str] | None = None) -> int:
                         help="ROS parameter file with a section per node (default: the installed "
                              "targeting_bringup/config/default.yaml)")
     parser.add_argument("--record", type=pathlib.Path, metavar="DIR", default=None,
-                        help="also start /recorder, writing an MCAP bag into DIR")
+                        help="also start /recorder, writing an MCAP bag into DIR (relative: to the current "
+                             "directory)")
     parser.add_argument("--nodes", default="lwr_sim,tracker_sim,calibration,targeting",
                         help="comma-separated subset of nodes to start (default: %(default)s; "
                              "'recorder' is added by --record)")
     parser.add_argument("--run-dir", type=pathlib.Path, default=None,
-                        help="folder for node logs (default: runs/TIMESTAMP)")
+                        help="folder for node logs (default: runs/TIMESTAMP under the current directory, "
+                             "not the repository's; the path is printed at start)")
     parser.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for the graph (default 60)")
     parser.add_argument("--respawn", type=int, nargs="?", const=3, default=0, metavar="LIMIT",
                         help="restart a node that dies after the graph is up, at most LIMIT times per node "
-                             "(default without the option: never; --respawn alone: 3)")
+                             "(default without the option: never; --respawn alone: 3); with --record, a "
+                             "standby recorder is kept subscribed to take over a dead one's recording at once")
     args = parser.parse_args(argv)
 
     stop = threading.Event()
@@ -307,6 +420,7 @@ def main(argv: list[str] | None = None) -> int:
         graph.start(timeout=args.timeout)
         print(f"[bringup] ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')} "
               f"discovery={os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE', '')}; Ctrl-C to stop", flush=True)
+        print(f"[bringup] node logs in {graph.run_dir.resolve()}", flush=True)
         if graph.bag_path:
             print(f"[bringup] recording to {graph.bag_path}", flush=True)
         watch(graph, stop)
