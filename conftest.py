@@ -12,6 +12,13 @@ sys.path.insert(0, str(pathlib.Path(__file__).parent / "test"))  # test/ is no p
 import graph_harness as harness
 
 
+@pytest.fixture(autouse=True)
+def private_state(monkeypatch, tmp_path_factory):
+    """Every test's nodes keep their state (the calibration node's calibration in force) in a
+    folder of the test's own: a node killed by one test never hands its state to the next."""
+    monkeypatch.setenv("XDG_STATE_HOME", str(tmp_path_factory.mktemp("state")))
+
+
 @pytest.fixture
 def ros_domain(monkeypatch):
     """An exclusive ROS_DOMAIN_ID with localhost-only discovery, exported for the test.

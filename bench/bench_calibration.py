@@ -7,6 +7,12 @@ tcp_T_tool and Y = drf_T_base. OpenCV (benchmark-only dependency) runs
 calibrateRobotWorldHandEye (SHAH, LI) and calibrateHandEye (TSAI, PARK, HORAUD, ANDREFF,
 DANIILIDIS; Y then recovered as our AX = XB methods do). Its input conventions are checked
 on noise-free data first.
+
+A third case (:func:`calibration.synthetic.lever_arm_problem`, issue 24 item 7) puts the base DRF up to 1.5 m from
+the robot base at a random orientation, flange rotations up to 45 deg about random axes and
++-0.2 m about the ready pose, and noise on the tool-in-DRF pose only (0.15 mm per axis added in
+the DRF frame, 0.05 deg per axis rotated in the tool frame; the robot exact): medians and 95th
+percentiles of the four errors, refined against the best OpenCV method on each.
 """
 
 from __future__ import annotations
@@ -22,6 +28,7 @@ from calibration import solvers, synthetic
 from targeting_core import se3
 
 NOISE_LEVELS = ((0.15, 0.05), (0.5, 0.2))
+LEVER_ARM_LABEL = "lever arm 1.5 m, tool pose only 0.15 mm/0.05 deg"
 ERRORS = ("X rot", "X trans", "Y rot", "Y trans")
 UNITS = ("deg", "mm", "deg", "mm")
 CV_ROBOT_WORLD = {"SHAH": cv2.CALIB_ROBOT_WORLD_HAND_EYE_SHAH, "LI": cv2.CALIB_ROBOT_WORLD_HAND_EYE_LI}
@@ -81,11 +88,32 @@ def check_conventions(table: dict) -> None:
                                "input conventions are wrong")
 
 
+def lever_arm_rows(table: dict, trials: int) -> list[Row]:
+    """Refined against the best OpenCV method on the lever-arm problem: the median and the
+    95th percentile of each of the four errors (eight figures)."""
+    errors = {name: [] for name in table}
+    for trial in range(trials):
+        data = synthetic.lever_arm_problem(5000 + trial)
+        for name, solve in table.items():
+            errors[name].append(_errors(*solve(data.drf_T_tool, data.base_T_tcp), data))
+    opencv = [n for n in table if n.startswith("cv ")]
+    rows = []
+    for stat, figure in (("median", np.median), ("95th percentile", lambda v, axis: np.percentile(v, 95, axis=axis))):
+        values = {name: figure(np.array(v), axis=0) for name, v in errors.items()}
+        for k, (err_name, unit) in enumerate(zip(ERRORS, UNITS, strict=True)):
+            best = min(opencv, key=lambda n: values[n][k])
+            rows.append(Row("calibration", f"{LEVER_ARM_LABEL} {err_name} {stat} refined", float(values["refined"][k]),
+                            unit, f"<= best OpenCV ({best}: {values[best][k]:.4g})",
+                            bool(values["refined"][k] <= values[best][k]),
+                            f"{trials} trials; li {values['li'][k]:.4g}, cv LI {values['cv LI'][k]:.4g}"))
+    return rows
+
+
 def run(quick: bool = False) -> list[Row]:
     trials = 20 if quick else 100
     table = _solvers()
     check_conventions(table)
-    rows: list[Row] = []
+    rows: list[Row] = lever_arm_rows(table, trials)
     times = {name: [] for name in table}
     for level, (noise_mm, noise_deg) in enumerate(NOISE_LEVELS):
         errors = {name: [] for name in table}

@@ -15,11 +15,12 @@ import math
 import threading
 import time
 
+import rclpy
 from rclpy.action import CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
 
-from calibration import planning, procedure, sampling, solvers, storage
+from calibration import planning, procedure, sampling, solvers, state, storage
 from calibration.procedure import ProcedureConfig, SolverOptions
 from calibration.ros_messages import calibration_msg
 from calibration.ros_motion import RobotMotion
@@ -74,7 +75,13 @@ PARAMS = (
           0.0, 100.0),
     Param("motion_timeout", 60.0, "give up on one robot motion after this long [s]", 1.0, 3600.0),
     Param("return_to_start", _DEFAULTS.return_to_start, "auto_calibrate: move back to the start pose at the end"),
+    Param("estimate_noise", _DEFAULTS.solver.estimate_noise, "'refined' estimates the noise model from the "
+          "residuals, starting from the configured one (false: it weighs with the configured model as it is)"),
     Param("calibration_file", "", "calibration YAML loaded and published at start (optional)"),
+    Param("restore_state", True, "keep the calibration in force in state_file and restore it at start after "
+          "the node was killed (false: neither)"),
+    Param("state_file", "", "where the calibration in force is kept ('': $XDG_STATE_HOME/keyhole-targeting/"
+          "calibration_domain<ROS_DOMAIN_ID>.yaml); removed when the node stops cleanly"),
 )
 
 
@@ -94,6 +101,15 @@ def noise_model(p: dict) -> solvers.NoiseModel:
         raise solvers.CalibrationError(f"parameters {values}: {exc}") from None
 
 
+def solver_options(p: dict) -> SolverOptions:
+    """The solver options of the node's parameter values (CalibrationError / ValueError: the
+    node does not start)."""
+    if p["robust_loss"] not in ("", "huber", "cauchy"):
+        raise ValueError(f"robust_loss must be '', 'huber' or 'cauchy', got '{p['robust_loss']}'")
+    return SolverOptions(noise_model(p), robust_loss=p["robust_loss"] or None, reject_outliers=p["reject_outliers"],
+                         outlier_threshold=p["outlier_threshold"], estimate_noise=p["estimate_noise"])
+
+
 class CalibrationNode(Node):
     """Services /calibration/{add_sample, compute, save, load}, action
     /calibration/auto_calibrate, topic /calibration/hand_eye."""
@@ -103,12 +119,7 @@ class CalibrationNode(Node):
         p = declare_parameters(self, PARAMS)
         self.frames_per_sample = p["frames_per_sample"]
         self.sample_timeout = p["sample_timeout"]
-        if p["robust_loss"] not in ("", "huber", "cauchy"):
-            raise ValueError(f"robust_loss must be '', 'huber' or 'cauchy', got '{p['robust_loss']}'")
-        self.solver = SolverOptions(
-            noise_model(p),
-            robust_loss=p["robust_loss"] or None, reject_outliers=p["reject_outliers"],
-            outlier_threshold=p["outlier_threshold"])
+        self.solver = solver_options(p)
         self.config = ProcedureConfig(
             pose_count=p["pose_count"], rotation_range_deg=p["rotation_range_deg"],
             translation_range_mm=p["translation_range_mm"], seed=p["seed"], method=p["default_method"],
@@ -117,9 +128,10 @@ class CalibrationNode(Node):
 
         self._state = threading.Lock()         # samples, calibration and result
         self._busy = threading.Lock()          # one sampling / calibration job at a time
+        self._solving = threading.Lock()       # one compute request at a time (each may take seconds)
         self.samples: list[storage.Sample] = []
         self.calibration: storage.StoredCalibration | None = None
-        self.result: solvers.CalibrationResult | None = None   # what self.calibration was computed as, if it was
+        self.state_path = state.state_path(p["state_file"]) if p["restore_state"] else None
 
         serve_group = ReentrantCallbackGroup()
         self._streams = SampleStreams(self, p["still_velocity_threshold"], p["still_duration"], p["invisible_frames"],
@@ -146,7 +158,7 @@ class CalibrationNode(Node):
             failure_result=lambda message: AutoCalibrate.Result(
                 success=False, message=f"automatic calibration failed: {message}"))
 
-        if p["calibration_file"]:
+        if not self._restore() and p["calibration_file"]:
             try:
                 self._load(p["calibration_file"])
                 self.get_logger().info(f"loaded {p['calibration_file']}")
@@ -154,11 +166,52 @@ class CalibrationNode(Node):
                 self.get_logger().error(f"calibration_file: {exc}")
         self.get_logger().info("calibration ready")
 
+    # ------------------------------------------------------------------ state
+
+    def _restore(self) -> bool:
+        """Load the state file a killed node left behind, if there is one; True if it held a
+        calibration (then in force and published)."""
+        if self.state_path is None or not self.state_path.exists():
+            return False
+        try:
+            calibration, samples, _ = self._load(self.state_path)
+        except storage.StorageError as exc:
+            self.get_logger().error(f"state file not restored: {exc}")
+            return False
+        if calibration is None:
+            self.get_logger().info(f"restored {len(samples)} samples from {self.state_path}")
+            return False
+        self.get_logger().info(f"restored the calibration in force from {self.state_path} (the node was not "
+                               f"stopped cleanly): {calibration.method}, {len(samples)} samples")
+        return True
+
+    def _persist(self) -> None:
+        """Write the calibration in force and the samples to the state file."""
+        if self.state_path is None:
+            return
+        with self._state:
+            calibration, samples = self.calibration, list(self.samples)
+        try:
+            storage.save(self.state_path, calibration, samples)
+        except storage.StorageError as exc:
+            self.get_logger().warning(f"calibration in force not kept for a restart: {exc}")
+
+    def destroy_node(self):
+        """A clean stop (the context shut down by a signal) removes the state file: the next
+        session starts without this calibration. A crash leaves it for the restart."""
+        if self.state_path is not None and not rclpy.ok():
+            self.state_path.unlink(missing_ok=True)
+        return super().destroy_node()
+
     # ------------------------------------------------------------------ sampling
 
     def _on_add_sample(self, request: AddSample.Request, response: AddSample.Response):
         frames = int(request.frames) or self.frames_per_sample
         response.sample_count = len(self.samples)
+        if response.sample_count >= solvers.MAX_SAMPLES:
+            response.message = (f"sample refused: {response.sample_count} samples stored, the most a calibration "
+                                "takes (compute with clear_samples, or load a file)")
+            return response
         if not (math.isfinite(request.timeout) and request.timeout >= 0.0):
             response.message = f"timeout must be finite and >= 0 (0: the node's sample_timeout), got {request.timeout}"
             return response
@@ -205,14 +258,15 @@ class CalibrationNode(Node):
         """Make ``result`` the calibration in force and publish it."""
         stored = storage.StoredCalibration.from_result(result, time.time())
         with self._state:
-            self.calibration, self.result = stored, result
+            self.calibration = stored
         self._publish()
+        self._persist()
         self.get_logger().info(f"calibration computed: {result.summary()}")
 
     def _publish(self) -> HandEyeCalibration | None:
         if self.calibration is None:
             return None
-        msg = calibration_msg(self.calibration, self.get_clock().now().to_msg(), self.result)
+        msg = calibration_msg(self.calibration, self.get_clock().now().to_msg())
         self._hand_eye_pub.publish(msg)
         self._tf_static.set_many([
             transform_stamped(contract.BASE_DRF, contract.LWR_BASE, self.calibration.drf_T_base, msg.header.stamp),
@@ -220,6 +274,20 @@ class CalibrationNode(Node):
         return msg
 
     def _on_compute(self, request: ComputeCalibration.Request, response: ComputeCalibration.Response):
+        if not self._solving.acquire(blocking=False):
+            response.message = "busy: another compute request is running"
+            return response
+        try:
+            return self._compute(request, response)
+        except Exception as exc:  # noqa: BLE001 - a request must never take the node down
+            response.success = False
+            response.message = f"calibration failed: internal error: {type(exc).__name__}: {_one_line(exc)}"
+            self.get_logger().error(response.message)
+            return response
+        finally:
+            self._solving.release()
+
+    def _compute(self, request: ComputeCalibration.Request, response: ComputeCalibration.Response):
         with self._state:
             samples = list(self.samples)
         try:
@@ -231,7 +299,7 @@ class CalibrationNode(Node):
         self._store(result)
         response.success = True
         response.message = result.summary()
-        response.calibration = calibration_msg(self.calibration, self.get_clock().now().to_msg(), result)
+        response.calibration = calibration_msg(self.calibration, self.get_clock().now().to_msg())
         response.translation_residuals_mm = [float(v) for v in result.translation_residuals_mm]
         response.rotation_residuals_deg = [float(v) for v in result.rotation_residuals_deg]
         response.rejected_samples = [int(i) for i in result.rejected_samples]
@@ -256,8 +324,10 @@ class CalibrationNode(Node):
         with self._state:
             self.samples = samples
             if calibration is not None:
-                self.calibration, self.result = calibration, None
-        return calibration, samples, self._publish() if calibration is not None else None
+                self.calibration = calibration
+        msg = self._publish() if calibration is not None else None
+        self._persist()
+        return calibration, samples, msg
 
     def _on_save(self, request: SaveCalibration.Request, response: SaveCalibration.Response):
         if not request.path.strip():
@@ -316,7 +386,7 @@ class CalibrationNode(Node):
         result.poses_planned = outcome.poses_planned
         result.poses_sampled, result.poses_skipped = len(outcome.samples), len(outcome.skipped)
         if outcome.succeeded:
-            result.calibration = calibration_msg(self.calibration, self.get_clock().now().to_msg(), outcome.result)
+            result.calibration = calibration_msg(self.calibration, self.get_clock().now().to_msg())
             save_path = goal_handle.request.save_path.strip()
             try:
                 result.saved_path = self._save(save_path) if save_path else ""
@@ -362,6 +432,11 @@ class CalibrationNode(Node):
         elif not outcome.succeeded:
             self.get_logger().warning(f"auto_calibrate: {outcome.message}")
         return outcome
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return text if len(text) <= 200 else text[:197] + "..."
 
 
 def main(args=None):

@@ -56,6 +56,14 @@ change of the variances far inside their uncertainty)."""
 ZERO_BLOCK_LR = 10.83
 """chi^2(1) 99.9 % quantile: the likelihood-ratio statistic a block the configured model
 leaves at zero must exceed to enter the estimate."""
+DROP_BLOCK_LR = 2.71
+"""The likelihood-ratio statistic (the data's own REML, without the prior) a configured
+lever-arm block (base DRF or robot rotation) must reach to stay in the estimate: the 95 %
+quantile of the chi-bar^2 of a variance at its boundary (half 0, half chi^2(1)). The prior
+alone would keep such a block alive where the data say it is absent: with a 1.5 m lever arm
+0.01 deg of base DRF rotation weighs like 0.26 mm of translation noise."""
+LEVER_BLOCKS = (2, 3)
+"""Indices in NOISE_BLOCKS of the rotation blocks carried over a lever arm."""
 
 _MM2 = 1e-6                          # m^2 per mm^2
 _DEG2 = math.radians(1.0) ** 2       # rad^2 per deg^2
@@ -344,8 +352,9 @@ def estimate(configured: NoiseModel, start: NoiseModel, residuals: np.ndarray, j
         return estimate_block_variances(residuals, jacobian, blocks, begin, prior, floor=floor, free=free)
 
     begin = start.block_variances()
-    if not test_zero_blocks:
-        return configured.with_block_variances(fit(begin, (prior > 0) | (begin > 0))[0])
+    if not test_zero_blocks:       # later rounds: a block dropped or never entered stays out
+        return configured.with_block_variances(estimate_block_variances(
+            residuals, jacobian, blocks, begin, np.where(begin > 0, prior, 0.0), floor=floor, free=begin > 0)[0])
     variances, _, objective = fit(begin, np.ones(len(prior), dtype=bool))
     free = (prior > 0) | (variances > 0)
     while True:
@@ -362,4 +371,26 @@ def estimate(configured: NoiseModel, start: NoiseModel, residuals: np.ndarray, j
             break
         block, variances, _, objective = weakest
         free[block] = False
-    return configured.with_block_variances(variances)
+    return configured.with_block_variances(_drop_unsupported(residuals, jacobian, blocks, variances, prior, floor,
+                                                             free))
+
+
+def _drop_unsupported(residuals, jacobian, blocks, variances, prior, floor, free) -> np.ndarray:
+    """``variances`` without the configured lever-arm blocks the data do not support
+    (DROP_BLOCK_LR on the REML likelihood without the prior), re-fitted with the prior
+    of the blocks kept."""
+    prior, free, dropped = prior.copy(), free.copy(), False
+    for block in LEVER_BLOCKS:
+        if not free[block] or prior[block] == 0:
+            continue
+        best = estimate_block_variances(residuals, jacobian, blocks, variances, prior, prior_dof=0.0, floor=floor,
+                                        free=free)
+        begin, without = best[0].copy(), free.copy()
+        begin[block], without[block] = 0.0, False
+        zero = estimate_block_variances(residuals, jacobian, blocks, begin, prior, prior_dof=0.0, floor=floor,
+                                        free=without)
+        if 2.0 * (best[2] - zero[2]) < DROP_BLOCK_LR:
+            free[block], prior[block], variances, dropped = False, 0.0, zero[0], True
+    if not dropped:
+        return variances
+    return estimate_block_variances(residuals, jacobian, blocks, variances, prior, floor=floor, free=free)[0]

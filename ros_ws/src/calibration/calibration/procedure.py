@@ -66,6 +66,7 @@ class SolverOptions:
     robust_loss: str | None = None          # None, "huber" or "cauchy" ("refined" only)
     reject_outliers: bool = True
     outlier_threshold: float = 5.0
+    estimate_noise: bool = True             # "refined" estimates the noise model from the residuals
 
 
 def solve(samples: list[storage.Sample], method: str,
@@ -75,7 +76,8 @@ def solve(samples: list[storage.Sample], method: str,
         np.array([s.drf_T_tool for s in samples]).reshape(-1, 4, 4),
         np.array([s.base_T_tcp for s in samples]).reshape(-1, 4, 4),
         method=method, noise=options.noise, robust_loss=options.robust_loss or None,
-        reject_outliers=options.reject_outliers, outlier_threshold=options.outlier_threshold)
+        reject_outliers=options.reject_outliers, outlier_threshold=options.outlier_threshold,
+        estimate_noise=options.estimate_noise)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -153,6 +155,8 @@ def _plan(base_T_tcp_start: np.ndarray | None, config: ProcedureConfig) -> tuple
     problems = []
     if config.method.lower() not in solvers.METHODS:
         problems.append(f"unknown method '{config.method}' (choose {', '.join(solvers.METHODS)})")
+    if config.pose_count > solvers.MAX_SAMPLES:
+        problems.append(f"pose_count {config.pose_count}: a calibration takes at most {solvers.MAX_SAMPLES} samples")
     if base_T_tcp_start is None:
         problems.append(f"no recent {contract.LWR_TCP_POSE}: is lwr_sim running?")
     if problems:

@@ -47,8 +47,8 @@ from calibration.noise import NOISE_BLOCKS, NoiseModel
 from targeting_core import se3
 
 __all__ = [
-    "METHODS", "CLOSED_FORM_METHODS", "CalibrationError", "NoiseModel", "NOISE_BLOCKS", "CalibrationResult",
-    "solve_axyb", "calibrate", "sample_residuals", "condition_score", "check_samples",
+    "METHODS", "CLOSED_FORM_METHODS", "MAX_SAMPLES", "CalibrationError", "NoiseModel", "NOISE_BLOCKS",
+    "CalibrationResult", "solve_axyb", "calibrate", "sample_residuals", "condition_score", "check_samples",
 ]
 
 METHODS = ("shah", "li", "tsai", "park", "daniilidis", "refined")
@@ -57,6 +57,16 @@ CLOSED_FORM_METHODS = ("shah", "li", "tsai", "park", "daniilidis")
 ROBUST_LOSSES = (None, "huber", "cauchy")
 
 MIN_SAMPLES = 3
+MAX_SAMPLES = 1000
+"""Most samples one calibration takes: twice the largest automatic plan (the node's pose_count
+allows 500). The pairwise AX = XB terms grow as n^2: at 1000 samples the slowest method (tsai,
+outlier rejection on) takes about 4 s and 330 MB here, at 2000 15 s and 1.2 GB, and 100,000
+(a file of aliases) would ask for 37 GiB; so a request stays prompt and the node alive."""
+MAX_REJECTED = 20
+"""Most outliers one calibration rejects (each one re-solves the problem), whatever
+max_rejected_fraction allows: a set with more is a bad set, not a few bad samples."""
+MAX_PAIRS = 20_000
+"""Most pose pairs the AX = XB methods and the checks use: every pair of up to 200 samples."""
 MIN_MOTION_DEG = 2.0
 """The largest rotation between any two robot poses must reach this, or the data says nothing."""
 MIN_AXIS_SPREAD = 0.03
@@ -128,8 +138,18 @@ def _as_poses(poses, name: str) -> np.ndarray:
 
 
 def _pair_indices(n: int) -> tuple[np.ndarray, np.ndarray]:
-    i, j = np.triu_indices(n, k=1)
-    return i, j
+    """The pose pairs ``(i, j)``, i < j: all of them up to MAX_PAIRS, else MAX_PAIRS of them
+    drawn once with a fixed seed (the same set for the same n), so that the pairwise terms of
+    a large sample set cost no more than those of ~200 samples."""
+    if n * (n - 1) // 2 <= MAX_PAIRS:
+        i, j = np.triu_indices(n, k=1)
+        return i, j
+    rng = np.random.default_rng(n)
+    i = rng.integers(0, n, 2 * MAX_PAIRS)
+    j = rng.integers(0, n, 2 * MAX_PAIRS)
+    keep = np.unique(np.stack([np.minimum(i, j), np.maximum(i, j)], axis=1)[i != j], axis=0)
+    keep = keep[np.sort(rng.permutation(len(keep))[:MAX_PAIRS])]
+    return keep[:, 0], keep[:, 1]
 
 
 def _relative_rotation_vectors(base_T_tcp: np.ndarray) -> np.ndarray:
@@ -170,6 +190,9 @@ def check_samples(drf_T_tool, base_T_tcp) -> tuple[np.ndarray, np.ndarray]:
         raise CalibrationError(f"got {len(drf_T_tool)} drf_T_tool but {len(base_T_tcp)} base_T_tcp "
                                "samples; they must pair up")
     n = len(drf_T_tool)
+    if n > MAX_SAMPLES:
+        raise CalibrationError(f"{n} samples: a calibration takes at most {MAX_SAMPLES} samples "
+                               "(its work grows as the square of the count)")
     if n < MIN_SAMPLES:
         raise CalibrationError(f"need at least {MIN_SAMPLES} samples (poses with rotations about "
                                f"at least two different axes), got {n}")
@@ -466,8 +489,8 @@ def calibrate(drf_T_tool, base_T_tcp, method: str = "refined", noise: NoiseModel
     ``noise``, ``noise_scales``, and the 1-sigma of X and Y under it). With
     ``reject_outliers`` the sample whose noise-whitened residual is largest is dropped and
     the problem re-solved while that residual exceeds ``outlier_threshold`` times
-    max(1, robust noise scale), up to ``max_rejected_fraction`` of the samples; when the
-    noise is estimated, that sample is judged by the solution and noise model estimated
+    max(1, robust noise scale), up to ``max_rejected_fraction`` of the samples (MAX_REJECTED
+    at most); when the noise is estimated, that sample is judged by the solution and noise model estimated
     without it, so it cannot hide by inflating the noise. ``robust_loss`` ("huber",
     "cauchy"; threshold ``robust_scale`` in whitened units) applies to "refined".
     """
@@ -480,7 +503,7 @@ def calibrate(drf_T_tool, base_T_tcp, method: str = "refined", noise: NoiseModel
     n = len(drf_T_tool)
     used = np.arange(n)
     rejected: list[int] = []
-    max_rejected = int(max_rejected_fraction * n)
+    max_rejected = min(int(max_rejected_fraction * n), MAX_REJECTED)
 
     def solve(indices):
         return _solve(drf_T_tool[indices], base_T_tcp[indices], name, noise, robust_loss, robust_scale,

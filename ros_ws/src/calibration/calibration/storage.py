@@ -1,7 +1,8 @@
 """Calibration samples and results as YAML (no ROS).
 
 A file holds the calibration (X = tcp_T_tool, Y = drf_T_base, method, residuals, uncertainty,
-time) and the raw samples, so that a calibration can be recomputed with another method later.
+time, and the noise model it was weighted with) and the raw samples, so that a calibration
+can be recomputed with another method later.
 Poses are stored as ``{position: [x, y, z] m, orientation: [x, y, z, w]}``. From format 2 on,
 ``samples_written`` (the number of samples) is the document's last key: a file cut short
 lacks it or disagrees with it.
@@ -9,7 +10,10 @@ lacks it or disagrees with it.
 :func:`load` checks every field's type and shape before converting it, so a file that is not
 UTF-8, not YAML, nested absurdly deep, truncated or holding a wrong value is refused with a
 one-line :class:`StorageError` naming the file and the field, and never converts more than
-the fields it expects (a small file of nested aliases must not expand).
+the fields it expects (a small file of nested aliases must not expand). Every file's work is
+bounded before it is converted: its size (``MAX_FILE_BYTES``), its YAML nodes once the aliases
+are expanded (``MAX_NODES``, counted from the parser's events) and its sample count
+(:data:`calibration.solvers.MAX_SAMPLES`, what one compute request solves).
 """
 
 from __future__ import annotations
@@ -22,15 +26,24 @@ import pathlib
 import numpy as np
 import yaml
 
+from calibration.errors import CalibrationError
+from calibration.noise import NOISE_BLOCKS, NoiseModel
+from calibration.solvers import MAX_SAMPLES
 from targeting_core import se3
 
-__all__ = ["Sample", "StoredCalibration", "StorageError", "save", "load", "FORMAT_VERSION", "MAX_FILE_BYTES"]
+__all__ = ["Sample", "StoredCalibration", "StorageError", "save", "load", "FORMAT_VERSION", "MAX_FILE_BYTES",
+           "MAX_NODES"]
 
 FORMAT_VERSION = 2
 """Format 2 adds the closing ``samples_written``; format 1 files (without it) still load."""
 
-MAX_FILE_BYTES = 64 * 2**20
-"""Files larger than this are refused unread (a sample takes about 1 kB)."""
+MAX_FILE_BYTES = 4 * 2**20
+"""Files larger than this are refused unread: a saved sample takes about 1.2 kB, so
+MAX_SAMPLES of them take 1.2 MB; this leaves room for comments and longer numbers."""
+
+MAX_NODES = 200 * MAX_SAMPLES
+"""Most YAML nodes (scalars and collections, aliases expanded) a file may hold: a saved sample
+has about 70, so this is three times MAX_SAMPLES of them."""
 
 MAX_DEPTH = 32
 """Deepest nesting of YAML collections accepted (a calibration file nests 4 deep)."""
@@ -106,6 +119,11 @@ class StoredCalibration:
     drf_T_base_rotation_std_deg: float = float("nan")
     condition_score: float = float("nan")
     computed_at: float = 0.0           # UNIX time [s]
+    noise: NoiseModel | None = None    # the model the solution was weighted with (None: unknown)
+    noise_estimated: bool = False      # ``noise`` was estimated from the residuals ("refined")
+    noise_scale: float = float("nan")  # sqrt(chi2 / dof) under the configured model
+    noise_scales: dict[str, float] = dataclasses.field(default_factory=dict)
+    """Per block of NOISE_BLOCKS: the estimated over the configured 1-sigma (inf, NaN allowed)."""
 
     @classmethod
     def from_result(cls, result, computed_at: float) -> StoredCalibration:
@@ -119,7 +137,19 @@ class StoredCalibration:
                    tcp_T_tool_rotation_std_deg=result.tcp_T_tool_rotation_std_deg,
                    drf_T_base_translation_std_mm=result.drf_T_base_translation_std_mm,
                    drf_T_base_rotation_std_deg=result.drf_T_base_rotation_std_deg,
-                   condition_score=result.condition_score, computed_at=computed_at)
+                   condition_score=result.condition_score, computed_at=computed_at,
+                   noise=result.noise, noise_estimated=bool(result.noise_estimated),
+                   noise_scale=float(result.noise_scale),
+                   noise_scales={name: float(v) for name, v in result.noise_scales.items()})
+
+    def noise_dict(self) -> dict | None:
+        """The noise model part of the file (None without a model)."""
+        if self.noise is None:
+            return None
+        values = {field.name: getattr(self.noise, field.name) for field in dataclasses.fields(NoiseModel)}
+        model = {name: None if value is None else float(value) for name, value in values.items()}
+        return {**model, "estimated": bool(self.noise_estimated), "noise_scale": _float(self.noise_scale),
+                "block_scales": {name: _float(self.noise_scales.get(name, math.nan)) for name in NOISE_BLOCKS}}
 
 
 def _float(value) -> float | None:
@@ -215,6 +245,19 @@ class _Fields:
                                f"{MAX_TRANSLATION_M:g} m: not a pose in the cell")
         return a_T_b
 
+    def boolean(self, key: str, default=_MISSING) -> bool:
+        value = self._get(key, default)
+        if not isinstance(value, bool):
+            raise StorageError(f"{self.where}.{key} must be true or false, got {_describe(value)}")
+        return value
+
+    def scale(self, key: str) -> float:
+        """A ratio >= 0: inf allowed, NaN where the file has none."""
+        value = self._get(key, math.nan)
+        if isinstance(value, float) and value == math.inf:
+            return value
+        return self.magnitude(key)
+
     def time(self, key: str) -> float:
         """A UNIX time [s] between 1970 and 9999 (0 when absent)."""
         value = self.number(key, 0.0)
@@ -270,7 +313,8 @@ def save(path: str | pathlib.Path, calibration: StoredCalibration | None, sample
             "drf_T_base_rotation_std_deg": _float(c.drf_T_base_rotation_std_deg),
             "condition_score": _float(c.condition_score), "computed_at": float(c.computed_at),
             "computed_at_iso": datetime.datetime.fromtimestamp(c.computed_at, datetime.timezone.utc)
-            .isoformat(timespec="seconds")}
+            .isoformat(timespec="seconds"),
+            "noise_model": c.noise_dict()}
     doc["samples"] = [s.to_dict() for s in samples]
     doc["samples_written"] = len(samples)
     try:
@@ -305,24 +349,56 @@ def _read_text(path: pathlib.Path) -> str:
         raise StorageError(f"not UTF-8 text (byte 0x{data[exc.start]:02x} at offset {exc.start})") from None
 
 
-def _check_depth(text: str) -> None:
-    """Refuse YAML nested deeper than MAX_DEPTH, from the parser's events: the parser keeps a
-    stack, the composer recurses."""
-    depth = 0
-    for event in yaml.parse(text, Loader=_LOADER):
+class _Shape:
+    """The nesting depth and the expanded size of a YAML document, from its parser events: the
+    parser keeps a stack where the composer recurses, and an alias counts as the whole node it
+    names, so neither deep nesting nor an alias bomb gets composed."""
+
+    def __init__(self) -> None:
+        self.depth, self.nodes, self.aliases = 0, 0, 0
+        self.sizes: dict[str, int] = {}        # anchor -> expanded nodes of the node it names
+        self.open: list[tuple[str | None, int]] = []
+
+    def add(self, event) -> None:
         if isinstance(event, (yaml.SequenceStartEvent, yaml.MappingStartEvent)):
-            depth += 1
-            if depth > MAX_DEPTH:
+            self.depth += 1
+            if self.depth > MAX_DEPTH:
                 raise StorageError(f"not a calibration file: nested too deeply (over {MAX_DEPTH} levels)")
+            self.open.append((event.anchor, self.nodes))
+            self._count(1)
         elif isinstance(event, (yaml.SequenceEndEvent, yaml.MappingEndEvent)):
-            depth -= 1
+            self.depth -= 1
+            anchor, before = self.open.pop()
+            if anchor is not None:
+                self.sizes[anchor] = self.nodes - before
+        elif isinstance(event, yaml.ScalarEvent):
+            if event.anchor is not None:
+                self.sizes[event.anchor] = 1
+            self._count(1)
+        elif isinstance(event, yaml.AliasEvent):
+            self.aliases += 1
+            self._count(self.sizes.get(event.anchor, 1))
+
+    def _count(self, nodes: int) -> None:
+        self.nodes += nodes
+        if self.nodes > MAX_NODES:
+            raise StorageError(f"not a calibration file: its {self.aliases} aliases expand it past {MAX_NODES} "
+                               "YAML nodes" if self.aliases else
+                               f"not a calibration file: more than {MAX_NODES} YAML nodes")
+
+
+def _check_shape(text: str) -> None:
+    """Refuse YAML nested deeper than MAX_DEPTH or larger than MAX_NODES once expanded."""
+    shape = _Shape()
+    for event in yaml.parse(text, Loader=_LOADER):
+        shape.add(event)
 
 
 def _read_document(path: pathlib.Path):
     """The parsed YAML of ``path``; StorageError (without the file's name) says why not."""
     text = _read_text(path)
     try:
-        _check_depth(text)
+        _check_shape(text)
         return yaml.load(text, Loader=_LOADER)  # noqa: S506 - a safe loader
     except yaml.YAMLError as exc:
         if "maximum nesting depth" in str(exc):  # libyaml's own limit, met while scanning ahead
@@ -347,13 +423,34 @@ def _check_complete(f: _Fields, samples: list) -> None:
         raise StorageError(f"truncated or edited: {len(samples)} samples, samples_written says {written}")
 
 
+def _noise(c: _Fields) -> tuple[NoiseModel | None, bool, float, dict[str, float]]:
+    """``(noise, noise_estimated, noise_scale, noise_scales)`` of ``calibration.noise_model``
+    (absent in files of earlier versions: no model, NaN scales)."""
+    if c.data.get("noise_model") is None:
+        return None, False, math.nan, {}
+    f = _Fields(c.data["noise_model"], f"{c.where}.noise_model")
+    entries = {}
+    for field in dataclasses.fields(NoiseModel):
+        optional = field.name.startswith("base_drf_")
+        entries[field.name] = None if optional and f.data.get(field.name) is None else f.number(field.name)
+    try:
+        model = NoiseModel(**entries)
+    except CalibrationError as exc:
+        raise StorageError(f"{f.where}: {exc}") from None
+    scales = _Fields(f.data.get("block_scales") or {}, f"{f.where}.block_scales")
+    return (model, f.boolean("estimated", False), f.magnitude("noise_scale"),
+            {name: scales.scale(name) for name in NOISE_BLOCKS})
+
+
 def _calibration(c: _Fields, sample_total: int) -> StoredCalibration:
     translation_residuals_mm = c.numbers("translation_residuals_mm")
     rotation_residuals_deg = c.numbers("rotation_residuals_deg")
     if len(translation_residuals_mm) != len(rotation_residuals_deg):
         raise StorageError(f"{c.where} has {len(translation_residuals_mm)} translation and "
                            f"{len(rotation_residuals_deg)} rotation residuals: one of each per sample")
+    noise, noise_estimated, noise_scale, noise_scales = _noise(c)
     return StoredCalibration(
+        noise=noise, noise_estimated=noise_estimated, noise_scale=noise_scale, noise_scales=noise_scales,
         tcp_T_tool=c.pose("tcp_T_tool"), drf_T_base=c.pose("drf_T_base"), method=c.string("method", ""),
         sample_count=c.integer("sample_count", sample_total), rejected_samples=c.integers("rejected_samples"),
         translation_rms_mm=c.magnitude("translation_rms_mm"), rotation_rms_deg=c.magnitude("rotation_rms_deg"),
@@ -374,7 +471,10 @@ def load(path: str | pathlib.Path) -> tuple[StoredCalibration | None, list[Sampl
         if not isinstance(doc, dict) or ("calibration" not in doc and "samples" not in doc):
             raise StorageError("not a calibration file (no 'calibration' or 'samples' section)")
         f = _Fields(doc, "file")
-        samples = [Sample.from_dict(s, f"samples[{i}]") for i, s in enumerate(f.items("samples"))]
+        items = f.items("samples")
+        if len(items) > MAX_SAMPLES:
+            raise StorageError(f"{len(items)} samples: a calibration takes at most {MAX_SAMPLES}")
+        samples = [Sample.from_dict(s, f"samples[{i}]") for i, s in enumerate(items)]
         _check_complete(f, samples)
         c = doc.get("calibration")
         calibration = None if c is None else _calibration(_Fields(c, "calibration"), len(samples))

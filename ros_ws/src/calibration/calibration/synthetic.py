@@ -19,7 +19,8 @@ import numpy as np
 from calibration import planning, procedure, sampling, solvers, storage
 from targeting_core import se3
 
-__all__ = ["SimulatedCell", "SyntheticDataset", "default_cell", "look_at", "make_dataset", "saved_calibration"]
+__all__ = ["Problem", "SimulatedCell", "SyntheticDataset", "default_cell", "lever_arm_problem", "look_at",
+           "make_dataset", "saved_calibration"]
 
 READY_POSITION_M = np.array([0.55, 0.0, 0.45])
 """Flange position at the robot's ready pose in lwr_base [m]."""
@@ -112,6 +113,47 @@ def make_dataset(seed: int | np.random.Generator = 0, n_poses: int = 20,
         drf_T_tool=se3.inverse(loc_T_drf) @ loc_T_tool, base_T_tcp=base_T_tcp,
         loc_T_drf=loc_T_drf, loc_T_tool=loc_T_tool, tcp_T_tool=cell["tcp_T_tool"],
         drf_T_base=cell["drf_T_base"], base_T_tcp_true=base_T_tcp_true, outliers=outliers)
+
+
+@dataclasses.dataclass
+class Problem:
+    """Measured samples and the true X, Y (the fields of synthetic.SyntheticDataset used here)."""
+
+    drf_T_tool: np.ndarray
+    base_T_tcp: np.ndarray
+    tcp_T_tool: np.ndarray
+    drf_T_base: np.ndarray
+
+
+def _random_rotation(rng: np.random.Generator) -> np.ndarray:
+    q = rng.normal(size=4)
+    x, y, z, w = q / np.linalg.norm(q)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def lever_arm_problem(seed: int, n_poses: int = 20, noise_mm: float = 0.15, noise_deg: float = 0.05) -> Problem:
+    """The issue-24 problem: flange rotations up to 45 deg about random axes and +-0.2 m per
+    axis about the ready pose; the base DRF up to 1.5 m from the robot base at a uniformly
+    random orientation; X as the default cell's; noise on A_i = drf_T_tool only, ``noise_mm``
+    per axis added to its translation in the DRF frame and ``noise_deg`` per axis rotated in
+    the tool frame; B_i exact."""
+    rng = np.random.default_rng(seed)
+    cell = default_cell()
+    axes = rng.normal(size=(n_poses, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    angles = np.radians(rng.uniform(-45.0, 45.0, n_poses))
+    ready = cell["base_T_tcp_ready"]
+    base_T_tcp = se3.make_pose(ready[:3, :3] @ se3.so3_exp(axes * angles[:, None]),
+                               ready[:3, 3] + rng.uniform(-0.2, 0.2, (n_poses, 3)))
+    direction = rng.normal(size=3)
+    base_T_drf = se3.make_pose(_random_rotation(rng), direction / np.linalg.norm(direction) * rng.uniform(0.0, 1.5))
+    drf_T_base, tcp_T_tool = se3.inverse(base_T_drf), cell["tcp_T_tool"]
+    exact = drf_T_base @ base_T_tcp @ tcp_T_tool
+    rotation = exact[:, :3, :3] @ se3.so3_exp(rng.normal(0.0, math.radians(noise_deg), (n_poses, 3)))
+    translation = exact[:, :3, 3] + rng.normal(0.0, noise_mm * 1e-3, (n_poses, 3))
+    return Problem(se3.make_pose(rotation, translation), base_T_tcp, tcp_T_tool, drf_T_base)
 
 
 class SimulatedCell:

@@ -283,3 +283,43 @@ def test_estimated_model_with_outliers_and_robust_loss():
     plain = solvers.calibrate(drf_T_tool, base_T_tcp)
     assert robust.noise.block_variances()[0] < plain.noise.block_variances()[0]
     assert _errors(*_solution(robust), exact)[1] < _errors(*_solution(plain), exact)[1]
+
+
+def _lever_arm_errors(trials: int = 20) -> np.ndarray:
+    """Per seeded lever-arm problem (base DRF up to 1.5 m away, noise on the tool-in-DRF pose
+    only), the X and Y translation errors [mm] of refined, of refined with the true model
+    fixed, and of li: (trials, 6)."""
+    errors = []
+    true_model = solvers.NoiseModel.relative_pose_only(0.15, 0.05)
+    for seed in range(trials):
+        data = synthetic.lever_arm_problem(7000 + seed)
+        fixed = solvers.calibrate(data.drf_T_tool, data.base_T_tcp, noise=true_model, estimate_noise=False)
+        row = []
+        for x, y in (solvers.solve_axyb(data.drf_T_tool, data.base_T_tcp, method="refined"),
+                     (fixed.tcp_T_tool, fixed.drf_T_base), solvers.solve_axyb(data.drf_T_tool, data.base_T_tcp, "li")):
+            row += [np.linalg.norm(x[:3, 3] - data.tcp_T_tool[:3, 3]) * 1e3,
+                    np.linalg.norm(y[:3, 3] - data.drf_T_base[:3, 3]) * 1e3]
+        errors.append(row)
+    return np.array(errors)
+
+
+def test_refined_with_a_long_lever_arm_is_as_good_as_knowing_the_model():
+    """Issue 24 item 7: with the base DRF up to 1.5 m away and only the tool-in-DRF pose noisy,
+    the prior kept ~0.01 deg of base DRF rotation (worth ~0.2 mm of translation over the lever
+    arm) and refined lost ~10 % to the true model and a figure to OpenCV's LI. The estimate now
+    drops a lever-arm block the data do not support: per problem refined matches the true
+    model (median ratio within 1 %), and its medians beat li's."""
+    errors = _lever_arm_errors()
+    ratio_x, ratio_y = np.median(errors[:, 0] / errors[:, 2]), np.median(errors[:, 1] / errors[:, 3])
+    assert ratio_x <= 1.01 and ratio_y <= 1.01, (ratio_x, ratio_y)
+    medians = np.median(errors, axis=0)
+    assert medians[0] <= medians[4] and medians[1] <= medians[5], medians
+
+
+def test_an_unsupported_base_drf_block_is_dropped_and_a_supported_one_kept():
+    lever = synthetic.lever_arm_problem(7100)
+    model = solvers.calibrate(lever.drf_T_tool, lever.base_T_tcp).noise
+    assert model.base_drf_mm_deg()[1] == 0.0, model          # the data show no base DRF rotation
+    both = synthetic.make_dataset(7101, tracker_translation_noise_mm=0.15, tracker_rotation_noise_deg=0.05)
+    model = solvers.calibrate(both.drf_T_tool, both.base_T_tcp).noise
+    assert 0.02 < model.base_drf_mm_deg()[1] < 0.1, model    # both DRFs noisy: kept

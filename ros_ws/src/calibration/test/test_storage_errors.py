@@ -69,7 +69,7 @@ def test_nesting_10000_deep(tmp_path):
 
 def test_deep_block_nesting(tmp_path):
     path = tmp_path / "deep_block.yaml"
-    path.write_text("samples:\n" + "".join("  " * i + "- \n" for i in range(1, 5000)))
+    path.write_text("samples:\n" + "".join("  " * i + "- \n" for i in range(1, 1500)))
     _refused(path, "nested too deeply")
 
 
@@ -224,15 +224,16 @@ def test_wrong_pose_components(tmp_path, saved_doc, position, fragment):
 
 
 def test_an_alias_bomb_is_refused_without_expanding_it(tmp_path):
-    """Nested aliases make a small file a 10^9-element tree: the loader must look at shapes
-    before converting (and describe values without printing them)."""
+    """Nested aliases make a small file a 10^9-element tree: the loader counts the expanded
+    nodes from the parser's events before composing anything (and describes values without
+    printing them)."""
     lines = ["a0: &a0 [0.1, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1]"]
     lines += [f"a{i}: &a{i} [{', '.join([f'*a{i - 1}'] * 10)}]" for i in range(1, 9)]
     lines += ["calibration:", "  method: shah", "  tcp_T_tool: {position: *a8, orientation: [0, 0, 0, 1]}",
               "  drf_T_base: {position: [0, 0, 0], orientation: [0, 0, 0, 1]}"]
     path = tmp_path / "bomb.yaml"
     path.write_text("\n".join(lines) + "\n")
-    message = _refused(path, "calibration.tcp_T_tool.position must be 3 numbers", "a list of 10 items")
+    message = _refused(path, "aliases expand it past", f"{storage.MAX_NODES} YAML nodes")
     assert len(message) < 400
 
 
@@ -240,7 +241,7 @@ def test_nesting_with_the_pure_python_parser(tmp_path, monkeypatch):
     """Without libyaml the composer recurses in Python: the depth is checked before composing."""
     monkeypatch.setattr(storage, "_LOADER", yaml.SafeLoader)
     for name, text in (("flow.yaml", "calibration: " + "[" * 10000 + "]" * 10000 + "\n"),
-                       ("block.yaml", "samples:\n" + "".join("  " * i + "- \n" for i in range(1, 5000)))):
+                       ("block.yaml", "samples:\n" + "".join("  " * i + "- \n" for i in range(1, 1500)))):
         path = tmp_path / name
         path.write_text(text)
         _refused(path, "nested too deeply (over 32 levels)")

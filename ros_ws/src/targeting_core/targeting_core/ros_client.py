@@ -41,6 +41,10 @@ SERVER_GONE_S = 2.0
 """An action server absent from the graph this long during a goal has died: the wait ends."""
 CANCEL_END_S = 10.0
 """How long a client that cancels a goal (Ctrl-C, its timeout) waits for the goal to end."""
+SPIN_PERIOD_S = 0.1
+"""The spinning thread's longest wait before it checks whether :meth:`GraphClient.close` asked it to stop."""
+CLOSE_WAIT_S = 2.0
+"""How long :meth:`GraphClient.close` waits for callbacks already handed to the executor's threads."""
 
 
 class GraphError(RuntimeError):
@@ -136,15 +140,14 @@ class GraphClient:
         self._thread.start()
 
     def _spin(self) -> None:
+        """Spin until :meth:`close` asks to stop (checked every :data:`SPIN_PERIOD_S`): the
+        executor is shut down only once nothing spins it (rclpy 7.1.6's shutdown under a
+        spinning thread destroys its guard condition under the callbacks in flight)."""
         try:
-            self.executor.spin()
+            while not self._closing and self.context.ok():
+                self.executor.spin_once(timeout_sec=SPIN_PERIOD_S)
         except (ExternalShutdownException, RCLError):
-            pass  # the context went down: close() or a signal
-        except AttributeError:
-            # Executor.shutdown() drops its guard condition while spin() may be building its
-            # wait set ("'NoneType' object has no attribute 'handle'"): a stop, once closing.
-            if not self._closing:
-                raise
+            pass  # the context went down: a signal
 
     # ------------------------------------------------------------------ lifetime
 
@@ -161,15 +164,37 @@ class GraphClient:
         self._closing = True
         if self._inputs is not None:
             self._inputs.close()
-        self.executor.shutdown(timeout_sec=5.0)
         self._thread.join(timeout=5.0)
         self._thread = None
+        in_flight = self._callbacks_in_flight(CLOSE_WAIT_S)
+        self.executor.shutdown(timeout_sec=5.0)
         for client in self._actions.values():
             client.destroy()
         for node in self._nodes:
             node.destroy_node()
         if self.context.ok():
             self.context.shutdown()
+        for task in in_flight:  # finished on entities destroyed under it: the close's own doing
+            if task.done():
+                task.exception()
+
+    def _callbacks_in_flight(self, timeout: float) -> list:
+        """Wait for the callbacks the executor handed to its threads before it stopped.
+
+        rclpy 7.1.6's ``Executor.shutdown`` does not wait for them (its wait is skipped once the
+        shutdown flag is set) and ``MultiThreadedExecutor`` never stops its thread pool, so a
+        callback dispatched just before a close ran on destroyed entities and its task printed
+        "The following exception was never retrieved: cannot use Destroyable" at exit. Returns
+        the tasks, for their exceptions to be fetched once everything is destroyed (a callback
+        still running after ``timeout`` may meet a destroyed entity: the close's own doing)."""
+        tasks = list(getattr(self.executor, "_futures", ()))
+        deadline = time.monotonic() + timeout
+        while any(not task.done() for task in tasks) and time.monotonic() < deadline:
+            time.sleep(0.005)
+        pool = getattr(self.executor, "_executor", None)
+        if pool is not None:
+            pool.shutdown(wait=False, cancel_futures=True)
+        return tasks
 
     def add_node(self, node) -> None:
         """Spin another node of this context (``context=client.context``) until close."""
