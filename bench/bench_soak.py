@@ -6,7 +6,8 @@ degrees from where the tool is. Reported: the success rate (CONVERGED), each nod
 memory and thread count after the first decile of goals (the warm-up: caches, the middleware's
 buffers, the executors' worker threads, which start as they are first needed) and at the end,
 and the goal latency of the first decile against the last (a leak of time: queues, histories
-or timers that grow with the goals served).
+or timers that grow with the goals served), and each node's growth over the second half of the
+goals (:data:`SECOND_HALF_GROWTH_MIB`).
 """
 
 from __future__ import annotations
@@ -20,8 +21,11 @@ import numpy as np
 
 from bench.common import Row
 
-GOALS = 200
+GOALS = 1000
 QUICK_GOALS = 40
+SECOND_HALF_GROWTH_MIB = 2.0
+"""A node may grow at most this much over the second half of the goals (leaks show there: the
+warm-up is long over)."""
 TIME_SCALE = 0.02
 NODES = ("lwr_sim", "tracker_sim", "targeting", "recorder")
 
@@ -55,6 +59,8 @@ def run(quick: bool = False) -> list[Row]:
         for i in range(goals):
             if i == goals // 10:
                 samples["warm"] = {name: proc_status(pid) for name, pid in pids.items()}
+            if i == goals // 2:
+                samples["half"] = {name: proc_status(pid) for name, pid in pids.items()}
             # Targets wander around home, never far from it: every goal a few mm and degrees.
             offset = se3.make_pose(se3.axis_angle_rotation(rng.normal(size=3), math.radians(rng.uniform(1.0, 3.0))),
                                    rng.uniform(-15.0, 15.0, 3) * 1e-3)
@@ -86,6 +92,10 @@ def run(quick: bool = False) -> list[Row]:
         rows.append(Row("soak", f"{name} RSS growth per 100 goals after warm-up", per_100, "MiB",
                         target="<= 5 MiB", met=per_100 <= 5.0,
                         note=f"{rss_warm:.1f} -> {rss_end:.1f} MiB over {goals - goals // 10} goals"))
+        rss_half = samples["half"][name][0]
+        rows.append(Row("soak", f"{name} RSS growth over the second half", rss_end - rss_half, "MiB",
+                        target=f"<= {SECOND_HALF_GROWTH_MIB:g} MiB", met=rss_end - rss_half <= SECOND_HALF_GROWTH_MIB,
+                        note=f"{rss_half:.1f} -> {rss_end:.1f} MiB over {goals - goals // 2} goals"))
         rows.append(Row("soak", f"{name} thread growth after warm-up", threads_end - threads_warm, "threads",
                         target="0", met=threads_end == threads_warm, note=f"{threads_warm} -> {threads_end}"))
     return rows
