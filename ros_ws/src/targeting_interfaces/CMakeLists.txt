@@ -22,6 +22,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "srv/SaveCalibration.srv"
   "srv/LoadCalibration.srv"
   "srv/CheckReach.srv"
+  "srv/ClaimArm.srv"
   DEPENDENCIES builtin_interfaces geometry_msgs std_msgs
 )
 

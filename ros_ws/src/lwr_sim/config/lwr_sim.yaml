@@ -17,6 +17,7 @@ lwr_sim:
     velocity_scaling: 0.2         # fraction of the joint speed limits a motion may use
     min_motion_duration: 3.0      # [s] real time, before time_scale (a correction takes ~3 s)
     ik_limit_margin_deg: 1.0      # IK solutions stay this far inside the joint limits
+    claim_lease_s: 3.0            # a claim on the arm (/lwr/claim_arm) lapses this long after its last renewal [s]
     kinematic_error:
       seed: 7                     # draws the true robot's joint offsets / link errors
       position_mm: 1.18           # median true-vs-nominal flange position error (paper: 1.18 mm)

@@ -23,6 +23,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from lwr_sim import urdf_tree
+from lwr_sim.arm_claim import ArmClaim
 from lwr_sim.kinematics import (
     JOINT_NAMES,
     READY,
@@ -40,12 +41,12 @@ from lwr_sim.trajectory import (
     scaled_duration_problem,
 )
 from targeting_core import contract, se3
-from targeting_core.ros_actions import PromptActionServer
+from targeting_core.ros_actions import REQUEST_QOS, PromptActionServer
 from targeting_core.ros_conversions import matrix_to_pose_stamped, pose_msg_to_matrix, pose_stamped_to_matrix
 from targeting_core.ros_node import Param, declare_parameters, run_node, topic_qos
 from targeting_core.ros_tf import StaticTransforms, TransformBroadcaster, fill_transform, transform_stamped
 from targeting_interfaces.action import MoveToPose
-from targeting_interfaces.srv import CheckReach
+from targeting_interfaces.srv import CheckReach, ClaimArm
 
 Result = MoveToPose.Result
 
@@ -70,6 +71,8 @@ PARAMETERS = (
           "Longest motion a goal may ask for, after duration_scale or time_scale [s]; longer ones are "
           "INVALID_GOAL", 1.0, 86400.0),
     Param("ik_limit_margin_deg", 1.0, "IK solutions stay this far inside the joint limits [deg]", 0.0, 20.0),
+    Param("claim_lease_s", 3.0, f"A claim on the arm ({contract.LWR_CLAIM_ARM}) lapses this long after its last "
+          "renewal [s]", 0.1, 60.0, read_only=True),
     Param("kinematic_error.seed", 7, "Seed of the true robot's kinematic errors", 0, 2**31 - 1, read_only=True),
     Param("kinematic_error.position_mm", 1.18,
           "Median true-vs-nominal flange position error over the workspace [mm] (0 and 0: perfect robot)",
@@ -124,6 +127,7 @@ class LwrSimNode(Node):
         self._last_good = (self._q_hold.copy(), self._scatter_to)
         self._fault: str | None = None
         self._busy = False
+        self._claim = ArmClaim(float(param("claim_lease_s")))
 
         self._joint_pub = self.create_publisher(JointState, contract.JOINT_STATES,
                                                 topic_qos(contract.JOINT_STATES))
@@ -151,12 +155,15 @@ class LwrSimNode(Node):
             goal_callback=self._on_goal, cancel_callback=self._on_cancel,
             handle_accepted_callback=self._on_accepted, callback_group=ReentrantCallbackGroup(),
             result_timeout=10, failure_result=self._failure_result)
-        self.create_service(CheckReach, contract.CHECK_REACH, self._check_reach,
+        self.create_service(CheckReach, contract.CHECK_REACH, self._check_reach, qos_profile=REQUEST_QOS,
+                            callback_group=ReentrantCallbackGroup())
+        self.create_service(ClaimArm, contract.LWR_CLAIM_ARM, self._claim_arm, qos_profile=REQUEST_QOS,
                             callback_group=ReentrantCallbackGroup())
         self._publisher_thread.start()
         ready = self._nominal.forward(q0)
         self.get_logger().info(
-            f"ready: action {contract.MOVE_TO_POSE}, service {contract.CHECK_REACH}; flange at "
+            f"ready: action {contract.MOVE_TO_POSE}, service {contract.CHECK_REACH}, {contract.LWR_CLAIM_ARM}; "
+            f"flange at "
             f"{np.round(ready[:3, 3] * 1e3, 2).tolist()} mm (nominal), "
             f"{np.round(self._true.forward(q0)[:3, 3] * 1e3, 2).tolist()} mm (true)")
 
@@ -289,11 +296,48 @@ class LwrSimNode(Node):
             response.messages.append(reach.message)
         return response
 
+    # ------------------------------------------------------------------ claim
+
+    def _claim_arm(self, request, response):
+        """Take, renew or give up the claim on the arm (:mod:`lwr_sim.arm_claim`)."""
+        with self._lock:
+            now = time.monotonic()
+            self._log_lapsed_claim(now)
+            claim = self._claim.release if request.release else self._claim.claim
+            answer = claim(request.owner, now)
+        response.granted, response.holder, response.message = answer.granted, answer.holder, answer.message
+        response.lease_s = self._claim.lease_s
+        if not answer.granted:
+            self.get_logger().warning(f"claim_arm: {'release' if request.release else 'claim'} refused: "
+                                      f"{answer.message}")
+        elif answer.message != "renewed":
+            self.get_logger().info(f"claim_arm: {answer.message}")
+        return response
+
+    def _log_lapsed_claim(self, now: float) -> None:
+        """Say so when a claim ran out without its holder renewing it (caller holds the lock)."""
+        if lapsed := self._claim.expired_holder(now):
+            self.get_logger().warning(f"claim_arm: the claim of {lapsed} lapsed: no renewal within "
+                                      f"{self._claim.lease_s:g} s")
+
+    def _take_arm(self, owner: str) -> str:
+        """Start a motion for ``owner``: '' when it may run, else why not (claimed, busy)."""
+        with self._lock:
+            now = time.monotonic()
+            self._log_lapsed_claim(now)
+            if refusal := self._claim.refusal(owner, now):
+                return refusal
+            if self._busy:
+                return "busy: another motion is running; goal rejected"
+            self._busy = True
+        return ""
+
     # ------------------------------------------------------------------ action
 
     def _on_goal(self, goal_request) -> GoalResponse:
-        # Every goal is accepted so that malformed or concurrent ones end with a status and a
-        # message saying why (INVALID_GOAL, BUSY), which a plain rejection cannot carry.
+        # Every goal is accepted so that malformed, concurrent or foreign ones end with a status
+        # and a message saying why (INVALID_GOAL, BUSY), which a plain rejection cannot carry;
+        # those end at once, so a burst of goals holds no executor thread for long.
         return GoalResponse.ACCEPT
 
     def _on_accepted(self, goal_handle) -> None:
@@ -336,13 +380,8 @@ class LwrSimNode(Node):
                 raise se3.PoseError(problem)
         except se3.PoseError as exc:
             return self._fail(goal_handle, Result.INVALID_GOAL, f"invalid goal: {exc}")
-        with self._lock:
-            if self._busy:
-                busy = True
-            else:
-                busy, self._busy = False, True
-        if busy:
-            return self._fail(goal_handle, Result.BUSY, "busy: another motion is running; goal rejected")
+        if refusal := self._take_arm(goal.owner):
+            return self._fail(goal_handle, Result.BUSY, refusal)
         try:
             return self._move(goal_handle, base_T_tcp_target, goal.duration_scale)
         except BaseException:

@@ -1,6 +1,12 @@
-"""Graph tests of the real /lwr_sim node: moves, ground truth, cancel, busy and bad goals."""
+"""Graph tests of the real /lwr_sim node: moves, ground truth, cancel, busy and bad goals, bursts of
+goals and the claim on the arm."""
 
+import json
 import math
+import pathlib
+import subprocess
+import sys
+import threading
 import time
 
 import numpy as np
@@ -14,12 +20,13 @@ from targeting_core import se3
 from targeting_core.ros_actions import SafeActionClient
 from targeting_core.ros_conversions import matrix_to_pose_msg, matrix_to_pose_stamped, pose_stamped_to_matrix
 from targeting_interfaces.action import MoveToPose
-from targeting_interfaces.srv import CheckReach
+from targeting_interfaces.srv import CheckReach, ClaimArm
 
 pytestmark = pytest.mark.graph
 
 Result = MoveToPose.Result
-PARAMS = {"time_scale": 0.01, "kinematic_error.seed": 3, "feedback_rate": 200.0}  # feedback in 30 ms moves
+PARAMS = {"time_scale": 0.01, "kinematic_error.seed": 3, "feedback_rate": 200.0,  # feedback in 30 ms moves
+          "claim_lease_s": 1.0}
 
 
 @pytest.fixture
@@ -257,3 +264,107 @@ def test_a_failing_state_computation_stops_the_motion_and_publishing_goes_on(ros
     final = np.array(result.final_joint_positions)
     ros.wait_until(lambda: np.max(np.abs(np.array(joints[-1].position) - final)) < 1e-12, timeout=5.0,
                    what="the arm at the goal's joints")
+
+
+def test_a_burst_of_fifty_goals_is_answered_at_once_and_one_moves(robot):
+    """Issue 24 #13: 50 goals sent at once left 40 unanswered (the node's goal request queue
+    kept the last 10). Every one is answered within seconds: one moves, 49 end BUSY at once.
+    The burst comes from a client process of its own (burst_client.py): after a burst sent
+    from this process, the next test's subscriptions here received nothing (an external
+    subscriber did), with the node before this fix too."""
+    _, _, joints, _, _, process = robot
+    before = len(joints)
+    helper = pathlib.Path(__file__).with_name("burst_client.py")
+    run = subprocess.run([sys.executable, str(helper), "50"], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr[-2000:]
+    report = json.loads(run.stdout.strip().splitlines()[-1])
+    assert report["answered"] == report["accepted"] == 50, report
+    assert report["pending_results"] == 1 and report["answered_s"] < 8.0, report  # one moves
+    assert report["statuses"] == [Result.BUSY] * 49, report
+    assert all("another motion" in message for message in report["messages"]), report
+    assert report["canceled_status"] == Result.CANCELED, report
+    assert max(np.max(np.abs(j.velocity)) for j in joints[before:]) > 1e-4  # the one motion ran
+    assert process.log().count("moving:") == 1
+
+
+def _robot_link(node):
+    """A RobotLink (the /targeting node's robot link) on ``node``, fed the robot's state."""
+    from targeting_core.ros_robot import RobotLimits, RobotLink
+
+    limits = RobotLimits(still_velocity=1e-3, settle_time=0.0, tool_pose_timeout=5.0, motion_timeout=30.0,
+                         robot_state_timeout=5.0, robot_server_timeout=10.0)
+    link = RobotLink(node, lambda: limits)
+    node.create_subscription(JointState, "/joint_states", link.on_joint_state, 10)
+    node.create_subscription(PoseStamped, "/lwr/tcp_pose", link.on_tcp_pose, 10)
+    return link
+
+
+def _claim(ros, service, owner, release=False):
+    return ros.wait(service.call_async(ClaimArm.Request(owner=owner, release=release)))
+
+
+def test_a_claimed_arm_refuses_other_owners_and_follows_its_owner(robot):
+    """While RobotLink holds the claim (renewed past several leases), another client's goal
+    ends BUSY naming the owner and the arm does not move; mid-motion the owner's goal runs to
+    its target; after the release the other client is served again."""
+    ros, client, joints, _, _, process = robot
+    node = ros.node("arm_owner")
+    link = _robot_link(node)
+    claim = link.claim()
+    owner = node.get_fully_qualified_name()
+    service = node.create_client(ClaimArm, "/lwr/claim_arm")
+    assert service.wait_for_service(timeout_sec=10.0)
+    intruder = _claim(ros, service, "/intruder")
+    assert not intruder.granted and intruder.holder == owner and owner in intruder.message
+
+    elsewhere = kin.READY_BASE_T_TCP.copy()
+    elsewhere[:3, 3] += [0.05, 0.0, 0.0]
+    lease_s = PARAMS["claim_lease_s"]
+    renewed_until = time.monotonic() + 2.5 * lease_s  # refused throughout: the link renews its claim
+    while time.monotonic() < renewed_until:
+        _, foreign = _send(ros, client, _goal(elsewhere))
+        assert foreign.status == Result.BUSY and f"claimed by {owner}" in foreign.message, foreign.message
+        time.sleep(0.1)
+    np.testing.assert_allclose(joints[-1].position, kin.READY, atol=1e-12)  # nobody moved it
+
+    ros.client.set_parameters("lwr_sim", {"time_scale": 0.5})  # the link's motion takes 1.5 s
+    target = kin.READY_BASE_T_TCP.copy()
+    target[:3, 3] += [0.0, -0.05, 0.02]
+    motion = {}
+    mover = threading.Thread(target=lambda: motion.update(duration=link.move(target, lambda: False)))
+    mover.start()
+    ros.wait_until(lambda: np.max(np.abs(joints[-1].velocity)) > 1e-4, timeout=5.0, what="the owner's motion")
+    _, foreign = _send(ros, client, _goal(elsewhere))
+    assert foreign.status == Result.BUSY and f"claimed by {owner}" in foreign.message, foreign.message
+    mover.join(timeout=20.0)
+    assert motion.get("duration", 0.0) > 1.0, motion
+    ros.wait_until(lambda: kin.pose_difference(link.base_T_tcp(), target)[0] < 1e-3, timeout=5.0,
+                   what="the flange at the owner's target")
+
+    claim.release()
+    _, served = _send(ros, client, _goal(elsewhere, duration_scale=0.01))
+    assert served.status == Result.REACHED, served.message
+    assert "lapsed" not in process.log()
+
+
+def test_a_claim_that_is_not_renewed_lapses(robot):
+    """A claimant that vanishes (never renews) loses the arm after the lease: the robot says so."""
+    ros, client, _, _, _, process = robot
+    node = ros.node("claim_probe")
+    service = node.create_client(ClaimArm, "/lwr/claim_arm")
+    assert service.wait_for_service(timeout_sec=10.0)
+    invalid = _claim(ros, service, "")
+    assert not invalid.granted and invalid.message.startswith("invalid claim")
+    held = _claim(ros, service, "/vanished")
+    assert held.granted and held.holder == "/vanished" and held.lease_s == PARAMS["claim_lease_s"]
+    assert _claim(ros, service, "/vanished").message == "renewed"
+    claimed_at = time.monotonic()
+    assert not _claim(ros, service, "/other", release=True).granted  # only the holder releases
+    ros.wait_until(lambda: _claim(ros, service, "/successor").granted, timeout=10.0, what="the lapsed claim")
+    assert time.monotonic() - claimed_at > 0.9 * PARAMS["claim_lease_s"]
+    assert "the claim of /vanished lapsed" in process.log()
+    assert _claim(ros, service, "/successor", release=True).granted
+    target = kin.READY_BASE_T_TCP.copy()
+    target[:3, 3] += [0.0, 0.02, 0.0]
+    _, result = _send(ros, client, _goal(target))
+    assert result.status == Result.REACHED, result.message

@@ -65,9 +65,12 @@ CALIBRATION_LOAD = "/calibration/load"
 ALIGN_TRAJECTORY = "/targeting/align_trajectory"
 CHECK_REACH = "/lwr/check_reach"
 """Inverse kinematics on the nominal model for candidate flange poses, no motion."""
+LWR_CLAIM_ARM = "/lwr/claim_arm"
+"""Claim the arm for a sequence of motions (ClaimArm): other owners' MoveToPose goals end BUSY."""
 
 ACTIONS = (MOVE_TO_POSE, ITERATIVE_TARGETING, AUTO_CALIBRATE, ALIGN_TRAJECTORY)
-SERVICES = (CALIBRATION_ADD_SAMPLE, CALIBRATION_COMPUTE, CALIBRATION_SAVE, CALIBRATION_LOAD, CHECK_REACH)
+SERVICES = (CALIBRATION_ADD_SAMPLE, CALIBRATION_COMPUTE, CALIBRATION_SAVE, CALIBRATION_LOAD, CHECK_REACH,
+            LWR_CLAIM_ARM)
 
 
 def action_status_topic(action: str) -> str:

@@ -78,11 +78,19 @@ def shm_in_use() -> set[str]:
     return used
 
 
+def _is_port(name: str) -> bool:
+    """A Fast DDS listening port's file (``fastrtps_port<N>``, its ``_el`` lock, its semaphore)."""
+    return "fastrtps_port" in name or "fastdds_port" in name
+
+
 def remove_new_shm(before: set[str]) -> list[str]:
-    """Remove Fast DDS shared-memory files that appeared since ``before`` and that no live
+    """Remove Fast DDS shared-memory segments that appeared since ``before`` and that no live
     process uses (those of nodes killed by the test); returns their names. Files of other
-    running participants — another test run on this machine — are never touched."""
-    stale = shm_snapshot() - before
+    running participants — another test run on this machine — are never touched, and neither
+    are port files: a process's Fast DDS keeps its ports by name after its participants are gone
+    and reopens them for the next one, so removing them (while unmapped) cut every later
+    participant of that process off its shared-memory traffic ("open_and_lock_file failed")."""
+    stale = {name for name in shm_snapshot() - before if not _is_port(name)}
     if not stale:
         return []
     stale -= shm_in_use()

@@ -28,6 +28,15 @@ import traceback
 from collections.abc import Callable
 
 from rclpy.action import ActionClient, ActionServer
+from rclpy.qos import QoSProfile, qos_profile_services_default
+
+REQUEST_QOS = QoSProfile(history=qos_profile_services_default.history, depth=1000,
+                         reliability=qos_profile_services_default.reliability,
+                         durability=qos_profile_services_default.durability)
+"""Queues of an action's goal, result and cancel services (and of a busy service's requests):
+rclpy's default keeps the last 10, so a burst of goals (50 MoveToPose at once) dropped 40
+requests or their answers unseen."""
+_REQUEST_PROFILES = ("goal_service_qos_profile", "result_service_qos_profile", "cancel_service_qos_profile")
 
 
 class SafeActionClient(ActionClient):
@@ -36,6 +45,8 @@ class SafeActionClient(ActionClient):
     def __init__(self, *args, **kwargs) -> None:
         self._request_lock = threading.RLock()
         self._handled = threading.Condition()
+        for profile in _REQUEST_PROFILES:
+            kwargs.setdefault(profile, REQUEST_QOS)
         super().__init__(*args, **kwargs)
 
     def wait(self, future, timeout: float) -> bool:
@@ -80,6 +91,8 @@ class PromptActionServer(ActionServer):
         if not callable(failure_result):
             raise TypeError("failure_result must be callable: message -> the action's Result")
         self._failure_result = failure_result
+        for profile in _REQUEST_PROFILES:
+            kwargs.setdefault(profile, REQUEST_QOS)
         super().__init__(node, action_type, action_name, execute_callback, **kwargs)
 
     def notify_execute(self, goal_handle, execute_callback) -> None:

@@ -1,9 +1,10 @@
 """/targeting's one link to the robot: its state (joint speeds, the flange pose it reports),
-waits for it to be alive and still, the reach check and one motion at a time, each failure a
-:class:`~targeting_core.loop.TargetingAborted` with the goal's status.
+waits for it to be alive and still, the claim on the arm for a goal, the reach check and one
+motion at a time, each failure a :class:`~targeting_core.loop.TargetingAborted` with the goal's
+status.
 
 The robot is ``/lwr/move_to_pose`` (MoveToPose), ``/lwr/check_reach`` (CheckReach),
-``/joint_states`` and ``/lwr/tcp_pose`` (``docs/design.md`` §4).
+``/lwr/claim_arm`` (ClaimArm), ``/joint_states`` and ``/lwr/tcp_pose`` (``docs/design.md`` §4).
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from targeting_core.ros_conversions import (
 )
 from targeting_core.safety import GoalEnvelope
 from targeting_interfaces.action import MoveToPose
-from targeting_interfaces.srv import CheckReach
+from targeting_interfaces.srv import CheckReach, ClaimArm
 
 Check = Callable[[], None]
 """Called while the link waits; raises to end the wait (a goal's cancel)."""
@@ -39,6 +40,10 @@ CANCEL_WAIT_S = 2.0
 """How long a cancel of a motion waits for the robot to answer."""
 HALT_WAIT_S = 3.0
 """How long a goal that stopped a motion waits for the arm to be still before it ends."""
+CLAIM_WAIT_S = 5.0
+"""How long a claim on the arm, or its release, waits for the robot to answer."""
+RENEWALS_PER_LEASE = 3
+"""A held claim is renewed this many times per lease: two renewals may go astray."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -64,8 +69,11 @@ class RobotLink:
         self._joint_speed = math.inf
         self._joint_stamp = 0.0
         self._joint_received = time.monotonic()  # silence counts from the start
+        self._callback_group = callback_group
+        self._owner = node.get_fully_qualified_name()
         self._move = SafeActionClient(node, MoveToPose, contract.MOVE_TO_POSE, callback_group=callback_group)
         self._reach = node.create_client(CheckReach, contract.CHECK_REACH, callback_group=callback_group)
+        self._claim = node.create_client(ClaimArm, contract.LWR_CLAIM_ARM, callback_group=callback_group)
 
     # ------------------------------------------------------------------ state
 
@@ -139,6 +147,51 @@ class RobotLink:
                 self._cond.wait(timeout=0.05)
             return max(after, self._base_T_tcp[0]) + limits.settle_time, self._base_T_tcp[1]
 
+    # ------------------------------------------------------------------ the claim on the arm
+
+    def claim(self) -> ArmClaim:
+        """Claim the arm for a goal (:data:`contract.LWR_CLAIM_ARM`): until the returned claim is
+        released (it is a context manager) the robot refuses every other client's motion; it is
+        renewed meanwhile, and lapses by itself if this node dies. ROBOT_FAILED when the robot
+        does not answer or another owner holds the arm (say, an automatic calibration)."""
+        if not self._claim.wait_for_service(timeout_sec=self._limits().robot_server_timeout):
+            raise TargetingAborted(Status.ROBOT_FAILED,
+                                   f"robot claim service {contract.LWR_CLAIM_ARM} is not available")
+        answer = self._call_claim(release=False)
+        if answer is None:
+            raise TargetingAborted(Status.ROBOT_FAILED, f"robot claim {contract.LWR_CLAIM_ARM}: no answer within "
+                                   f"{CLAIM_WAIT_S:g} s")
+        if not answer.granted:
+            raise TargetingAborted(Status.ROBOT_FAILED, f"robot: {answer.message}")
+        period = max(0.05, answer.lease_s / RENEWALS_PER_LEASE)
+        renewal = self._node.create_timer(period, self._renew, callback_group=self._callback_group)
+        return ArmClaim(lambda: self._release(renewal))
+
+    def _call_claim(self, release: bool) -> ClaimArm.Response | None:
+        """One claim or release request; its answer, or None after :data:`CLAIM_WAIT_S`."""
+        done = threading.Event()
+        future = self._claim.call_async(ClaimArm.Request(owner=self._owner, release=release))
+        future.add_done_callback(lambda _future: done.set())
+        return future.result() if done.wait(CLAIM_WAIT_S) else None
+
+    def _renew(self) -> None:
+        """Renew the claim (a timer); a refusal is logged: the next motion then ends BUSY."""
+        def answered(future) -> None:
+            answer = future.result()
+            if answer is not None and not answer.granted:
+                self._node.get_logger().error(f"the claim on the arm was lost: {answer.message}")
+
+        self._claim.call_async(ClaimArm.Request(owner=self._owner)).add_done_callback(answered)
+
+    def _release(self, timer) -> None:
+        """Stop renewing and give the claim up; a release that goes unanswered is logged (the
+        claim then lapses with its lease)."""
+        self._node.destroy_timer(timer)
+        answer = self._call_claim(release=True)
+        if answer is None or not answer.granted:
+            why = "no answer" if answer is None else answer.message
+            self._node.get_logger().warn(f"releasing the arm: {why}; the claim lapses with its lease")
+
     # ------------------------------------------------------------------ reach and motion
 
     def check_reach(self, base_T_tcps: np.ndarray) -> CheckReach.Response:
@@ -165,7 +218,8 @@ class RobotLink:
         if not self._move.wait_for_server(timeout_sec=limits.robot_server_timeout):
             raise TargetingAborted(Status.ROBOT_FAILED, f"robot action server {contract.MOVE_TO_POSE} is not available")
         goal = MoveToPose.Goal(target=matrix_to_pose_stamped(base_T_tcp_next, LWR_BASE,
-                                                             self._node.get_clock().now().to_msg()))
+                                                             self._node.get_clock().now().to_msg()),
+                               owner=self._owner)
         sent = self._move.send_goal_async(goal)
 
         def cancel_sent():  # a cancel before the robot answered: stop the motion it may still accept
@@ -220,3 +274,23 @@ class RobotLink:
                     return f"the robot was told to stop but still moved after {HALT_WAIT_S:g} s"
                 self._cond.wait(timeout=0.05)
         return "the robot was stopped"
+
+
+class ArmClaim:
+    """The arm claimed for one goal (:meth:`RobotLink.claim`); ``with claim:`` releases it at the end."""
+
+    def __init__(self, release: Callable[[], None]) -> None:
+        self._release = release
+        self._released = False
+
+    def release(self) -> None:
+        """Give the arm up (once; later calls do nothing)."""
+        if not self._released:
+            self._released = True
+            self._release()
+
+    def __enter__(self) -> ArmClaim:
+        return self
+
+    def __exit__(self, *_exc) -> None:
+        self.release()

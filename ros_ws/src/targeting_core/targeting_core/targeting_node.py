@@ -315,9 +315,11 @@ class TargetingNode(Node):
             return Outcome(Status.INVALID_GOAL, problem)
         try:
             self._robot.wait_alive(run.check_cancel)
+            claim = self._robot.claim()  # the arm is this goal's until it ends: foreign motions are refused
         except TargetingAborted as exc:
             return Outcome(exc.status, exc.message)
-        return run.run(self.correction_law(kind.law, tcp_T_tool_hat, hand_eye))
+        with claim:
+            return run.run(self.correction_law(kind.law, tcp_T_tool_hat, hand_eye))
 
     def correction_law(self, goal_law: Law, tcp_T_tool_hat: np.ndarray, hand_eye: HandEye):
         """The loop's law object of a goal, started from ``tcp_T_tool_hat`` (for the adaptive
