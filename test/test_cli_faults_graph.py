@@ -58,23 +58,24 @@ def _still_after(graph, t_s: float) -> float:
     return float(np.max(np.abs(msg.velocity)))
 
 
-def _interrupt(proc: subprocess.Popen, graph) -> tuple[int, str, float]:
+def _interrupt_and_check(proc: subprocess.Popen, graph, results: list) -> None:
+    """Ctrl-C the script: it exits 130 saying its goal ended CANCELED, prints no traceback, the
+    arm is still 1 s later and the goal's recorded result is CANCELED."""
     sent_at = stamp_to_seconds(graph.client.now())
     os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=30.0)
-    return proc.returncode, err, sent_at
+    assert proc.returncode == 130, err
+    assert "interrupted: goal canceled, it ended CANCELED" in err
+    assert not any(word in err for word in NOISE), err
+    assert _still_after(graph, sent_at + STILL_WITHIN_S) < 1e-3
+    wait_until(lambda: results, 10.0, "the goal's result")
 
 
 def test_ctrl_c_on_target_cancels_the_goal_and_the_arm_stops(graph):
     results = graph.client.collect(TargetingResult, contract.TARGETING_RESULT)
     proc = _script("target", *_target_args(graph))
     wait_until(lambda: _moving(graph), 30.0, "the arm moving for the goal")
-    returncode, err, sent_at = _interrupt(proc, graph)
-    assert returncode == 130, err
-    assert "interrupted: goal canceled, it ended CANCELED" in err
-    assert not any(word in err for word in NOISE), err
-    assert _still_after(graph, sent_at + STILL_WITHIN_S) < 1e-3
-    wait_until(lambda: results, 10.0, "the goal's result")
+    _interrupt_and_check(proc, graph, results)
     assert results[-1].status == contract.Status.CANCELED
 
 
@@ -83,12 +84,7 @@ def test_ctrl_c_on_plan_cancels_the_alignment(graph):
     results = graph.client.collect(TargetingResult, contract.TARGETING_RESULT)
     proc = _script("plan", "--only", "L-HIPP")
     wait_until(lambda: iterations, 120.0, "the alignment's first iteration")
-    returncode, err, sent_at = _interrupt(proc, graph)
-    assert returncode == 130, err
-    assert "interrupted: goal canceled, it ended CANCELED" in err
-    assert not any(word in err for word in NOISE), err
-    assert _still_after(graph, sent_at + STILL_WITHIN_S) < 1e-3
-    wait_until(lambda: results, 10.0, "the alignment's result")
+    _interrupt_and_check(proc, graph, results)
     assert [r.status_name for r in results] == ["CANCELED"], "the alignment must not go on after Ctrl-C"
 
 
