@@ -69,9 +69,14 @@ def manifest(package: str) -> dict[str, list[str]]:
     return tags
 
 
+TEST_SUPPORT = {"graph_harness"}
+"""The repository's own test-support modules (test/): no package to depend on."""
+
+
 def rosdep_key(top: str, ros_names: set[str]) -> str | None:
-    """The key a package declares for an imported top-level module (None: standard library)."""
-    if top in sys.stdlib_module_names:
+    """The key a package declares for an imported top-level module (None: standard library or
+    the repository's test support)."""
+    if top in sys.stdlib_module_names or top in TEST_SUPPORT:
         return None
     if top in ros_names:
         return top
