@@ -315,16 +315,17 @@ class GraphClient:
         handle = sent.result()
         if not handle.accepted:
             raise GoalRejected(f"{name}: the goal was rejected (is another goal running?)")
-        if on_accepted is not None:
-            on_accepted(handle)
-        result = handle.get_result_async()
+        result = None
         try:
+            if on_accepted is not None:
+                on_accepted(handle)
+            result = handle.get_result_async()
             if not self._wait_result(client, result, name, deadline):
                 ended = self._cancel_and_wait(client, handle, result)
                 raise GraphError(f"{name}: no result within {timeout:g} s (goal canceled{ended})")
         except KeyboardInterrupt:
             # Ctrl-C: the goal must not go on moving the robot after its client is gone.
-            ended = self._cancel_and_wait(client, handle, result)
+            ended = self._cancel_and_wait(client, handle, result if result is not None else handle.get_result_async())
             raise GoalInterrupted(f"{name}: interrupted: goal canceled{ended}") from None
         response = result.result()
         return GoalOutcome(response.status, response.result, bytes(handle.goal_id.uuid))
