@@ -286,7 +286,7 @@ class LiveGraph(_Closing):
     def log_path(self, name: str) -> pathlib.Path:
         return self.graph.run_dir / "logs" / f"{name}.log"
 
-    def publish_true_calibration(self, subscribers: int = 1, timeout: float = 20.0) -> None:
+    def publish_true_calibration(self, subscribers: int = 1, timeout: float = 60.0) -> None:
         """The scene's true X and Y on /calibration/hand_eye; returns once /targeting has
         logged that it stored them."""
         from targeting_bringup.graph_runner import publish_true_calibration

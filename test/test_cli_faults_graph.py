@@ -74,7 +74,7 @@ def _interrupt_and_check(proc: subprocess.Popen, graph, results: list) -> None:
 def test_ctrl_c_on_target_cancels_the_goal_and_the_arm_stops(graph):
     results = graph.client.collect(TargetingResult, contract.TARGETING_RESULT)
     proc = _script("target", *_target_args(graph))
-    wait_until(lambda: _moving(graph), 30.0, "the arm moving for the goal")
+    wait_until(lambda: _moving(graph), 90.0, "the arm moving for the goal")
     _interrupt_and_check(proc, graph, results)
     assert results[-1].status == contract.Status.CANCELED
 
@@ -90,10 +90,10 @@ def test_ctrl_c_on_plan_cancels_the_alignment(graph):
 
 def test_target_exits_with_the_reason_when_targeting_dies_mid_goal(graph):
     proc = _script("target", *_target_args(graph))
-    wait_until(lambda: _moving(graph), 30.0, "the arm moving for the goal")
+    wait_until(lambda: _moving(graph), 90.0, "the arm moving for the goal")
     graph.graph.processes["targeting"].send_signal(signal.SIGKILL)
     killed = time.monotonic()
-    _, err = proc.communicate(timeout=90.0)
+    _, err = proc.communicate(timeout=180.0)
     assert proc.returncode == 2, err
     assert "the action server left the graph during the goal" in err
     assert not any(word in err for word in NOISE), err

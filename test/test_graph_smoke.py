@@ -1,12 +1,13 @@
 """Smoke test of the built interfaces over the real middleware: an IterativeTargeting action
-server in a child process and a client here exchange a goal, feedback and a result."""
+server in a child process and the project's client (GraphClient, whose action client closes
+rclpy 7.1.6's lost-response race) exchange a goal, feedback and a result."""
 
 import sys
 import textwrap
 
 import pytest
-from rclpy.action import ActionClient
 
+from targeting_core.ros_client import GoalRejected
 from targeting_interfaces.action import IterativeTargeting
 
 pytestmark = pytest.mark.graph
@@ -74,31 +75,29 @@ def test_action_round_trip_across_processes(ros, tmp_path, ros_domain):
     script.write_text(SERVER)
     server = subprocess.Popen([sys.executable, str(script)], env=dict(os.environ))
     try:
-        node = ros.node("smoke_client")
-        client = ActionClient(node, IterativeTargeting, "/targeting/iterative_targeting")
-        assert client.wait_for_server(timeout_sec=20.0), "server did not come up"
-
+        client = ros.client
         goal = IterativeTargeting.Goal(translation_tolerance_mm=0.8)
         goal.target.header.frame_id = "localizer"
         goal.target.pose.position.x = 0.25
         goal.target.pose.orientation.w = 1.0
         feedback = []
-        handle = ros.wait(client.send_goal_async(goal, feedback_callback=feedback.append))
-        assert handle.accepted
-        result = ros.wait(handle.get_result_async()).result
+        outcome = client.send_goal(IterativeTargeting, "/targeting/iterative_targeting", goal, timeout=30.0,
+                                   server_timeout=20.0, on_feedback=feedback.append)
+        result = outcome.result
         assert result.status == IterativeTargeting.Result.CONVERGED
         assert result.translation_error_mm == pytest.approx(250.0)
         assert list(result.translation_error_history_mm) == [10.0, 5.0, 0.8]
         # Feedback is volatile: one published before the client's reader is matched is gone,
         # so ask for what arrived to be a correct, ordered tail of the three sent.
         ros.wait_until(lambda: len(feedback) >= 1, timeout=5.0, what="feedback")
-        iterations = [f.feedback.iteration for f in feedback]
+        iterations = [f.iteration for f in feedback]
         assert iterations == list(range(3 - len(iterations), 3))
-        assert all(f.feedback.measured_tool_pose.pose.position.x == 0.25 for f in feedback)
+        assert all(f.measured_tool_pose.pose.position.x == 0.25 for f in feedback)
 
         bad = IterativeTargeting.Goal()
         bad.target.header.frame_id = "lwr_base"
-        assert not ros.wait(client.send_goal_async(bad)).accepted
+        with pytest.raises(GoalRejected):
+            client.send_goal(IterativeTargeting, "/targeting/iterative_targeting", bad, timeout=30.0)
     finally:
         server.send_signal(signal.SIGINT)
         try:

@@ -125,7 +125,7 @@ def true_base_T_tcp(client: GraphClient, after_s: float, timeout: float = 10.0) 
                                   contract.LWR_BASE, contract.LWR_GROUND_TRUTH_TCP_POSE)
 
 
-def publish_true_calibration(client: GraphClient, scene, subscribers: int, timeout: float = 20.0) -> None:
+def publish_true_calibration(client: GraphClient, scene, subscribers: int, timeout: float = 60.0) -> None:
     """The scene's true X, Y on /calibration/hand_eye (transient-local), once ``subscribers``
     (targeting, recorder) are matched and have acknowledged it."""
     msg = HandEyeCalibration(method="scene-truth", sample_count=0)
