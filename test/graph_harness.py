@@ -25,6 +25,7 @@ import os
 import pathlib
 import signal
 import subprocess
+import warnings
 from collections.abc import Callable
 from typing import Any
 
@@ -266,6 +267,8 @@ class LiveGraph(_Closing):
 
         self.scene = load_scene()
         self._stack = contextlib.ExitStack()
+        children_before = set(child_pids(os.getpid()))
+        self._stack.callback(self._kill_leftovers, children_before)
         try:
             self.domain_id = self._stack.enter_context(private_domain())
             self.graph = Graph(nodes=nodes, run_dir=run_dir, record_dir=record_dir, extra_params=extra_params,
@@ -278,6 +281,15 @@ class LiveGraph(_Closing):
         except BaseException:
             self._stack.close()
             raise
+
+    def _kill_leftovers(self, children_before: set[int]) -> None:
+        """Processes started while the graph ran and still running once it stopped (a script a
+        failed test left behind) are killed, with a warning: they would be on a domain a later
+        lease may take."""
+        leaked = [pid for pid in child_pids(os.getpid(), running_only=True) if pid not in children_before]
+        if leaked:
+            kill_processes(leaked)
+            warnings.warn(f"killed {len(leaked)} process(es) left running by a LiveGraph's test", stacklevel=2)
 
     @property
     def client(self):

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import itertools
 import os
 import pathlib
 import tempfile
@@ -24,11 +25,17 @@ EXPORTED = ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")
 
 
 class DomainLease:
-    """An exclusive ROS domain ID, held by a lock file until :meth:`release`."""
+    """An exclusive ROS domain ID, held by a lock file until :meth:`release`.
+
+    Successive leases of one process take successive domains (not the first free one again): a
+    node some earlier lease left running on its domain never meets the next lease's graph
+    (a second /targeting there once took a test's goal)."""
+
+    _leases = itertools.count()
 
     def __init__(self) -> None:
         _LOCK_DIR.mkdir(exist_ok=True)
-        start = (os.getpid() * 7) % len(DOMAIN_RANGE)
+        start = (os.getpid() * 7 + next(DomainLease._leases)) % len(DOMAIN_RANGE)
         for offset in range(len(DOMAIN_RANGE)):
             domain = DOMAIN_RANGE[(start + offset) % len(DOMAIN_RANGE)]
             handle = open(_LOCK_DIR / f"{domain}.lock", "w")
