@@ -7,6 +7,7 @@ node runs either through the same loop.
 
 from __future__ import annotations
 
+import abc
 import dataclasses
 import math
 from collections.abc import Callable
@@ -76,7 +77,7 @@ def line_fields(values: line.LineErrors | line.LineErrorBounds | None, bounds: b
     return {name: float(value) for name, value in fields.items()}
 
 
-class GoalKind:
+class GoalKind(abc.ABC):
     """The protocol, and what both kinds share. After :meth:`set_up`: :attr:`frame` (the
     frame the target is held in, the loop's frames are in it), :attr:`config`, :attr:`law`,
     :attr:`frame_T_target` (the planned pose the loop starts from); :attr:`last` is the last
@@ -95,9 +96,9 @@ class GoalKind:
         self.frame_T_target = np.eye(4)
         self.last: Iteration | None = None
 
+    @abc.abstractmethod
     def set_up(self, defaults: GoalDefaults) -> None:
         """Validate the goal and resolve its defaults; raises TargetingAborted(INVALID_GOAL)."""
-        raise NotImplementedError
 
     def loop_target(self, scorer: RollScorer | None) -> np.ndarray | LineTarget:
         """What :func:`targeting_core.loop.run_targeting` steers to."""
@@ -107,8 +108,9 @@ class GoalKind:
         """The keyword arguments of :meth:`targeting_core.ros_scene.GoalScene.start`."""
         return {}
 
+    @abc.abstractmethod
     def describe(self) -> str:
-        raise NotImplementedError
+        """The goal in one clause of the node's log line."""
 
     def frame_T_tool(self, frame_T_measured: np.ndarray) -> np.ndarray:
         """The tool pose of a loop pose (the tip's for a LineGoal)."""
@@ -124,19 +126,21 @@ class GoalKind:
     def line_bounds(self) -> line.LineErrorBounds | None:
         return None
 
+    @abc.abstractmethod
     def feedback(self, it: Iteration, measured: PoseStamped, commanded: PoseStamped):
-        raise NotImplementedError
+        """The action's Feedback of an iteration."""
 
+    @abc.abstractmethod
     def result(self, outcome: Outcome):
-        raise NotImplementedError
+        """The action's Result of an outcome."""
 
+    @abc.abstractmethod
     def iteration_target(self, it: Iteration, stamp) -> PoseStamped:
         """The ``target`` of a TargetingIteration."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def record_fields(self, stamp) -> dict[str, Any]:
         """The goal's own fields of its TargetingResult (``target``, the line fields)."""
-        raise NotImplementedError
 
     def tolerances(self) -> tuple[float, float]:
         """The pose tolerances of the TargetingResult (before set-up: the goal's own fields)."""
