@@ -87,6 +87,8 @@ class GoalKind(abc.ABC):
     """The ``action`` field of the recorded messages."""
     tool_T_tip: np.ndarray | None = None
     """The loop runs on the tip (LineGoal), else on the tool."""
+    keep_out: Head | None = None
+    """A sphere the tip never enters (LineGoal: the plan's head), in :attr:`frame`."""
 
     def __init__(self, goal) -> None:
         self.goal = goal
@@ -215,8 +217,6 @@ class LineGoal(GoalKind):
         super().__init__(goal)
         self.alignment: Alignment | None = None
         self.line_target: LineTarget | None = None
-        self.keep_out: Head | None = None
-        """The sphere the tip never enters (the plan's head), in :attr:`frame`; None: none."""
 
     @staticmethod
     def failure(message: str) -> AlignTrajectory.Result:

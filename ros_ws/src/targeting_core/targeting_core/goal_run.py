@@ -203,7 +203,7 @@ class GoalRun:
         was measured to where the command takes it (through the law's X̂) must stay outside. At
         the first move the goal asked for a path through the head (INVALID_GOAL: approach from
         outside, as scripts/plan does); later the law did (DIVERGED); the robot holds its pose."""
-        head = getattr(self.kind, "keep_out", None)
+        head = self.kind.keep_out
         if head is None:
             return
         tcp_T_tip = latest.tcp_T_tool_hat if latest.tcp_T_tool_hat is not None else self.tcp_T_tool_hat
