@@ -36,6 +36,7 @@ READY_LINES = {
     "lwr_sim": "]: ready: ",
     "targeting": "]: ready: ",
     "calibration": "]: calibration ready",
+    "registration": "]: registration ready",
     "tracker_sim": "]: tracker_sim: scene ",
     "recorder": "]: recording ",
 }

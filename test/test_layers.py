@@ -1,6 +1,7 @@
 """The packages form layers that only point down (docs/design.md §"Layers").
 
-    targeting_interfaces < targeting_core < {tracker_sim, lwr_sim, calibration, targeting_study} < targeting_bag
+    targeting_interfaces < targeting_core < {tracker_sim, lwr_sim, calibration, registration, targeting_study}
+        < targeting_bag
         < targeting_bringup
 
 Read from the source of every module a package installs (its tests are not checked: a test
@@ -43,6 +44,7 @@ LAYERS = {
     "tracker_sim": 2,
     "lwr_sim": 2,
     "calibration": 2,
+    "registration": 2,
     "targeting_study": 2,
     "targeting_bag": 3,
     "targeting_bringup": 4,
@@ -57,14 +59,16 @@ RCLPY_ALLOWED = {
 
 ROS_FREE = {
     "targeting_core": ("contract", "se3", "law", "loop", "adaptive", "sweep", "line", "plan", "reference", "safety",
-                       "alignment", "share_files", "domains"),
+                       "alignment", "share_files", "domains", "markups"),
     "targeting_study": ("perturbations", "study", "study_figures", "sweep_cli"),
-    "tracker_sim": ("optotrak", "tracker_config", "pose_fit", "scene", "camera"),
+    "tracker_sim": ("optotrak", "tracker_config", "pose_fit", "scene", "camera", "hand"),
+    "registration": ("solvers", "tre", "touching"),
     "lwr_sim": ("kinematics", "kinematic_errors", "trajectory", "urdf_tree"),
     "calibration": ("solvers", "refinement", "planning", "sampling", "storage", "synthetic", "procedure"),
     "targeting_bag": ("analysis", "bagfile", "playback", "report", "synthetic", "topics", "tf_tree", "cell_view",
-                      "browser", "records", "summary", "truth"),
-    "targeting_bringup": ("graph_protocol", "graph_report", "graph_figures", "plan_check"),
+                      "browser", "records", "summary", "truth", "registration_view", "synthetic_plan"),
+    "targeting_bringup": ("graph_protocol", "graph_report", "graph_figures", "plan_check", "plan_image",
+                          "plan_records"),
 }
 """Modules that must reach neither rclpy nor a message package, directly or transitively."""
 

@@ -43,6 +43,7 @@ ROSDEP_KEYS = {
     "rosbags": "python3-rosbags-pip",
     "pytest": "python3-pytest",
     "hypothesis": "python3-hypothesis",
+    "jsonschema": "python3-jsonschema",
 }
 """rosdep key of every third-party Python import of the packages."""
 

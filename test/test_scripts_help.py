@@ -6,7 +6,7 @@ import subprocess
 import pytest
 
 SCRIPTS = pathlib.Path(__file__).resolve().parents[1] / "scripts"
-WITH_HELP = [name for name in ("bringup", "target", "calibrate", "analyse", "replay", "sweep", "plan")
+WITH_HELP = [name for name in ("bringup", "target", "calibrate", "analyse", "replay", "sweep", "plan", "register")
              if (SCRIPTS / name).exists()]
 
 

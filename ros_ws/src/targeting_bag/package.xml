@@ -12,6 +12,7 @@
   <exec_depend>targeting_interfaces</exec_depend>
   <exec_depend>targeting_core</exec_depend>
   <exec_depend>tracker_sim</exec_depend>
+  <exec_depend>registration</exec_depend>
   <exec_depend>action_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>

@@ -14,12 +14,14 @@
   <exec_depend>tracker_sim</exec_depend>
   <exec_depend>lwr_sim</exec_depend>
   <exec_depend>calibration</exec_depend>
+  <exec_depend>registration</exec_depend>
   <exec_depend>targeting_bag</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <test_depend>python3-jsonschema</test_depend>
   <test_depend>python3-pytest</test_depend>
   <test_depend>rclpy</test_depend>
 

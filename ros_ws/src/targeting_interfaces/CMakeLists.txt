@@ -13,16 +13,20 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/HandEyeCalibration.msg"
   "msg/TargetingIteration.msg"
   "msg/TargetingResult.msg"
+  "msg/RegistrationResult.msg"
   "action/IterativeTargeting.action"
   "action/MoveToPose.action"
   "action/AutoCalibrate.action"
   "action/AlignTrajectory.action"
+  "action/PivotCalibrate.action"
   "srv/AddSample.srv"
   "srv/ComputeCalibration.srv"
   "srv/SaveCalibration.srv"
   "srv/LoadCalibration.srv"
   "srv/CheckReach.srv"
   "srv/ClaimArm.srv"
+  "srv/TouchFiducial.srv"
+  "srv/ComputeRegistration.srv"
   DEPENDENCIES builtin_interfaces geometry_msgs std_msgs
 )
 

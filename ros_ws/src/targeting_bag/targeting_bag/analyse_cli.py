@@ -22,8 +22,10 @@ def _parser() -> argparse.ArgumentParser:
                     "saw it with its confidence bounds, the tracker frames measured, the true "
                     "error from the ground truth, the injected N^theta and the calibration in "
                     "force, and the truth check (is every CONVERGED goal truly within "
-                    "tolerance?); prints a summary table and writes plots, an HTML report and "
-                    "analysis.json.")
+                    "tolerance?); with a registration in the bag, its fiducials and residuals and per "
+                    "plan trajectory the predicted TRE, the total target error bound and, from the "
+                    "ground truth, the true TRE and true total target error; prints a summary table "
+                    "and writes plots, an HTML report and analysis.json.")
     parser.add_argument("bag", type=pathlib.Path, help="bag directory (or its .mcap file)")
     parser.add_argument("--out", type=pathlib.Path, default=None, metavar="DIR",
                         help="folder for the report (default: BAG_analysis next to the bag)")
@@ -77,8 +79,8 @@ def _run(args) -> int:
     else:
         print(analysis.summary_table(result))
         if files:
-            print(f"report: {files['html']}  (plots: {files['errors'].name}, {files['path'].name}; "
-                  f"numbers: {files['json'].name})")
+            plots = ", ".join(f.name for f in files.values() if f.suffix == ".png")
+            print(f"report: {files['html']}  (plots: {plots}; numbers: {files['json'].name})")
     if result.cut_short:
         print(f"analyse: warning: bag cut short ({result.cut_short_reason})", file=sys.stderr)
     return 0

@@ -37,6 +37,7 @@ from targeting_bag.bagfile import open_bag
 from targeting_bag.cell_view import CellCollector
 from targeting_bag.plan_view import PlanCollector
 from targeting_bag.records import NO_RESULT, Analysis, CalibrationRecord, GoalRecord, IterationRecord
+from targeting_bag.registration_view import RegistrationCollector
 from targeting_bag.summary import (
     SUMMARY_COLUMNS,
     count_text,
@@ -170,18 +171,24 @@ class _Recording:
     ground_truth: _GroundTruth = dataclasses.field(default_factory=_GroundTruth)
     plan: PlanCollector = dataclasses.field(default_factory=PlanCollector)
     cell: CellCollector = dataclasses.field(default_factory=CellCollector)
+    registration: RegistrationCollector = dataclasses.field(default_factory=RegistrationCollector)
 
     TOPICS = (contract.TARGETING_ITERATION, contract.TARGETING_RESULT, contract.LWR_GROUND_TRUTH_TCP_POSE,
-              contract.CALIBRATION_HAND_EYE, *_TF_TOPICS, contract.MARKERS, *PlanCollector.TOPICS)
+              contract.CALIBRATION_HAND_EYE, *_TF_TOPICS, contract.MARKERS, *PlanCollector.TOPICS,
+              *RegistrationCollector.TOPICS)
     """The topics it reads."""
 
     def add(self, topic: str, t: float, msg) -> None:
         if topic == contract.TARGETING_ITERATION:
             self.iterations.setdefault(msg.goal_id, []).append((t, msg))
             self.plan.add_iteration(msg)
+            self.registration.add_iteration(t, msg)
         elif topic == contract.TARGETING_RESULT:
             self.results[msg.goal_id] = (t, msg)
             self.plan.add_result(msg)
+            self.registration.add_result(t, msg)
+        elif topic in RegistrationCollector.TOPICS:
+            self.registration.add_registration(t, msg)
         elif topic in PlanCollector.TOPICS:
             self.plan.add_reference(topic, msg)
         elif topic == contract.LWR_GROUND_TRUTH_TCP_POSE:
@@ -225,7 +232,10 @@ def analyse_bag(path: str | os.PathLike, scene: SceneTruth | None = None,
                     scene=scene.path if scene is not None else None, true_error_note=note,
                     goals=goals, truth_check=truth_check(goals, note), cell=view,
                     cell_note=cell_note or (view.note if view is not None else ""),
-                    plan=recording.plan.view(load_tool_definition().tool_T_tip, _phantom(scene)))
+                    plan=recording.plan.view(load_tool_definition().tool_T_tip, _phantom(scene)),
+                    registration=recording.registration.view(
+                        {g.goal_id: g.index for g in goals}, scene, note,
+                        lambda t, msg: _true_tip(t, msg, scene, recording.ground_truth)))
 
 
 def _true_error_note(scene: SceneTruth | None, scene_note: str, ground_truth: _GroundTruth) -> str:
@@ -263,6 +273,12 @@ def _true_error(t: float, msg, loc_T_target: np.ndarray, scene: SceneTruth, grou
     true_mm, true_deg = map(float, se3.distance_mm_deg(loc_T_tool_true, loc_T_target))
     true_in_target = [float(v) for v in (se3.inverse(loc_T_target) @ loc_T_tool_true)[:3, 3] * 1000.0]
     return true_mm, true_deg, true_in_target
+
+
+def _true_tip(t: float, msg, scene: SceneTruth, ground_truth: _GroundTruth) -> np.ndarray | None:
+    """The true ``patient_T_tip`` at an iteration (None where the ground truth or the scene cannot say)."""
+    base_T_tcp_true = ground_truth.before(t, _stamp_s(msg.header))
+    return None if base_T_tcp_true is None else scene.frame_T_target_frame(contract.PATIENT_DRF, base_T_tcp_true, True)
 
 
 def _iteration(t: float, msg, previous_t: float | None, loc_T_target: np.ndarray | None,

@@ -8,6 +8,7 @@ import dataclasses
 
 from targeting_bag.cell_view import CellView
 from targeting_bag.plan_view import PlanView
+from targeting_bag.registration_view import RegistrationView
 from targeting_bag.truth import TruthCheck
 
 NO_RESULT = "NO_RESULT"
@@ -111,6 +112,8 @@ class Analysis:
     """Why there is no (complete) view of the cell, e.g. a bag recorded before /tf."""
     plan: PlanView | None = None
     """The AlignTrajectory goals grouped by plan trajectory (:mod:`targeting_bag.plan_view`)."""
+    registration: RegistrationView | None = None
+    """The registrations and the surgeon's error at each planned target (:mod:`targeting_bag.registration_view`)."""
 
     def goal(self, goal_id: str) -> GoalRecord:
         return next(g for g in self.goals if g.goal_id == goal_id)

@@ -16,7 +16,19 @@ import numpy as np  # noqa: E402
 from targeting_bag.cell_view import plot_cell  # noqa: E402
 from targeting_bag.plan_view import PLAN_COLUMNS, PlanView, plan_rows, plot_plan  # noqa: E402
 from targeting_bag.records import Analysis, GoalRecord  # noqa: E402
-from targeting_bag.summary import SUMMARY_COLUMNS, number_text, summary_rows, to_json  # noqa: E402
+from targeting_bag.registration_view import RegistrationView, plot_registration  # noqa: E402
+from targeting_bag.summary import (  # noqa: E402
+    FIDUCIAL_COLUMNS,
+    SUMMARY_COLUMNS,
+    TRAJECTORY_ERROR_COLUMNS,
+    fiducial_rows,
+    number_text,
+    registration_headline,
+    summary_rows,
+    to_json,
+    trajectory_error_rows,
+    within_bound_text,
+)
 from targeting_bag.truth import TruthCheck  # noqa: E402
 from targeting_core import contract  # noqa: E402
 
@@ -34,10 +46,22 @@ def _colors(count: int):
     return [cmap(i if count <= 10 else i / max(1, count - 1)) for i in range(count)]
 
 
+def tolerance_line(tolerances) -> tuple[float, str] | None:
+    """The one tolerance line of an error panel, ``(value, label)``: the goals' common tolerance,
+    or the tightest when they differ (a line goal's pose tolerance depends on its depth), the
+    label giving their range; None without any."""
+    values = sorted({round(float(t), 9) for t in tolerances})
+    if not values:
+        return None
+    if len(values) == 1:
+        return values[0], f"tolerance {values[0]:g}"
+    return values[0], f"tolerance {values[0]:.3g} (tightest of {values[0]:.3g}–{values[-1]:.3g})"
+
+
 def plot_errors(result: Analysis, path: pathlib.Path) -> pathlib.Path:
     """Translation and rotation error vs iteration, log scale, one line per goal (solid: as the
     tracker saw it; dashed: true; bars up to the upper confidence bound where the bag has
-    it), tolerances drawn."""
+    it), one tolerance line per panel (:func:`tolerance_line`)."""
     fig, axes = plt.subplots(1, 2, figsize=(12.5, 4.2), constrained_layout=True)
     goals = [g for g in result.goals if g.history]
     colors = _colors(len(goals))
@@ -66,9 +90,10 @@ def plot_errors(result: Analysis, path: pathlib.Path) -> pathlib.Path:
                 tolerances[k].add(tol)
     for ax, unit, tols in ((axes[0], "translation error [mm]", tolerances[0]),
                            (axes[1], "rotation error [deg]", tolerances[1])):
-        for tol in sorted(tols):
-            ax.axhline(tol, color="black", ls=":", lw=1.2)
-            ax.annotate(f"tolerance {tol:g}", (1.0, tol), xycoords=("axes fraction", "data"),
+        line = tolerance_line(tols)
+        if line is not None:
+            ax.axhline(line[0], color="black", ls=":", lw=1.2)
+            ax.annotate(line[1], (1.0, line[0]), xycoords=("axes fraction", "data"),
                         ha="right", va="bottom", fontsize=8)
         ax.set_yscale("log")
         ax.set_xlabel("iteration j")
@@ -195,6 +220,25 @@ def _plan_parts(plan: PlanView | None) -> list[str]:
             _html_table(PLAN_COLUMNS, plan_rows(plan))]
 
 
+def _registration_parts(view: RegistrationView | None) -> list[str]:
+    """The registrations (figures, fiducials and residuals) and the surgeon's error per line goal."""
+    if view is None:
+        return []
+    parts = ["<h2>Registration</h2>"]
+    for record in view.registrations:
+        style = " class='warn'" if record.outlier else ""
+        parts += [f"<p{style}>{html.escape(registration_headline(record))}.</p>",
+                  _html_table(FIDUCIAL_COLUMNS, fiducial_rows(record))]
+    if view.trajectories:
+        parts += ["<h3>The surgeon's error at each target</h3><p>Predicted TRE: RMS at the target "
+                  "(Fitzpatrick, West &amp; Maurer 1998), its bound at 95 %; total bound: the registration's "
+                  "error across the planned line and the targeting's bound combined, at the goal's confidence; "
+                  "true: from the scene's true registration and the true guide at the goal's end.</p>",
+                  _html_table(TRAJECTORY_ERROR_COLUMNS, trajectory_error_rows(view))]
+    parts += [f"<p>{html.escape(text)}.</p>" for text in (within_bound_text(view), view.note) if text]
+    return parts
+
+
 def _true_error_text(goal: GoalRecord) -> str:
     f = number_text
     verdict = ("" if goal.truly_within is None else
@@ -273,9 +317,12 @@ def write_html(result: Analysis, images: list[pathlib.Path], path: pathlib.Path)
     """A self-contained HTML report: the bag's metadata, the summary and per-goal tables and
     the plots (embedded)."""
     parts = _bag_parts(result)
-    parts += ["<h2>Summary</h2>", _html_table(SUMMARY_COLUMNS, summary_rows(result))]
+    rows = summary_rows(result)
+    parts += ["<h2>Summary</h2>", _html_table(SUMMARY_COLUMNS, rows) if rows else
+              "<p>No pose goals (the plan's line goals are in the plan table).</p>"]
     parts += _truth_parts(result.truth_check)
     parts += _plan_parts(result.plan)
+    parts += _registration_parts(result.registration)
     parts += [f"<p><img alt='{html.escape(image.stem)}' src='data:image/png;base64,{_png_base64(image)}'></p>"
               for image in images]
     parts.append("<h2>Goals</h2>")
@@ -289,14 +336,19 @@ def write_html(result: Analysis, images: list[pathlib.Path], path: pathlib.Path)
 
 def write_report(result: Analysis, out_dir: pathlib.Path) -> dict[str, pathlib.Path]:
     """Write ``errors.png``, ``plan.png`` (the plan in the head's frame, when the bag has
-    AlignTrajectory goals), ``path.png``, ``cell.png`` (the 3-D view of the cell, when the bag
-    has /tf), ``report.html`` and ``analysis.json`` into ``out_dir``."""
+    AlignTrajectory goals), ``registration.png`` (predicted vs true TRE and total target error per
+    line goal, when the bag has a registration and such goals), ``path.png``, ``cell.png`` (the
+    3-D view of the cell, when the bag has /tf), ``report.html`` and ``analysis.json`` into
+    ``out_dir``."""
     out_dir.mkdir(parents=True, exist_ok=True)
     images = [plot_errors(result, out_dir / "errors.png"), plot_paths(result, out_dir / "path.png")]
     files = {"errors": images[0], "path": images[1]}
     if result.plan is not None:
         files["plan"] = plot_plan(result.plan, out_dir / "plan.png")
         images.insert(1, files["plan"])
+    if result.registration is not None and result.registration.trajectories:
+        files["registration"] = plot_registration(result.registration, out_dir / "registration.png")
+        images.insert(2 if "plan" in files else 1, files["registration"])
     if result.cell is not None:
         plot_cell(result.cell, out_dir / "cell.png")
         files["cell"] = out_dir / "cell.png"

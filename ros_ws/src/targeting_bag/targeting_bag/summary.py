@@ -9,8 +9,9 @@ import math
 
 import numpy as np
 
-from targeting_bag.plan_view import PLAN_COLUMNS, plan_rows
-from targeting_bag.records import Analysis
+from targeting_bag.plan_view import ALIGN_ACTION, PLAN_COLUMNS, plan_rows
+from targeting_bag.records import Analysis, GoalRecord
+from targeting_bag.registration_view import RegistrationRecord, RegistrationView
 from targeting_core import contract
 
 
@@ -27,14 +28,21 @@ SUMMARY_COLUMNS = ("#", "goal", "N [deg]", "status", "iter", "tracker mm", "boun
                    "bound deg", "true mm", "true deg", "frames", "time s", "s/iter")
 
 
+def pose_goals(analysis: Analysis) -> list[GoalRecord]:
+    """The goals the summary table lists: every goal but the plan's line goals (AlignTrajectory,
+    which the plan table shows with their line errors)."""
+    return [g for g in analysis.goals if g.action != ALIGN_ACTION]
+
+
 def summary_rows(analysis: Analysis) -> list[list[str]]:
-    """The summary table's rows (strings), one per goal; ``-`` where the bag does not say."""
+    """The summary table's rows (strings), one per pose goal (:func:`pose_goals`); ``-`` where
+    the bag does not say."""
     return [[str(g.index + 1), g.goal_id[:8], number_text(g.injected_calibration_error_deg, 1), g.status,
              str(g.iterations), number_text(g.translation_error_mm, 3), number_text(g.translation_error_bound_mm, 3),
              number_text(g.rotation_error_deg, 4), number_text(g.rotation_error_bound_deg, 4),
              number_text(g.true_translation_error_mm, 3), number_text(g.true_rotation_error_deg, 4),
              count_text(g.frames), number_text(g.duration_s, 2), number_text(g.mean_iteration_time_s, 3)]
-            for g in analysis.goals]
+            for g in pose_goals(analysis)]
 
 
 def text_table(columns, rows) -> str:
@@ -65,8 +73,9 @@ def _goal_lines(analysis: Analysis) -> list[str]:
     if not analysis.goals:
         return [f"no targeting goals in the bag (no {contract.TARGETING_ITERATION} or "
                 f"{contract.TARGETING_RESULT} messages)"]
-    lines = [text_table(SUMMARY_COLUMNS, summary_rows(analysis))]
-    confidences = sorted({g.confidence for g in analysis.goals if g.confidence is not None})
+    rows = summary_rows(analysis)
+    lines = [text_table(SUMMARY_COLUMNS, rows)] if rows else []
+    confidences = sorted({g.confidence for g in pose_goals(analysis) if g.confidence is not None})
     if confidences:
         lines.append("bounds: upper confidence bounds at " + ", ".join(f"{c:.2%}" for c in confidences)
                      + "; frames: tracker frames over the goal")
@@ -82,9 +91,63 @@ def _plan_lines(analysis: Analysis) -> list[str]:
             text_table(PLAN_COLUMNS, plan_rows(analysis.plan))]
 
 
+FIDUCIAL_COLUMNS = ("fiducial", "residual mm", "predicted TRE mm", "true TRE mm")
+TRAJECTORY_ERROR_COLUMNS = ("trajectory", "goal", "status", "predicted TRE mm", "TRE bound mm", "true TRE mm",
+                            "target bound mm", "total bound mm", "true total mm", "within")
+"""The registration's tables: per fiducial, and per line goal the surgeon's error (the TRE's
+bound at 95 %; the targeting's, the total's and "within" at the goal's confidence)."""
+
+
+def registration_headline(record: RegistrationRecord) -> str:
+    """One registration's figures on one line."""
+    f = number_text
+    line = (f"registration {record.index + 1} ({record.time_s:.1f} s): FRE {f(record.fre_mm, 3)} mm over "
+            f"{len(record.fiducials)} fiducials, FLE {f(record.fle_mm, 3)} mm (from the FRE "
+            f"{f(record.fle_from_fre_mm, 3)}), " + (f"outlier {record.outlier}" if record.outlier else "clean")
+            + (f" ({record.message})" if record.message else ""))
+    if record.predicted_tre_head_center_mm is not None:
+        line += (f"; TRE at the head centre: predicted {f(record.predicted_tre_head_center_mm, 3)} mm RMS "
+                 f"(95 % bound {f(record.tre_bound_head_center_mm, 3)}), true {f(record.true_tre_head_center_mm, 3)}")
+    return line
+
+
+def fiducial_rows(record: RegistrationRecord) -> list[list[str]]:
+    return [[fid.name, number_text(fid.residual_mm, 3), number_text(fid.predicted_tre_mm, 3),
+             number_text(fid.true_tre_mm, 3)] for fid in record.fiducials]
+
+
+def trajectory_error_rows(view: RegistrationView) -> list[list[str]]:
+    f = number_text
+    return [[t.trajectory, f"G{t.goal + 1}", t.status, f(t.predicted_tre_mm, 3), f(t.tre_bound_mm, 3),
+             f(t.true_tre_mm, 3), f(t.target_error_bound_mm, 3), f(t.total_target_error_bound_mm, 3),
+             f(t.true_total_target_error_mm, 3), "-" if t.within_bound is None else "yes" if t.within_bound else "NO"]
+            for t in view.trajectories]
+
+
+def within_bound_text(view: RegistrationView) -> str:
+    """``true total target error within its bound: 11/12 trajectories`` (empty without a truth)."""
+    checked = [t.within_bound for t in view.trajectories if t.within_bound is not None]
+    return f"true total target error within its bound: {sum(checked)}/{len(checked)} line goals" if checked else ""
+
+
+def _registration_lines(analysis: Analysis) -> list[str]:
+    view = analysis.registration
+    if view is None:
+        return []
+    lines = []
+    for record in view.registrations:
+        lines += [registration_headline(record), text_table(FIDUCIAL_COLUMNS, fiducial_rows(record))]
+    if view.trajectories:
+        lines += ["surgeon's error at each target (registration and targeting):",
+                  text_table(TRAJECTORY_ERROR_COLUMNS, trajectory_error_rows(view))]
+    return lines + [text for text in (within_bound_text(view), view.note) if text]
+
+
 def summary_table(analysis: Analysis) -> str:
-    """The text printed by ``scripts/analyse``: a header and one row per goal."""
-    return "\n".join(_header_lines(analysis) + _goal_lines(analysis) + _plan_lines(analysis))
+    """The text printed by ``scripts/analyse``: a header, one row per pose goal, the plan and the
+    registration."""
+    return "\n".join(_header_lines(analysis) + _goal_lines(analysis) + _plan_lines(analysis)
+                     + _registration_lines(analysis))
 
 
 def _clean(value):

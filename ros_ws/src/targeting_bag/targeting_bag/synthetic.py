@@ -84,28 +84,41 @@ def pose_msg(typestore, a_T_b: np.ndarray):
                    orientation=_components(typestore, "geometry_msgs/msg/Quaternion", "xyzw", quat))
 
 
+def header(typestore, t_s: float, frame_id: str):
+    """A std_msgs/Header stamped ``t_s`` in ``frame_id``."""
+    return message(typestore, "std_msgs/msg/Header", stamp=_stamp(typestore, t_s), frame_id=frame_id)
+
+
 def pose_stamped(typestore, a_T_b: np.ndarray, frame_id: str, t_s: float):
-    header = message(typestore, "std_msgs/msg/Header", stamp=_stamp(typestore, t_s), frame_id=frame_id)
-    return message(typestore, "geometry_msgs/msg/PoseStamped", header=header, pose=pose_msg(typestore, a_T_b))
+    return message(typestore, "geometry_msgs/msg/PoseStamped", header=header(typestore, t_s, frame_id),
+                   pose=pose_msg(typestore, a_T_b))
 
 
 @dataclasses.dataclass
 class Truth:
-    """The scene's true frames of a synthetic run (metres)."""
+    """The scene's true frames of a synthetic run (metres); the patient's only for plan runs."""
 
     loc_T_drf: np.ndarray
     drf_T_base: np.ndarray
     tcp_T_tool: np.ndarray
+    loc_T_patient: np.ndarray | None = None
+    tool_T_tip: np.ndarray | None = None
+    patient_T_image: np.ndarray | None = None
+    head_center_m: np.ndarray | None = None
+    """The phantom head's centre in ``patient_drf``."""
 
     def loc_T_tool(self, base_T_tcp_true):
         return self.loc_T_drf @ self.drf_T_base @ base_T_tcp_true @ self.tcp_T_tool
 
     def scene_yaml(self) -> str:
-        """A minimal scene file holding only these frames (for ``--scene``)."""
+        """A minimal scene file holding only these frames and the head's centre (for ``--scene``)."""
         import yaml
 
-        return yaml.safe_dump({"frames": {k: se3.pose_to_dict(getattr(self, k))
-                                          for k in ("loc_T_drf", "drf_T_base", "tcp_T_tool")}})
+        names = ("loc_T_drf", "drf_T_base", "tcp_T_tool", "loc_T_patient", "tool_T_tip", "patient_T_image")
+        data = {"frames": {k: se3.pose_to_dict(getattr(self, k)) for k in names if getattr(self, k) is not None}}
+        if self.head_center_m is not None:
+            data["phantom"] = {"center_mm": [float(v) * 1e3 for v in self.head_center_m], "radius_mm": 90.0}
+        return yaml.safe_dump(data)
 
 
 def default_truth() -> Truth:

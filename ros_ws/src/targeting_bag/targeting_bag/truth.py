@@ -34,6 +34,10 @@ class SceneTruth:
     """The localizer in each goal frame the scene knows (a goal's target may be held in a DRF)."""
     tool_T_tip: np.ndarray | None = None
     """The true guide (AlignTrajectory's targets are tip poses)."""
+    patient_T_image: np.ndarray | None = None
+    """The true pose of the planning image space in the patient DRF (None: the scene has none)."""
+    head_center_m: np.ndarray | None = None
+    """The phantom head's centre (3,) in ``patient_drf`` (None: the scene has no phantom)."""
 
     def loc_T_tool(self, base_T_tcp_true: np.ndarray) -> np.ndarray:
         return self.loc_T_drf @ self.drf_T_base @ base_T_tcp_true @ self.tcp_T_tool
@@ -51,25 +55,40 @@ def load_scene_truth(path: str | os.PathLike | None = None) -> SceneTruth:
     """The true frames of a scene YAML (default: tracker_sim's default scene).
 
     Uses ``tracker_sim.scene.load_scene`` (full validation); a file it rejects is read for its
-    ``frames`` keys only. Raises BagError (one line) when neither works."""
+    ``frames`` keys (``loc_T_drf``, ``drf_T_base``, ``tcp_T_tool``; ``loc_T_patient``,
+    ``tool_T_tip`` and ``patient_T_image`` when present) and ``phantom.center_mm`` only.
+    Raises BagError (one line) when neither works."""
     try:
         where = path if path else default_scene_path()
         scene = load_scene(where)
         frames = {contract.BASE_DRF: scene.frame_T_loc(contract.BASE_DRF)}
         if scene.loc_T_patient is not None:
             frames[contract.PATIENT_DRF] = scene.frame_T_loc(contract.PATIENT_DRF)
-        return SceneTruth(scene.loc_T_drf, scene.drf_T_base, scene.tcp_T_tool, str(where), frames, scene.tool_T_tip)
+        return SceneTruth(scene.loc_T_drf, scene.drf_T_base, scene.tcp_T_tool, str(where), frames, scene.tool_T_tip,
+                          scene.patient_T_image, None if scene.phantom is None else scene.phantom.center)
     except SceneError as exc:
         problem = str(exc)
     if path is None:
         raise BagError(f"scene: {problem}")
+    return _frames_only(pathlib.Path(path), problem)
+
+
+def _frames_only(path: pathlib.Path, problem: str) -> SceneTruth:
+    """The truth of a scene file that holds only (some of) the frames."""
     import yaml
 
     try:
-        frames = yaml.safe_load(pathlib.Path(path).read_text())["frames"]
-        return SceneTruth(*(se3.pose_from_dict(frames[k]) for k in ("loc_T_drf", "drf_T_base",
-                                                                     "tcp_T_tool")), str(path))
-    except (OSError, yaml.YAMLError, KeyError, TypeError, se3.PoseError) as exc:
+        data = yaml.safe_load(path.read_text())
+        frames = data["frames"]
+        required = (se3.pose_from_dict(frames[k]) for k in ("loc_T_drf", "drf_T_base", "tcp_T_tool"))
+        optional = {k: se3.pose_from_dict(frames[k]) if k in frames else None
+                    for k in ("loc_T_patient", "tool_T_tip", "patient_T_image")}
+        center = (data.get("phantom") or {}).get("center_mm")
+        frame_T_loc = {} if optional["loc_T_patient"] is None else {
+            contract.PATIENT_DRF: se3.inverse(optional["loc_T_patient"])}
+        return SceneTruth(*required, str(path), frame_T_loc, optional["tool_T_tip"], optional["patient_T_image"],
+                          None if center is None else np.asarray(center, dtype=float).reshape(3) * 1e-3)
+    except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError, AttributeError, se3.PoseError) as exc:
         raise BagError(f"scene {path}: cannot read its frames ({problem or exc})") from None
 
 

@@ -28,6 +28,14 @@ calibration:
     default_method: refined
     pose_count: 20
 
+# The pointer is pivot-calibrated (scripts/register) before fiducials are touched: no
+# pointer_tip_mm here.
+registration:
+  ros__parameters:
+    pivot_duration_s: 5.0
+    touch_duration_s: 1.0
+    touch_settle_s: 0.2
+
 # settle_samples, max_samples and confidence are left to the node's defaults: a measurement
 # takes tracker frames from settle_samples (the minimum) up to max_samples until its confidence
 # bounds decide the goal (CONVERGED, or correct now).

@@ -1,9 +1,13 @@
 """``make demo``: the main job, end to end on the default scene.
 
-Bring up the graph with recording, calibrate automatically, run the default surgical plan
-(config/seeg_plan.yaml: 12 SEEG trajectories on the phantom head in patient_drf, as
-``scripts/plan`` runs it: retreat, around the head, approach, AlignTrajectory) and print its
-table with the true entry, target and angle errors; then four tool poses over the head
+Bring up the graph with recording, calibrate automatically, register the planning images to
+the patient as ``scripts/register`` does (pivot calibration of the pointer, the phantom's eight
+fiducials touched by the simulated hand, paired-point registration), run the default surgical
+plan made on the images (config/seeg_plan.mrk.json: 12 SEEG trajectories as Slicer Line markups
+in ``image``, re-expressed through the registration, as ``scripts/plan`` runs it: retreat, around
+the head, approach, AlignTrajectory) and print its tables — the true entry, target and angle
+errors, and the surgeon's error (predicted TRE, total target error bound, true TRE and true total
+target error) — writing the achieved lines as Slicer markups beside the bag; then four tool poses over the head
 with injected calibration errors N^theta = 40 and 90 deg, all with the node's default law (the adaptive
 one, which learns the calibration error from the goal's own moves), then one goal of the
 paper's law at 90 deg, where it cannot converge — an EXPECTED failure, shown as such and
@@ -123,6 +127,20 @@ def calibrate(client, timeout: float = 300.0):
                             on_feedback=on_feedback).result
 
 
+def register(client):
+    """``scripts/register`` on the phantom's fiducials; the registration in force afterwards."""
+    from targeting_bringup import plan_cli, register_cli
+    from targeting_core import markups
+
+    args = register_cli.build_parser().parse_args([])
+    fiducials = markups.load_fiducials(register_cli.default_fiducials_path())
+    image_fle = register_cli.image_fle_mm(fiducials, None)
+    print("registering the images to the patient (pivot calibration, touches, paired points) ...", flush=True)
+    result = register_cli.register(client, args, fiducials, image_fle)
+    print("\n".join(register_cli.table(result, image_fle)), flush=True)
+    return plan_cli.registration_in_force(client)
+
+
 def ground_truth(client) -> np.ndarray:
     """The simulator's newest true flange pose ``base_T_tcp``."""
     from geometry_msgs.msg import PoseStamped
@@ -132,7 +150,7 @@ def ground_truth(client) -> np.ndarray:
     return pose_stamped_to_matrix(client.latest(PoseStamped, contract.LWR_GROUND_TRUTH_TCP_POSE, timeout=5.0))
 
 
-def main(argv: list[str] | None = None) -> int:
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="make demo", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--record", type=pathlib.Path, default=pathlib.Path("bags"),
@@ -143,13 +161,18 @@ def main(argv: list[str] | None = None) -> int:
                         help="N^theta values to run the poses with, the node's default law (default 40 90; "
                              "the plan runs with N^theta = 0)")
     parser.add_argument("--plan", type=pathlib.Path, default=None,
-                        help="surgical plan to run after calibration (default: config/seeg_plan.yaml)")
+                        help="surgical plan to run after calibration (default: config/seeg_plan.mrk.json, in image, "
+                             "through the registration)")
     parser.add_argument("--no-plan", action="store_true", help="skip the surgical plan")
     parser.add_argument("--paper-failure-deg", type=float, default=90.0,
                         help="N^theta of the one goal of the paper's law shown failing (expected; 0: none; "
                              "default 90)")
     parser.add_argument("--config", type=pathlib.Path, default=None, help="bringup parameter file")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
 
     from targeting_bringup import plan_cli
     from targeting_bringup.graph import Graph, NodeDied
@@ -163,7 +186,9 @@ def main(argv: list[str] | None = None) -> int:
     scene = load_scene()
     plan = seeg_plan(scene.ready_base_T_tcp, args.targets)
     targets = [scene.loc_T_drf @ scene.drf_T_base @ base_T_tcp @ scene.tcp_T_tool for base_T_tcp in plan]
-    surgical_plan = None if args.no_plan else pl.load_plan(args.plan or plan_cli.default_plan_path())
+    surgical_plan = None if args.no_plan else pl.load_plan(
+        args.plan or plan_cli.default_plan_path(plan_cli.DEFAULT_SLICER_PLAN))
+    in_image = surgical_plan is not None and surgical_plan.frame == contract.IMAGE
     plan_args = plan_cli.build_parser().parse_args([])
     started = time.monotonic()
     rows = []
@@ -171,6 +196,8 @@ def main(argv: list[str] | None = None) -> int:
     graph = Graph(record_dir=args.record, config=args.config, log=lambda m: print(f"[bringup] {m}", flush=True))
     try:
         graph.start()
+        if in_image and graph.bag_path is not None:
+            plan_args.slicer_out = graph.bag_path / "achieved_lines.mrk.json"  # the achieved lines beside the bag
         with GraphClient("demo_client", num_threads=3) as client:
             ground_truth(client)  # subscribe now: the truth is read right after each goal
             print("calibrating (auto_calibrate) ...", flush=True)
@@ -181,10 +208,12 @@ def main(argv: list[str] | None = None) -> int:
             cal = calibration.calibration
             print(f"calibration: {cal.method}, {cal.sample_count} samples, residual RMS "
                   f"{cal.translation_rms_mm:.3f} mm / {cal.rotation_rms_deg:.4f} deg", flush=True)
+            registration = register(client) if in_image else None
             if surgical_plan is not None:
                 print(f"plan {surgical_plan.path.name}: {len(surgical_plan)} trajectories in {surgical_plan.frame}",
                       flush=True)
-                records = plan_cli.run_plan(client, surgical_plan, ln.load_tool_definition(), plan_args, scene)
+                records = plan_cli.run_plan(client, surgical_plan, ln.load_tool_definition(), plan_args, scene,
+                                            registration=registration)
                 move_to(client, scene.ready_base_T_tcp)
             runs = [(injected, contract.Law.DEFAULT, list(enumerate(targets, 1))) for injected in args.injected_deg]
             if args.paper_failure_deg:
@@ -203,18 +232,28 @@ def main(argv: list[str] | None = None) -> int:
                                     result.rotation_error_deg, result.rotation_error_bound_deg,
                                     true_mm, true_deg, result.frames, result.confidence,
                                     goal_law.label, expected, result.calibration_correction_deg))
-    except (NodeDied, TimeoutError, RuntimeError) as exc:
+    except (NodeDied, TimeoutError, RuntimeError, ValueError) as exc:  # ValueError: a refused registration
         print(f"demo: {exc}", file=sys.stderr)
         graph.stop()
         return 1
     finally:
         graph.stop()
 
+    return print_results(rows, records, graph.bag_path, time.monotonic() - started,
+                         surgical_plan is not None)
+
+
+def print_results(rows: list[Row], records: list[dict], bag_path, elapsed_s: float, planned: bool) -> int:
+    """The plan's tables, the goals' table and the truth checks; the demo's exit code."""
+    from targeting_bringup import plan_cli
+
     plan_check = plan_cli.truth_check(records)
     if records:
         print()
         print("\n".join(plan_cli.table(records)))
         print("\n".join(plan_check.lines()))
+        if surgeon := plan_cli.surgeon_table(records):
+            print("\n" + "\n".join(surgeon))
     print()
     print("\n".join(table(rows)))
     confidences = sorted({r.confidence for r in rows if r.confidence > 0})
@@ -226,15 +265,15 @@ def main(argv: list[str] | None = None) -> int:
     failed_as_expected = sum(r.expected_failure and r.status != contract.Status.CONVERGED.name for r in rows)
     print("law: default = the node's default_law (adaptive); X_hat corrected: how far the law moved the "
           "calibration it started with")
-    print(f"\n{check.converged}/{len(rows)} goals converged in {time.monotonic() - started:.0f} s, "
+    print(f"\n{check.converged}/{len(rows)} goals converged in {elapsed_s:.0f} s, "
           f"{sum(r.frames for r in rows)} tracker frames"
           + (f"; {failed_as_expected} goal(s) of the paper's law failed as expected beyond its "
              f"{PAPER_LIMIT_DEG:g} deg limit" if failed_as_expected else ""))
     print("\n".join(check.lines()))
-    if graph.bag_path is not None:
-        print(f"bag: {graph.bag_path}\nanalyse it with: scripts/analyse {graph.bag_path}")
+    if bag_path is not None:
+        print(f"bag: {bag_path}\nanalyse it with: scripts/analyse {bag_path}")
     converged_required = sum(r.status == contract.Status.CONVERGED.name for r in required)
-    plan_ok = surgical_plan is None or (plan_cli.exit_code(records) == 0 and plan_check.ok)
+    plan_ok = not planned or (plan_cli.exit_code(records) == 0 and plan_check.ok)
     return 0 if required and converged_required == len(required) and check.ok and plan_ok else 1
 
 

@@ -45,14 +45,20 @@ NODES: dict[str, NodeSpec] = {spec.name: spec for spec in [
              topics=(contract.CALIBRATION_HAND_EYE,),
              services=(contract.CALIBRATION_ADD_SAMPLE, contract.CALIBRATION_COMPUTE),
              actions=(contract.AUTO_CALIBRATE,)),
+    NodeSpec("registration", contract.NODE_PACKAGES["registration"], "registration",
+             topics=(contract.REGISTRATION_RESULT,),
+             services=(contract.REGISTRATION_TOUCH, contract.REGISTRATION_COMPUTE),
+             actions=(contract.REGISTRATION_PIVOT_CALIBRATE,)),
     NodeSpec("targeting", contract.NODE_PACKAGES["targeting"], "targeting",
              topics=(contract.TARGETING_ITERATION, contract.TARGETING_RESULT),
              actions=(contract.ITERATIVE_TARGETING,)),
     NodeSpec("recorder", contract.NODE_PACKAGES["recorder"], "recorder"),
 ]}
 PROBE_NAME = "_bringup_probe"
-START_ORDER = ("recorder", "lwr_sim", "tracker_sim", "calibration", "targeting")
-STOP_ORDER = ("targeting", "calibration", "tracker_sim", "lwr_sim", "recorder")
+START_ORDER = ("recorder", "lwr_sim", "tracker_sim", "calibration", "registration", "targeting")
+STOP_ORDER = ("targeting", "registration", "calibration", "tracker_sim", "lwr_sim", "recorder")
+DEFAULT_NODES = ("lwr_sim", "tracker_sim", "calibration", "registration", "targeting")
+"""What ``scripts/bringup`` and ``make demo`` start (the recorder comes with a record folder)."""
 
 
 def default_config() -> pathlib.Path:
@@ -92,7 +98,7 @@ class Graph:
     ``BAG_N`` that starts where the dead one's last flush ended, instead of a cold start that
     would lose seconds of every topic."""
 
-    def __init__(self, nodes: Iterable[str] = ("lwr_sim", "tracker_sim", "calibration", "targeting"),
+    def __init__(self, nodes: Iterable[str] = DEFAULT_NODES,
                  config: pathlib.Path | None = None, run_dir: pathlib.Path | None = None,
                  record_dir: pathlib.Path | None = None, extra_params: dict[str, dict] | None = None,
                  log=print, respawn: int = 0) -> None:
@@ -393,7 +399,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--record", type=pathlib.Path, metavar="DIR", default=None,
                         help="also start /recorder, writing an MCAP bag into DIR (relative: to the current "
                              "directory)")
-    parser.add_argument("--nodes", default="lwr_sim,tracker_sim,calibration,targeting",
+    parser.add_argument("--nodes", default=",".join(DEFAULT_NODES),
                         help="comma-separated subset of nodes to start (default: %(default)s; "
                              "'recorder' is added by --record)")
     parser.add_argument("--run-dir", type=pathlib.Path, default=None,

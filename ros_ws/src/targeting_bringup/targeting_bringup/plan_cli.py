@@ -11,8 +11,17 @@ AlignTrajectory result fields plus ``name``, ``time_s`` and — when ground trut
 (``/lwr/ground_truth/tcp_pose`` and the scene file) — ``true_entry_error_mm``,
 ``true_target_error_mm``, ``true_angle_error_deg``, and the truth check says whether every
 CONVERGED trajectory is truly within tolerance. A trajectory that fails leaves the rest of the
-plan running. Exit 0 only when every trajectory CONVERGED (and, with ground truth, truly so);
-1 otherwise, 2 for a bad plan or no graph.
+plan running.
+
+A plan made on the images (a Slicer markups file ``PLAN.mrk.json``, or a YAML plan in ``image``)
+runs through the registration in force on ``/registration/result`` (``scripts/register``; refused
+before the robot moves without one): each record adds ``predicted_tre_mm`` and
+``total_target_error_bound_mm`` and, with ground truth, ``true_tre_mm`` and
+``true_total_target_error_mm`` (DESIGN.md §10, :mod:`targeting_bringup.plan_image`); ``--slicer-out``
+writes the achieved guide lines as Slicer Line markups in ``image``.
+
+Exit 0 only when every trajectory CONVERGED (and, with ground truth, truly so); 1 otherwise, 2
+for a bad plan, a plan in ``image`` without a registration, or no graph.
 
 The moves between trajectories are open loop, through the calibration on
 ``/calibration/hand_eye`` and the tracker's current view of the plan's frame; the approach
@@ -24,6 +33,7 @@ then keeps it: the baseline that shows why the roll is chosen).
 from __future__ import annotations
 
 import argparse
+import collections
 import dataclasses
 import json
 import pathlib
@@ -37,10 +47,19 @@ from geometry_msgs.msg import Point, PointStamped, PoseStamped
 from sensor_msgs.msg import JointState
 
 from lwr_sim.kinematics import LwrKinematics
-from targeting_bag import analysis
+from targeting_bringup import plan_image
 from targeting_bringup.graph_runner import move_to, true_base_T_tcp
+from targeting_bringup.plan_records import (
+    exit_code,
+    failed_record,
+    live_line,
+    record_from_result,
+    surgeon_table,
+    table,
+    truth_check,
+)
 from targeting_bringup.transit import TransitRouter
-from targeting_core import contract, se3
+from targeting_core import contract, markups, se3
 from targeting_core import line as ln
 from targeting_core import plan as pl
 from targeting_core.alignment import ROLL_CANDIDATES, ROLL_HYSTERESIS_DEG, RollScore, alignment_from_goal
@@ -53,7 +72,7 @@ from targeting_core.ros_conversions import (
     stamp_to_seconds,
 )
 from targeting_interfaces.action import AlignTrajectory
-from targeting_interfaces.msg import HandEyeCalibration
+from targeting_interfaces.msg import HandEyeCalibration, RegistrationResult
 from targeting_interfaces.srv import CheckReach
 from tracker_sim.scene import load_scene
 
@@ -67,22 +86,23 @@ AlignTrajectory makes the rest. Short enough that the law's first correction is 
 18 mm by default, see ``targeting_core.targeting_node``), long enough that the first
 measurement is far from the target and so takes few frames and gives the law a motion pair."""
 
-RESULT_FIELDS = ("status", "message", "iterations", "entry_error_mm", "target_error_mm", "angle_error_deg",
-                 "depth_error_mm", "entry_error_bound_mm", "target_error_bound_mm", "angle_error_bound_deg",
-                 "depth_error_bound_mm", "roll_deg", "samples", "confidence", "calibration_correction_deg")
-"""The AlignTrajectory result fields a record carries (``status`` as its name)."""
-
-TRUE_FIELDS = ("true_entry_error_mm", "true_target_error_mm", "true_angle_error_deg")
+ACHIEVED_FRAMES = 50
+"""Tracker frames averaged for a trajectory's achieved guide line (``--slicer-out``)."""
 
 
 
-def default_plan_path() -> pathlib.Path:
-    """The default SEEG plan, ``targeting_bringup/config/seeg_plan.yaml`` (source tree, else the
-    install's share directory)."""
-    here = pathlib.Path(__file__).resolve().parents[1] / "config" / "seeg_plan.yaml"
+DEFAULT_PLAN = "seeg_plan.yaml"
+"""The default SEEG plan, in patient_drf (DESIGN.md §8)."""
+DEFAULT_SLICER_PLAN = "seeg_plan.mrk.json"
+"""The same plan as Slicer Line markups in ``image`` (DESIGN.md §10), run through the registration."""
+
+
+def default_plan_path(name: str = DEFAULT_PLAN) -> pathlib.Path:
+    """A plan file of ``targeting_bringup/config`` (source tree, else the install's share directory)."""
+    here = pathlib.Path(__file__).resolve().parents[1] / "config" / name
     if here.is_file():
         return here
-    return pathlib.Path(get_package_share_directory("targeting_bringup")) / "config" / "seeg_plan.yaml"
+    return pathlib.Path(get_package_share_directory("targeting_bringup")) / "config" / name
 
 
 def _law(text: str) -> contract.Law:
@@ -96,9 +116,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="scripts/plan", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("plan", type=pathlib.Path, nargs="?", default=None,
-                        help="plan YAML (default: the default SEEG plan, config/seeg_plan.yaml)")
+                        help="plan YAML, or Slicer markups PLAN.mrk.json (Line markups in image; default: the "
+                             "default SEEG plan, config/seeg_plan.yaml)")
     parser.add_argument("--json", type=pathlib.Path, default=None, metavar="OUT",
                         help="write the per-trajectory records to this JSON file")
+    parser.add_argument("--slicer-out", type=pathlib.Path, default=None, metavar="ACHIEVED.mrk.json",
+                        help="write the achieved guide lines as Slicer Line markups in image (a plan in image only)")
     parser.add_argument("--law", type=_law, metavar="{" + ",".join(law.label for law in contract.Law) + "}",
                         default=contract.Law.DEFAULT,
                         help="correction law (default: the targeting node's default_law)")
@@ -124,89 +147,6 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-# ------------------------------------------------------------------------ records and table
-
-
-def record_from_result(name: str, result: Any, time_s: float, truth: ln.LineErrors | None) -> dict:
-    """One trajectory's JSON record: the result fields, ``name``, ``time_s`` and the true errors."""
-    record: dict[str, Any] = {"name": name}
-    for field in RESULT_FIELDS:
-        value = getattr(result, field)
-        record[field] = contract.status_name(value) if field == "status" else value
-    record["time_s"] = round(float(time_s), 3)
-    if truth is not None:
-        record.update(true_entry_error_mm=truth.entry_mm, true_target_error_mm=truth.target_mm,
-                      true_angle_error_deg=truth.angle_deg)
-    return record
-
-
-def failed_record(name: str, status: contract.Status, message: str, time_s: float) -> dict:
-    """A trajectory that ended before or without its AlignTrajectory result (e.g. the approach failed)."""
-    record = {field: 0 for field in RESULT_FIELDS}
-    record.update(name=name, status=status.name, message=message, time_s=round(float(time_s), 3))
-    return record
-
-
-def live_line(record: dict) -> str:
-    """One trajectory as it ends (or, with ``iteration``, as it runs)."""
-    head = f"{record['name']:>8s} {record.get('status', 'RUNNING'):16s}"
-    if record.get("status") not in (None, contract.Status.CONVERGED.name) and not record.get("samples"):
-        return f"{head} {record.get('message', '')}"
-    iterations = record.get("iterations", record.get("iteration", 0))
-    text = (f"{head} it {iterations:3d}  entry {record['entry_error_mm']:6.3f}"
-            f"  target {record['target_error_mm']:6.3f} mm  angle {record['angle_error_deg']:7.4f} deg"
-            f"  depth {record['depth_error_mm']:+6.2f} mm  roll {record['roll_deg']:6.1f} deg")
-    if "time_s" in record:
-        text += f"  {record['time_s']:6.1f} s"
-    if record.get("true_entry_error_mm") is not None:
-        text += (f"  true {record['true_entry_error_mm']:.3f}/{record['true_target_error_mm']:.3f} mm "
-                 f"{record['true_angle_error_deg']:.4f} deg")
-    return text
-
-
-TABLE_HEADER = ("trajectory | status           | it | entry mm (bound)  | target mm (bound) | angle deg (bound)  "
-                "| depth mm | roll deg | time s | true entry | true target | true angle")
-
-
-def table(records: list[dict]) -> list[str]:
-    """The final table: a header, a rule, a line per trajectory and a summary line."""
-    lines = [TABLE_HEADER, "".join("+" if c == "|" else "-" for c in TABLE_HEADER)]
-    for r in records:
-        true = ("   n/a     |     n/a     |    n/a" if r.get("true_entry_error_mm") is None else
-                f"{r['true_entry_error_mm']:10.3f} | {r['true_target_error_mm']:11.3f} | "
-                f"{r['true_angle_error_deg']:10.4f}")
-        lines.append(f"{r['name']:10s} | {r['status']:16s} | {r['iterations']:2d} | "
-                     f"{r['entry_error_mm']:6.3f} ({r['entry_error_bound_mm']:6.3f}) | "
-                     f"{r['target_error_mm']:6.3f} ({r['target_error_bound_mm']:6.3f})  | "
-                     f"{r['angle_error_deg']:6.4f} ({r['angle_error_bound_deg']:6.4f})  | "
-                     f"{r['depth_error_mm']:+8.2f} | {r['roll_deg']:8.1f} | {r['time_s']:6.1f} | {true}")
-    converged = sum(r["status"] == contract.Status.CONVERGED.name for r in records)
-    times = [r["time_s"] for r in records]
-    lines.append(f"{converged}/{len(records)} trajectories CONVERGED"
-                 + (f", median {float(np.median(times)):.1f} s per trajectory" if times else ""))
-    return lines
-
-
-def truth_check(records: list[dict], distance_tolerance_mm: float = contract.TOLERANCE_MM,
-                angle_tolerance_deg: float = contract.TOLERANCE_DEG) -> analysis.TruthCheck:
-    """Every CONVERGED trajectory's true entry, target and angle errors against the default
-    tolerances (the goals' own: the CLI sends 0, the defaults)."""
-    converged = [r for r in records if r["status"] == contract.Status.CONVERGED.name]
-    checked = [r for r in converged if r.get("true_entry_error_mm") is not None]
-    outside = [f"{r['name']}: true entry {r['true_entry_error_mm']:.3f} mm, target {r['true_target_error_mm']:.3f} mm, "
-               f"angle {r['true_angle_error_deg']:.4f} deg (tolerance {distance_tolerance_mm:g} mm, "
-               f"{angle_tolerance_deg:g} deg)"
-               for r in checked if not (r["true_entry_error_mm"] < distance_tolerance_mm
-                                        and r["true_target_error_mm"] < distance_tolerance_mm
-                                        and r["true_angle_error_deg"] < angle_tolerance_deg)]
-    return analysis.TruthCheck(len(converged), len(checked), outside, "no ground truth on the graph")
-
-
-def exit_code(records: list[dict]) -> int:
-    """0 only when there were trajectories and every one CONVERGED."""
-    return 0 if records and all(r["status"] == contract.Status.CONVERGED.name for r in records) else 1
-
-
 # ------------------------------------------------------------------------------ on the graph
 
 
@@ -227,6 +167,12 @@ class PlanRunner:
     scene: Any = None
     """The scene for the true errors; None: no truth."""
     final_approach_m: float = FINAL_APPROACH_MM * 1e-3
+    registration: plan_image.Registration | None = None
+    """The registration in force when the plan is in ``image`` (``plan`` is then its patient_drf
+    version and ``image_plan`` the plan as made)."""
+    image_plan: pl.Plan | None = None
+    measure_achieved: bool = False
+    """Measure each trajectory's achieved guide line with the tracker (``--slicer-out``)."""
 
     def __post_init__(self) -> None:
         calibration = self.client.latest(HandEyeCalibration, contract.CALIBRATION_HAND_EYE, timeout=10.0)
@@ -234,6 +180,12 @@ class PlanRunner:
         self.drf_T_base_hat = pose_msg_to_matrix(calibration.drf_t_base)
         self.tcp_T_tip_hat = self.tcp_T_tool_hat @ self.tool.tool_T_tip
         self.kinematics = LwrKinematics.nominal()  # lwr_sim's model: how it will drive each move
+        self.achieved: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        self._recent: dict[str, collections.deque] = {}
+        if self.measure_achieved:
+            for topic in (contract.TRACKER_TOOL_POSE, contract.TRACKER_PATIENT_DRF_POSE):
+                self._recent[topic] = collections.deque(maxlen=4 * ACHIEVED_FRAMES)
+                self.client.subscribe(PoseStamped, topic, self._recent[topic].append)
 
     # -------------------------------------------------------------- where things are
 
@@ -325,12 +277,46 @@ class PlanRunner:
             return failed_record(trajectory.name, contract.Status.ROBOT_FAILED,
                                  f"approach move failed: {message}", time.monotonic() - started)
         result = self.align(trajectory, on_feedback)
-        truth = None
+        truth = frame_T_tip_true = None
         if self.scene is not None:
             base_T_tcp_true = true_base_T_tcp(self.client, stamp_to_seconds(self.client.now()))
             frame_T_tip_true = self.scene.frame_T_loc(self.plan.frame) @ self.scene.loc_T_tip(base_T_tcp_true)
             truth = ln.line_errors(frame_T_tip_true, line)
-        return record_from_result(trajectory.name, result, time.monotonic() - started, truth)
+        record = record_from_result(trajectory.name, result, time.monotonic() - started, truth)
+        if self.registration is not None:
+            record.update(self.surgeon_errors(trajectory.name, result, frame_T_tip_true))
+        return record
+
+    def surgeon_errors(self, name: str, result: Any, patient_T_tip_true: np.ndarray | None) -> dict:
+        """The registration's share of a trajectory's target error (:mod:`plan_image`), and with
+        ``measure_achieved`` the achieved line in ``image``."""
+        planned = next(t for t in self.image_plan.trajectories if t.name == name)
+        fields = plan_image.surgeon_errors(self.registration, planned, result.target_error_bound_mm, result.confidence)
+        if patient_T_tip_true is not None:
+            fields.update(plan_image.true_surgeon_errors(self.registration, self.scene.patient_T_image, planned,
+                                                         patient_T_tip_true))
+        if self.measure_achieved:
+            image_T_tip = self.registration.image_T_patient() @ self.measured_patient_T_tip()
+            self.achieved[name] = plan_image.achieved_lines_mm(planned, image_T_tip)
+        return fields
+
+    def measured_patient_T_tip(self) -> np.ndarray:
+        """The guide tip in ``patient_drf`` as the tracker sees it now: the mean of the last
+        :data:`ACHIEVED_FRAMES` frames that hold both the tool and the patient DRF."""
+        deadline = time.monotonic() + 5.0
+        while True:
+            tools = {stamp_to_seconds(m.header.stamp): m for m in list(self._recent[contract.TRACKER_TOOL_POSE])}
+            patients = {stamp_to_seconds(m.header.stamp): m
+                        for m in list(self._recent[contract.TRACKER_PATIENT_DRF_POSE])}
+            stamps = sorted(set(tools) & set(patients))[-ACHIEVED_FRAMES:]
+            if len(stamps) >= ACHIEVED_FRAMES or time.monotonic() > deadline:
+                break
+            time.sleep(0.05)
+        if not stamps:
+            raise GraphError("no tracker frame holds both the tool and the patient DRF: cannot measure the guide")
+        poses = np.stack([se3.inverse(pose_stamped_to_matrix(patients[s])) @ pose_stamped_to_matrix(tools[s])
+                          for s in stamps])
+        return se3.average_poses(poses) @ self.tool.tool_T_tip
 
     def align(self, trajectory: pl.Trajectory, on_feedback=None):
         def point(xyz: np.ndarray) -> PointStamped:
@@ -357,14 +343,18 @@ class PlanRunner:
 
 
 def run_plan(client, plan: pl.Plan, tool: ln.ToolDefinition, args: argparse.Namespace, scene=None,
-             out=sys.stdout) -> list[dict]:
-    """Every selected trajectory of ``plan`` in order; prints one live line per trajectory."""
-    runner = PlanRunner(client, plan, tool, args.clearance_mm * 1e-3, args.law, args.fixed_roll,
+             out=sys.stdout, registration: plan_image.Registration | None = None) -> list[dict]:
+    """Every selected trajectory of ``plan`` in order; prints one live line per trajectory. A
+    plan in ``image`` runs in ``patient_drf`` through ``registration``; with ``--slicer-out``
+    the achieved lines are written there."""
+    goal_plan = plan if registration is None else plan_image.patient_plan(plan, registration)
+    runner = PlanRunner(client, goal_plan, tool, args.clearance_mm * 1e-3, args.law, args.fixed_roll,
                         args.confidence, (args.distance_tolerance_mm, args.angle_tolerance_deg), args.timeout, scene,
-                        args.final_approach_mm * 1e-3)
+                        args.final_approach_mm * 1e-3, registration, plan if registration else None,
+                        args.slicer_out is not None)
     live = out.isatty()
     records = []
-    for trajectory in plan.trajectories:
+    for trajectory in goal_plan.trajectories:
         if args.only and trajectory.name not in args.only:
             continue
 
@@ -387,7 +377,29 @@ def run_plan(client, plan: pl.Plan, tool: ln.ToolDefinition, args: argparse.Name
         reached, message = False, str(exc)
     if not reached:
         print(f"plan: the final retreat was not made: {message}", file=sys.stderr, flush=True)
+    if args.slicer_out is not None:
+        write_achieved(args.slicer_out, runner.achieved, plan)
     return records
+
+
+def write_achieved(path: pathlib.Path, achieved: dict, plan: pl.Plan) -> None:
+    """The achieved guide lines as Slicer Line markups in ``image`` (LPS mm)."""
+    lines = [markups.LineMarkup(name, *achieved[name]) for name in plan.names if name in achieved]
+    markups.write_lines(path, lines, description=f"achieved guide lines of {plan.path or 'the plan'}, measured by the "
+                                                 f"tracker, in image (LPS) through the registration in force")
+    print(f"achieved lines: {path} ({len(lines)} Slicer Line markups)", flush=True)
+
+
+def registration_in_force(client) -> plan_image.Registration:
+    """The registration on ``/registration/result``; GraphError when there is none."""
+    try:
+        msg = client.latest(RegistrationResult, contract.REGISTRATION_RESULT, timeout=3.0)
+    except GraphError:
+        raise GraphError(f"a plan in {contract.IMAGE} needs a registration in force ({contract.REGISTRATION_RESULT}): "
+                         f"run scripts/register first") from None
+    return plan_image.Registration(pose_msg_to_matrix(msg.patient_t_image),
+                                   np.asarray(msg.image_fiducials_mm, dtype=float).reshape(-1, 3), float(msg.fle_mm),
+                                   float(msg.fre_mm))
 
 
 def check_options(args: argparse.Namespace, plan: pl.Plan) -> None:
@@ -402,10 +414,16 @@ def check_options(args: argparse.Namespace, plan: pl.Plan) -> None:
         contract.resolve_confidence(args.confidence)
     except ValueError as exc:
         raise pl.PlanError(f"--confidence: {exc}") from None
+    if args.slicer_out is not None and plan.frame != contract.IMAGE:
+        raise pl.PlanError(f"--slicer-out writes lines in {contract.IMAGE}: the plan must be in {contract.IMAGE}, "
+                           f"not {plan.frame}")
+    # The goals run in the plan's frame, or in patient_drf for an image plan: the checks are of
+    # lengths and tolerances, the same in either.
+    frame = contract.PATIENT_DRF if plan.frame == contract.IMAGE else plan.frame
     for trajectory in plan.trajectories:
         line = trajectory.line
         try:
-            alignment_from_goal(plan.frame, line.entry, plan.frame, line.target, line.standoff_m * 1e3,
+            alignment_from_goal(frame, line.entry, frame, line.target, line.standoff_m * 1e3,
                                 args.distance_tolerance_mm, args.angle_tolerance_deg)
         except TargetingAborted as exc:
             raise pl.PlanError(f"trajectory {trajectory.name!r} with --distance-tolerance-mm "
@@ -436,9 +454,11 @@ def main(argv: list[str] | None = None) -> int:
             time.sleep(0.5)  # discovery: is ground truth on the graph?
             if contract.LWR_GROUND_TRUTH_TCP_POSE in client.graph()[1]:
                 scene = load_scene(args.scene)
+            registration = registration_in_force(client) if plan.frame == contract.IMAGE else None
             print(f"plan {plan.path}: {len(plan)} trajectories in {plan.frame}"
+                  f"{f' (registered, FRE {registration.fre_mm:.2f} mm)' if registration else ''}"
                   f"{', fixed roll' if args.fixed_roll else ''}{', with ground truth' if scene else ''}", flush=True)
-            records = run_plan(client, plan, tool, args, scene)
+            records = run_plan(client, plan, tool, args, scene, registration=registration)
     except GraphError as exc:
         print(f"plan: {exc}", file=sys.stderr)
         return 2
@@ -447,6 +467,9 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     print()
     print("\n".join(table(records)))
+    if surgeon := surgeon_table(records):
+        print()
+        print("\n".join(surgeon))
     check = truth_check(records, args.distance_tolerance_mm or contract.TOLERANCE_MM,
                         args.angle_tolerance_deg or contract.TOLERANCE_DEG)
     print("\n".join(check.lines()))

@@ -11,7 +11,7 @@ import types
 import pytest
 import yaml
 
-from targeting_bringup import plan_cli
+from targeting_bringup import plan_cli, plan_records
 from targeting_core import contract
 from targeting_core.line import LineErrors
 
@@ -19,7 +19,7 @@ REPO_ROOT = pathlib.Path(os.environ.get("KEYHOLE_TARGETING_ROOT", pathlib.Path(_
 
 
 def _result(status=contract.Status.CONVERGED, **fields):
-    values = {field: 0.0 for field in plan_cli.RESULT_FIELDS}
+    values = {field: 0.0 for field in plan_records.RESULT_FIELDS}
     values.update(status=int(status), message="ok", iterations=3, samples=40, confidence=0.95, entry_error_mm=0.2,
                   target_error_mm=0.3, angle_error_deg=0.01, depth_error_mm=-0.4, roll_deg=15.0)
     values.update(fields)
@@ -75,7 +75,7 @@ def test_unknown_only_name_is_refused(capsys):
 def test_records_table_and_exit_code(tmp_path):
     good = plan_cli.record_from_result("L-HIPP", _result(), 21.5, LineErrors(0.25, 0.4, 0.012, -0.3))
     assert good["status"] == "CONVERGED" and good["name"] == "L-HIPP" and good["time_s"] == 21.5
-    assert good["true_target_error_mm"] == 0.4 and set(plan_cli.RESULT_FIELDS) <= set(good)
+    assert good["true_target_error_mm"] == 0.4 and set(plan_records.RESULT_FIELDS) <= set(good)
     lost = plan_cli.record_from_result("R-HIPP", _result(contract.Status.TOOL_NOT_VISIBLE, samples=0,
                                                          message="no roll keeps the tool in view"), 9.0, None)
     failed = plan_cli.failed_record("L-AMY", contract.Status.ROBOT_FAILED, "approach move failed: x", 3.0)

@@ -33,6 +33,12 @@ TIP = "tip"
 """The guide's tip on the tool, z along the guide."""
 TOOL_MODEL = "tool_model"
 """Where the robot believes the tool is: ``lwr_tcp`` through X̂."""
+IMAGE = "image"
+"""The planning image space (CT/MRI scanner coordinates, LPS; mm in files), as Slicer stores points."""
+POINTER = "pointer"
+"""The DRF of the hand-held tracked pointer (stylus)."""
+POINTER_TIP = "pointer_tip"
+"""The pointer's tip (origin only; found by pivot calibration)."""
 
 # ---------------------------------------------------------------------------------- topics
 
@@ -50,6 +56,9 @@ TF = "/tf"
 TF_STATIC = "/tf_static"
 ROBOT_DESCRIPTION = "/robot_description"
 """The URDF (std_msgs/String), from lwr_sim."""
+TRACKER_POINTER_POSE = "/tracker/pointer/pose"
+REGISTRATION_RESULT = "/registration/result"
+"""The image-to-patient registration in force (RegistrationResult, transient local)."""
 MARKERS = "/targeting/markers"
 """visualization_msgs/MarkerArray: the plan, the head phantom, the tracker's volume, the guide axis."""
 
@@ -67,10 +76,16 @@ CHECK_REACH = "/lwr/check_reach"
 """Inverse kinematics on the nominal model for candidate flange poses, no motion."""
 LWR_CLAIM_ARM = "/lwr/claim_arm"
 """Claim the arm for a sequence of motions (ClaimArm): other owners' MoveToPose goals end BUSY."""
+REGISTRATION_PIVOT_CALIBRATE = "/registration/pivot_calibrate"
+"""Pivot calibration of the pointer (PivotCalibrate): the tip in ``pointer`` from a pivoting motion."""
+REGISTRATION_TOUCH = "/registration/touch"
+"""One fiducial touched with the pointer (TouchFiducial): its place in ``patient_drf``."""
+REGISTRATION_COMPUTE = "/registration/compute"
+"""Paired-point registration of the touched fiducials to their image places (ComputeRegistration)."""
 
-ACTIONS = (MOVE_TO_POSE, ITERATIVE_TARGETING, AUTO_CALIBRATE, ALIGN_TRAJECTORY)
+ACTIONS = (MOVE_TO_POSE, ITERATIVE_TARGETING, AUTO_CALIBRATE, ALIGN_TRAJECTORY, REGISTRATION_PIVOT_CALIBRATE)
 SERVICES = (CALIBRATION_ADD_SAMPLE, CALIBRATION_COMPUTE, CALIBRATION_SAVE, CALIBRATION_LOAD, CHECK_REACH,
-            LWR_CLAIM_ARM)
+            LWR_CLAIM_ARM, REGISTRATION_TOUCH, REGISTRATION_COMPUTE)
 
 
 def action_status_topic(action: str) -> str:
@@ -80,10 +95,10 @@ def action_status_topic(action: str) -> str:
 
 # -------------------------------------------------------------------------------- nodes
 
-NODES = ("tracker_sim", "lwr_sim", "calibration", "targeting", "recorder")
+NODES = ("tracker_sim", "lwr_sim", "calibration", "targeting", "registration", "recorder")
 """Node names (one process each); the executable has the node's name."""
 NODE_PACKAGES = {"tracker_sim": "tracker_sim", "lwr_sim": "lwr_sim", "calibration": "calibration",
-                 "targeting": "targeting_core", "recorder": "targeting_bag"}
+                 "targeting": "targeting_core", "registration": "registration", "recorder": "targeting_bag"}
 
 
 def set_parameters_service(node: str) -> str:
@@ -128,6 +143,8 @@ TOPICS: tuple[TopicSpec, ...] = (
     TopicSpec(TARGETING_ITERATION, "targeting_interfaces/msg/TargetingIteration", RELIABLE),
     TopicSpec(TARGETING_RESULT, "targeting_interfaces/msg/TargetingResult", RELIABLE),
     TopicSpec(TRACKER_PATIENT_DRF_POSE, POSE_STAMPED, SENSOR_DATA),
+    TopicSpec(TRACKER_POINTER_POSE, POSE_STAMPED, SENSOR_DATA),
+    TopicSpec(REGISTRATION_RESULT, "targeting_interfaces/msg/RegistrationResult", TRANSIENT_LOCAL),
     TopicSpec(TF, TF_MESSAGE, RELIABLE),
     TopicSpec(TF_STATIC, TF_MESSAGE, TRANSIENT_LOCAL),
     TopicSpec(ROBOT_DESCRIPTION, "std_msgs/msg/String", TRANSIENT_LOCAL),

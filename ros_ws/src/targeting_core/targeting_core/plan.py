@@ -2,8 +2,15 @@
 trajectories (ROS-free).
 
 A plan is a set of named lines (entry on the skull, deep target) on a phantom head — a sphere —
-all in one frame (``localizer``, ``base_drf`` or ``patient_drf``). :func:`plan_from_dict`
+all in one frame (``localizer``, ``base_drf``, ``patient_drf`` or ``image``). :func:`plan_from_dict`
 refuses a bad plan before the robot moves, naming the trajectory and the field.
+
+A plan made in planning software is a Slicer markups file (``targeting_core.markups``, DESIGN.md
+§10): its lines are in ``image`` and carry neither a head nor a standoff, so
+:func:`plan_from_lines` fits the head sphere to the entries (:func:`head_from_entries`) unless the
+caller gives one, and uses :data:`MARKUPS_STANDOFF_MM`. :func:`plan_in_frame` re-expresses a plan
+in another frame through a rigid pose, e.g. an ``image`` plan in ``patient_drf`` through the
+registration ``patient_T_image``.
 
 Between two trajectories the guide must never pass through the head: :func:`retreat_point`
 backs the tip out along its own axis until it is ``clearance_m`` outside the head sphere,
@@ -24,18 +31,31 @@ import numpy as np
 
 from targeting_core import contract, se3
 from targeting_core.line import Line, tip_pose_on_line
+from targeting_core.markups import LineMarkup, MarkupsError, load_lines, valid_name
 from targeting_core.share_files import load_yaml_mapping, quote
 
 __all__ = ["PlanError", "Head", "Trajectory", "Plan", "PLAN_FRAMES", "ENTRY_INSIDE_TOLERANCE_MM",
-           "NAME_MAX_CHARS", "trajectory_name", "load_plan", "plan_from_dict", "plan_to_dict", "retreat_point",
+           "MARKUPS_STANDOFF_MM", "HEAD_FIT_TOLERANCE_MM", "HEAD_FIT_MIN_DEPTH_MM", "load_plan", "plan_from_dict",
+           "plan_from_lines", "head_from_entries", "plan_in_frame", "plan_to_dict", "retreat_point",
            "approach_point",
            "path_around_head", "segment_clearance_m", "safe_sphere_radius", "transition_poses", "approach_waypoints"]
 
-PLAN_FRAMES = (contract.LOCALIZER, contract.BASE_DRF, contract.PATIENT_DRF)
+PLAN_FRAMES = (contract.LOCALIZER, contract.BASE_DRF, contract.PATIENT_DRF, contract.IMAGE)
 """Frames a plan may be expressed in."""
 
 ENTRY_INSIDE_TOLERANCE_MM = 2.0
 """An entry more than this inside the head sphere is refused (the entry is on the skull)."""
+
+MARKUPS_STANDOFF_MM = 10.0
+"""Standoff of a plan read from Slicer lines, which have no field for it: the default plan's."""
+
+HEAD_FIT_TOLERANCE_MM = ENTRY_INSIDE_TOLERANCE_MM
+"""Farthest an entry may lie from the sphere fitted to the entries: they are on the skull, the
+phantom's skull is a sphere, and an entry this far inside still passes the plan's check."""
+
+HEAD_FIT_MIN_DEPTH_MM = 5.0
+"""Least RMS distance of the entries from their best plane for a sphere fit: entries flatter
+than this (or coplanar) fix the sphere's radius poorly, and the caller must give the head."""
 
 _TOP_KEYS = {"frame", "standoff_mm", "head", "trajectories"}
 _HEAD_KEYS = {"center_mm", "radius_mm"}
@@ -122,7 +142,7 @@ def plan_from_dict(data: Any, source: str = "<plan>") -> Plan:
     first problem as ``<source>: trajectory 'NAME': field: what``.
 
     Refused: missing or unknown fields, an unknown frame, a head radius <= 0, no trajectories,
-    a bad or duplicate name (:func:`trajectory_name`), NaN, a negative standoff, entry = target,
+    a bad or duplicate name (:func:`targeting_core.markups.valid_name`), NaN, a negative standoff, entry = target,
     an entry more than :data:`ENTRY_INSIDE_TOLERANCE_MM` inside the head, a target outside the
     head. A trajectory whose name is refused is named by its index (``trajectory 3``).
     """
@@ -144,27 +164,6 @@ def plan_from_dict(data: Any, source: str = "<plan>") -> Plan:
     return Plan(frame, head, tuple(trajectories), None if source == "<plan>" else pathlib.Path(source))
 
 
-NAME_MAX_CHARS = 40
-"""Longest trajectory name (it is a table column, a log field and the goal's ``name``)."""
-
-
-def trajectory_name(name: Any) -> str:
-    """The trajectory name ``name`` stripped of surrounding blanks; ValueError (its message says
-    why) unless it is a non-empty string of printable characters (no newline, tab or control
-    character) of at most :data:`NAME_MAX_CHARS`."""
-    if not isinstance(name, str):
-        raise ValueError(f"must be a string, got {quote(name)}")
-    stripped = name.strip()
-    if not stripped:
-        raise ValueError(f"must not be empty, got {quote(name)}")
-    if not stripped.isprintable():
-        raise ValueError(f"must be printable characters on one line (no newline, tab or control character), "
-                         f"got {quote(name)}")
-    if len(stripped) > NAME_MAX_CHARS:
-        raise ValueError(f"must be at most {NAME_MAX_CHARS} characters, got {len(stripped)}: {quote(name, 60)}")
-    return stripped
-
-
 def _trajectory(entry: Any, source: str, number: int, head: Head, default_standoff_mm: float,
                 taken: set[str]) -> Trajectory:
     """The ``number``-th trajectory of the plan, named in messages by its index until its name
@@ -172,7 +171,7 @@ def _trajectory(entry: Any, source: str, number: int, head: Head, default_stando
     label, name = f"{source}: trajectory {number}", None
     if isinstance(entry, dict) and "name" in entry:
         try:
-            name = trajectory_name(entry["name"])
+            name = valid_name(entry["name"])
         except ValueError as exc:
             raise PlanError(f"{label}: name {exc}") from None
         if name in taken:
@@ -195,9 +194,85 @@ def _trajectory(entry: Any, source: str, number: int, head: Head, default_stando
     return Trajectory(name, Line(entry_m, target_m, standoff_m).validate())
 
 
-def load_plan(path: str | os.PathLike) -> Plan:
-    """Read and validate a plan YAML file (:func:`plan_from_dict`)."""
-    return plan_from_dict(load_yaml_mapping(path, PlanError, "plan"), str(path))
+def load_plan(path: str | os.PathLike, *, head: Head | None = None, standoff_mm: float | None = None) -> Plan:
+    """Read and validate a plan: a YAML file (:func:`plan_from_dict`), or a Slicer markups file
+    (``.mrk.json`` / ``.json``: :func:`plan_from_lines`, in ``image``, with ``head`` — fitted to
+    the entries when None — and ``standoff_mm``, :data:`MARKUPS_STANDOFF_MM` when None). A YAML
+    plan states its own head and standoff: passing either is refused."""
+    source = str(path)
+    if not source.lower().endswith(".json"):
+        if head is not None or standoff_mm is not None:
+            raise PlanError(f"{source}: head and standoff_mm are given only with a markups plan (.mrk.json); "
+                            f"a YAML plan states its own")
+        return plan_from_dict(load_yaml_mapping(path, PlanError, "plan"), source)
+    try:
+        lines = load_lines(path)
+    except MarkupsError as exc:
+        raise PlanError(str(exc)) from None
+    return plan_from_lines(lines, head, MARKUPS_STANDOFF_MM if standoff_mm is None else standoff_mm, source)
+
+
+def plan_from_lines(lines: tuple[LineMarkup, ...], head: Head | None = None,
+                    standoff_mm: float = MARKUPS_STANDOFF_MM, source: str = "<plan>") -> Plan:
+    """The plan in ``image`` of Slicer ``lines`` (LPS mm), validated as :func:`plan_from_dict`;
+    its head is ``head`` (metres, in ``image``) or the sphere fitted to the entries
+    (:func:`head_from_entries`)."""
+    if head is None:
+        head = head_from_entries(np.array([line.entry_mm for line in lines]) * 1e-3, source)
+    data = {"frame": contract.IMAGE, "standoff_mm": standoff_mm,
+            "head": {"center_mm": [float(v) * 1e3 for v in head.center_m], "radius_mm": float(head.radius_m) * 1e3},
+            "trajectories": [{"name": line.name, "entry_mm": line.entry_mm.tolist(),
+                              "target_mm": line.target_mm.tolist()} for line in lines]}
+    return plan_from_dict(data, source)
+
+
+def head_from_entries(entries_m: np.ndarray, source: str = "<plan>") -> Head:
+    """The head sphere through the entries (n, 3) [m], by algebraic least squares: with
+    k = r² − |c|², every entry p gives the linear equation 2 c·p + k = |p|², solved for (c, k).
+
+    Refused (:class:`PlanError`): fewer than 4 entries, entries within
+    :data:`HEAD_FIT_MIN_DEPTH_MM` (RMS) of one plane, an entry farther than
+    :data:`HEAD_FIT_TOLERANCE_MM` from the fitted sphere (the entries are not on one sphere).
+    """
+    entries_mm = np.asarray(entries_m, dtype=float).reshape(-1, 3) * 1e3
+    give = "give the head sphere (center_mm, radius_mm) instead"
+    if len(entries_mm) < 4:
+        raise PlanError(f"{source}: head: a sphere fitted to the entries needs at least 4, got {len(entries_mm)}; "
+                        f"{give}")
+    depth_mm = np.linalg.svd(entries_mm - entries_mm.mean(axis=0), compute_uv=False)[-1] / math.sqrt(len(entries_mm))
+    if depth_mm < HEAD_FIT_MIN_DEPTH_MM:
+        raise PlanError(f"{source}: head: the entries lie within {depth_mm:.1f} mm RMS of one plane (at least "
+                        f"{HEAD_FIT_MIN_DEPTH_MM:g} mm needed to fit a sphere); {give}")
+    solution = np.linalg.lstsq(np.c_[2.0 * entries_mm, np.ones(len(entries_mm))], np.sum(entries_mm ** 2, axis=1),
+                               rcond=None)[0]
+    center_mm = solution[:3]
+    radius_mm = math.sqrt(max(solution[3] + float(center_mm @ center_mm), 0.0))
+    worst_mm = float(np.max(np.abs(np.linalg.norm(entries_mm - center_mm, axis=1) - radius_mm)))
+    if worst_mm > HEAD_FIT_TOLERANCE_MM:
+        raise PlanError(f"{source}: head: the entries are not on one sphere: one is {worst_mm:.1f} mm off the fitted "
+                        f"sphere (tolerance {HEAD_FIT_TOLERANCE_MM:g} mm); {give}")
+    return Head(center_mm * 1e-3, radius_mm * 1e-3)
+
+
+def plan_in_frame(plan: Plan, frame: str, frame_T_plan: np.ndarray) -> Plan:
+    """``plan`` re-expressed in ``frame``, given the pose of the plan's frame in it
+    (``frame_T_plan``, 4x4, metres, rigid): every entry, target and the head's centre become
+    ``p_frame = R p_plan + t``; radius, standoffs, names and path are kept."""
+    if frame not in PLAN_FRAMES:
+        raise PlanError(f"frame: unknown frame {quote(frame)} (allowed: {', '.join(PLAN_FRAMES)})")
+    try:
+        pose = se3.validate_pose(frame_T_plan, f"{frame}_T_{plan.frame}")
+    except se3.PoseError as exc:
+        raise PlanError(str(exc)) from None
+    if pose.shape != (4, 4):
+        raise PlanError(f"{frame}_T_{plan.frame}: expected one pose (4, 4), got {pose.shape}")
+
+    def moved(point: np.ndarray) -> np.ndarray:
+        return pose[:3, :3] @ point + pose[:3, 3]
+
+    trajectories = tuple(Trajectory(t.name, Line(moved(t.line.entry), moved(t.line.target), t.line.standoff_m))
+                         for t in plan.trajectories)
+    return Plan(frame, Head(moved(plan.head.center_m), plan.head.radius_m), trajectories, plan.path)
 
 
 def plan_to_dict(plan: Plan) -> dict:

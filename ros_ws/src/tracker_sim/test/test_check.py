@@ -33,3 +33,25 @@ def test_mean_scatter_follows_the_stated_noise():
     biased = measured.copy()
     biased[:, 0, 3] += 0.5e-3
     assert not summarise("tool", expected, biased, _predicted_rms(scene.tool, truth[1], drifting), factor)[1]
+
+
+def test_the_pointer_and_patient_drf_are_judged_against_the_hand_and_the_scene():
+    """The check's truth for the pointer is the hand's pose at each stamp (tremor included), for
+    the patient DRF the scene's; poses of another hand's motion disagree."""
+    from tracker_sim.check import _compare, _Streams
+    from tracker_sim.hand import Hand, HandSettings
+
+    scene = load_scene()
+    hand = Hand(scene, HandSettings("touch", "F3", 0.3), seed=2)
+    stream = TrackerStream(Optotrak(scene.tracked_bodies, scene.tracker, seed=6))
+    streams = _Streams(hand=hand)
+    for i in range(300):
+        t = 100.0 + i * 0.01
+        frame = stream.next_frame(t, scene.true_tracked_poses(scene.ready_base_T_tcp, hand.patient_T_pointer(t)))
+        for name in ("patient_drf", "pointer"):
+            streams.received[name].append((t, t + 0.001, "localizer", frame[name].loc_T_body))
+    for name in ("patient_drf", "pointer"):
+        lines, ok = _compare(name, scene, streams, 300)
+        assert ok and lines[0] == f"{name}: 300 frames compared", "\n".join(lines)
+    streams.hand = Hand(scene, HandSettings("touch", "F3", 0.3), seed=3)  # another tremor
+    assert not _compare("pointer", scene, streams, 300)[1]

@@ -15,10 +15,11 @@ from tracker_sim.scene import SceneError, default_scene_path, load_scene, scene_
 
 def test_patient_drf_and_phantom_in_view_and_under_the_tool():
     scene = load_scene()
-    assert [b.name for b in scene.tracked_bodies] == ["base_drf", "tool", "patient_drf"]
+    assert [b.name for b in scene.tracked_bodies] == ["base_drf", "tool", "patient_drf", "pointer"]
     frame = Optotrak(scene.tracked_bodies, scene.tracker, seed=0).measure(
         scene.true_tracked_poses(scene.ready_base_T_tcp))
-    assert all(body.visible and body.markers_seen == 4 for body in frame)
+    assert all(body.visible and body.markers_seen == 4 for body in frame[:3])
+    assert not frame[3].visible  # no pointer pose given: it stands in UNKNOWN_POSE, never in view
     base_T_patient = se3.inverse(scene.loc_T_base) @ scene.loc_T_patient
     center_base = base_T_patient[:3, :3] @ scene.phantom.center + base_T_patient[:3, 3]
     np.testing.assert_allclose(center_base, [0.60, 0.0, 0.10], atol=1e-5)
@@ -43,7 +44,9 @@ def _data():
 
 
 @pytest.mark.parametrize("change, words", [
-    (lambda d: d["frames"].pop("loc_T_patient"), "phantom: needs frames.loc_T_patient"),
+    (lambda d: d["frames"].pop("loc_T_patient"), "patient_T_image needs frames.loc_T_patient"),
+    (lambda d: [d["frames"].pop(k) for k in ("loc_T_patient", "patient_T_image")],
+     "phantom: needs frames.loc_T_patient"),
     (lambda d: d["rigid_bodies"].pop("patient_drf"), "go together"),
     (lambda d: d["phantom"].update(radius_mm=0.0), "radius_mm > 0"),
     (lambda d: d["phantom"].update(colour=1), "unknown key"),
@@ -57,9 +60,11 @@ def test_bad_patient_sides(change, words):
 
 def test_scene_without_patient_tracks_two_bodies():
     data = copy.deepcopy(_data())
-    for key, sub in (("frames", "loc_T_patient"), ("rigid_bodies", "patient_drf")):
+    for key, sub in (("frames", "loc_T_patient"), ("frames", "patient_T_image"), ("rigid_bodies", "patient_drf"),
+                     ("rigid_bodies", "pointer")):
         data[key].pop(sub)
     data.pop("phantom")
+    data.pop("pointer")
     scene = scene_from_dict(data)
     assert len(scene.tracked_bodies) == 2 and scene.true_tracked_poses(scene.ready_base_T_tcp).shape == (2, 4, 4)
     with pytest.raises(SceneError, match="no patient"):

@@ -4,11 +4,14 @@ With ``/lwr_sim`` and ``/tracker_sim`` running::
 
     scripts/ros python -m tracker_sim.check [--frames 500] [--scene FILE] [--tour N]
 
-subscribes to ``/lwr/ground_truth/tcp_pose``, ``/tracker/tool/pose``,
-``/tracker/base_drf/pose`` and ``/tracker/status``, pairs every tracker pose with the ground
-truth it was measured from (the newest true flange pose stamped at or before it) and
-compares ``loc_T_tool`` with the true ``loc_T_drf @ drf_T_base @ base_T_tcp @ tcp_T_tool``
-(and ``loc_T_drf`` with the scene's). It prints the per-frame error (mean, std, RMS and
+subscribes to ``/lwr/ground_truth/tcp_pose``, the tracker's pose topics and
+``/tracker/status``, pairs every tracker pose with the ground truth it was measured from (the
+newest true flange pose stamped at or before it) and compares ``loc_T_tool`` with the true
+``loc_T_drf @ drf_T_base @ base_T_tcp @ tcp_T_tool`` (and ``loc_T_drf`` with the scene's); with a
+patient in the scene ``loc_T_patient`` with the scene's, and while the simulated hand shows the
+pointer, ``loc_T_pointer`` with ``loc_T_patient @ patient_T_pointer(stamp)`` of the hand that
+``/tracker_sim``'s ``hand_*`` parameters and ``seed`` describe (hold them still during the
+check). It prints the per-frame error (mean, std, RMS and
 max; translation mm, rotation deg), the error of 50-frame averages, the fit's predicted
 per-frame noise, the frame rate and the publication latency, and exits 0 when the
 tracker agrees with the truth within its noise (1 if not, 2 if the streams are missing).
@@ -32,6 +35,10 @@ import numpy as np
 from targeting_core import contract
 
 AVERAGE_FRAMES = 50
+ROBOT_FREE = (contract.PATIENT_DRF, contract.POINTER)
+"""Bodies whose truth needs no robot pose: compared whenever their poses arrive."""
+POSE_TOPICS = {"tool": contract.TRACKER_TOOL_POSE, "base_drf": contract.TRACKER_BASE_DRF_POSE,
+               contract.PATIENT_DRF: contract.TRACKER_PATIENT_DRF_POSE, contract.POINTER: contract.TRACKER_POINTER_POSE}
 
 
 def _stamp(msg) -> float:
@@ -96,8 +103,10 @@ class _Streams:
 
     truth_stamps: list[float] = dataclasses.field(default_factory=list)
     truth_poses: list[np.ndarray] = dataclasses.field(default_factory=list)
-    received: dict[str, list] = dataclasses.field(default_factory=lambda: {"tool": [], "base_drf": []})
+    received: dict[str, list] = dataclasses.field(default_factory=lambda: {name: [] for name in POSE_TOPICS})
     statuses: list = dataclasses.field(default_factory=list)
+    hand: object = None
+    """The simulated hand as /tracker_sim's parameters describe it (None: not asked or no pointer)."""
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -115,7 +124,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
     all_ok = True
-    for name in ("tool", "base_drf"):
+    for name in POSE_TOPICS:
+        if name in ROBOT_FREE and not streams.received[name]:
+            if getattr(scene, name) is not None:
+                print(f"{name}: no poses received" + (f" ({streams.hand.describe()})" if streams.hand else ""))
+            continue
         lines, ok = _compare(name, scene, streams, args.frames)
         print("\n".join(lines))
         all_ok = all_ok and ok
@@ -169,8 +182,10 @@ def _listen(scene, args: argparse.Namespace) -> tuple[_Streams, bool]:
             return callback
 
         client.subscribe(PoseStamped, contract.LWR_GROUND_TRUTH_TCP_POSE, on_truth, contract.SENSOR_DATA)
-        client.subscribe(PoseStamped, contract.TRACKER_TOOL_POSE, on_pose("tool"))
-        client.subscribe(PoseStamped, contract.TRACKER_BASE_DRF_POSE, on_pose("base_drf"))
+        for name, topic in POSE_TOPICS.items():
+            client.subscribe(PoseStamped, topic, on_pose(name))
+        if scene.pointer is not None:
+            streams.hand = _hand_of_node(client, scene)
         client.subscribe(TrackerStatus, contract.TRACKER_STATUS, streams.statuses.append, 50)  # reliable, as published
         deadline = time.monotonic() + args.timeout
         while time.monotonic() < deadline:
@@ -185,10 +200,28 @@ def _listen(scene, args: argparse.Namespace) -> tuple[_Streams, bool]:
     return dataclasses.replace(streams, received=snapshot), tour_ok
 
 
+def _hand_of_node(client, scene):
+    """The :class:`tracker_sim.hand.Hand` that /tracker_sim's ``hand_*`` parameters and seed make."""
+    from rcl_interfaces.msg import ParameterType
+    from rcl_interfaces.srv import GetParameters
+
+    from tracker_sim.hand import Hand, HandSettings
+
+    names = [f"hand_{field.name}" for field in dataclasses.fields(HandSettings)]
+    service = contract.set_parameters_service("tracker_sim").replace("/set_parameters", "/get_parameters")
+    response = client.call(GetParameters, service, GetParameters.Request(names=[*names, "seed"]))
+    fields = {ParameterType.PARAMETER_STRING: "string_value", ParameterType.PARAMETER_DOUBLE: "double_value",
+              ParameterType.PARAMETER_INTEGER: "integer_value"}
+    values = [getattr(value, fields[value.type]) for value in response.values]
+    settings = HandSettings(**{name.removeprefix("hand_"): value
+                               for name, value in zip(names, values[:-1], strict=True)})
+    return Hand(scene, settings, values[-1])
+
+
 def _print_status(statuses: list) -> None:
     """The last status per DRF, the noise it states, and the frame rate over the statuses."""
     last = statuses[-1]
-    for drf in (last.base_drf, last.tool):
+    for drf in (last.base_drf, last.tool, last.patient_drf, last.pointer):
         print(f"  status {drf.name}: {drf.status} visible={drf.visible} markers {drf.markers_seen}/"
               f"{drf.markers_total} fit RMS {drf.fit_rms_mm:.3f} mm {drf.message}")
     print(f"  noise          {last.noise_correlated_fraction:g} of the marker noise variance drifting "
@@ -214,7 +247,7 @@ def _compare(name: str, scene, streams: _Streams, frames: int) -> tuple[list[str
         lines.append(f"  {name}: no frames to compare ({pairs.skipped} skipped while the robot moved, "
                      f"{pairs.unmatched} outside the ground truth received here)")
         return lines, False
-    body = scene.base_drf if name == "base_drf" else scene.tool
+    body = getattr(scene, name)
     summary, ok = summarise(name, np.array(pairs.expected), np.array(pairs.measured),
                             _predicted_rms(body, pairs.expected[-1], scene.tracker),
                             mean_sd_factor(streams.statuses[-1] if streams.statuses else None))
@@ -245,6 +278,14 @@ def _pair_with_truth(name: str, scene, streams: _Streams, frames: int) -> _Pairs
     pairs = _Pairs()
     for stamp, arrival, _, loc_T_measured in streams.received[name][:frames]:
         pairs.latency.append(arrival - stamp)
+        if name in ROBOT_FREE:
+            pointer = streams.hand.patient_T_pointer(stamp) if name == contract.POINTER else np.eye(4)
+            if pointer is None:  # the hand's parameters changed since they were read
+                pairs.unmatched += 1
+                continue
+            pairs.expected.append(scene.loc_T_patient @ pointer)
+            pairs.measured.append(loc_T_measured)
+            continue
         i = bisect.bisect_right(stamps, stamp) - 1
         if i < 1 or i + 1 >= len(stamps):
             pairs.unmatched += 1  # outside the ground truth received here (e.g. before discovery)

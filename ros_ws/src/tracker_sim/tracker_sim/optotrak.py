@@ -242,9 +242,16 @@ class Optotrak:
         self._drift_time_s = float(time_s)
         return self._drift
 
-    def measure(self, loc_T_bodies, time_s: float | None = None) -> tuple[BodyMeasurement, ...]:
+    def measure(self, loc_T_bodies, time_s: float | None = None,
+                unmeasured: Mapping[str, tuple[DrfVisibility, str]] | None = None) -> tuple[BodyMeasurement, ...]:
         """Simulate one frame for the bodies' true poses (sequence or name -> pose mapping),
-        measured at ``time_s`` [s] (needed only for the drift to run on between frames)."""
+        measured at ``time_s`` [s] (needed only for the drift to run on between frames).
+
+        ``unmeasured`` names bodies whose true pose is unknown this frame (no robot pose for the
+        tool, the pointer put away), each with the status and message to report; their poses
+        are placeholders and nothing is reported for them. Their noise is drawn all the same,
+        so the other bodies' measurements do not depend on which bodies are unmeasured."""
+        unmeasured = unmeasured or {}
         poses = self._as_poses(loc_T_bodies)
         true, cos_view, in_volume, facing = self._view(poses)
         seen = in_volume & facing
@@ -262,6 +269,10 @@ class Optotrak:
         results = []
         for i, body in enumerate(self.bodies):
             n = body.marker_count
+            if body.name in unmeasured:
+                status, message = unmeasured[body.name]
+                results.append(BodyMeasurement(body.name, status, None, 0, n, float("nan"), message))
+                continue
             if counts.used[i] == n and counts.ok[i]:  # the common case: every marker seen and fitted
                 results.append(BodyMeasurement(body.name, DrfVisibility.OK, fit_pose[i], n, n, counts.rms_mm[i], "",
                                                positions[i, :n], used[i, :n]))
@@ -415,7 +426,9 @@ class TrackerStream:
         return self.faults.freeze_duration_s <= 0.0 or \
             elapsed < self.faults.freeze_after_s + self.faults.freeze_duration_s
 
-    def next_frame(self, time_s: float, loc_T_bodies=None, reason: str = "no ground truth") -> Frame | None:
+    def next_frame(self, time_s: float, loc_T_bodies=None, reason: str = "no ground truth",
+                   unmeasured: Mapping[str, tuple[DrfVisibility, str]] | None = None) -> Frame | None:
+        """The next frame (class docstring); ``unmeasured`` as in :meth:`Optotrak.measure`."""
         if self._start_s is None:
             self._start_s = float(time_s)
         if self._last is not None and self.frozen_at(time_s):
@@ -427,6 +440,6 @@ class TrackerStream:
             bodies = tuple(BodyMeasurement(b.name, DrfVisibility.NO_GROUND_TRUTH, None, 0, b.marker_count,
                                            float("nan"), reason) for b in self.optotrak.bodies)
         else:
-            bodies = self.optotrak.measure(loc_T_bodies, time_s)
+            bodies = self.optotrak.measure(loc_T_bodies, time_s, unmeasured)
         self._last = Frame(self.frame_number, float(time_s), bodies)
         return self._last

@@ -70,6 +70,17 @@ class RigidBody:
     def marker_count(self) -> int:
         return int(self.markers.shape[0])
 
+    def view_angles_deg(self, loc_T_body: np.ndarray) -> np.ndarray:
+        """Angle ``(..., n)`` [deg] between each marker's emission axis and its line of sight to
+        the camera (at the localizer's origin) for poses ``(..., 4, 4)``: what the visibility cone
+        is held against, for many candidate poses at once."""
+        pose = np.asarray(loc_T_body, dtype=float)
+        rot_t = np.swapaxes(pose[..., :3, :3], -1, -2)
+        points = self.markers @ rot_t + pose[..., None, :3, 3]
+        normals = self.normals @ rot_t
+        cos_view = -np.sum(normals * points, axis=-1) / np.linalg.norm(points, axis=-1)
+        return np.degrees(np.arccos(np.clip(cos_view, -1.0, 1.0)))
+
     def marker_distances(self) -> np.ndarray:
         """Sorted pairwise marker distances [m] (a non-symmetric layout has distinct ones)."""
         diff = self.markers[:, None, :] - self.markers[None, :, :]

@@ -1,27 +1,33 @@
-"""The ``/tracker_sim`` node: a simulated NDI Optotrak Certus watching both DRFs.
+"""The ``/tracker_sim`` node: a simulated NDI Optotrak Certus watching the DRFs and the pointer.
 
 Subscribes to the true flange pose ``/lwr/ground_truth/tcp_pose`` (frame ``lwr_base``),
 computes the true DRF poses from the scene file (``loc_T_tool = loc_T_drf @ drf_T_base @
-base_T_tcp @ tcp_T_tool``), runs the marker-level model of :mod:`tracker_sim.optotrak`
-every frame and publishes
+base_T_tcp @ tcp_T_tool``) and the pointer's from the simulated hand (``loc_T_pointer =
+loc_T_patient @ patient_T_pointer(t)``, :mod:`tracker_sim.hand`, driven by the ``hand_*``
+parameters at run time), runs the marker-level model of :mod:`tracker_sim.optotrak` every
+frame and publishes
 
-* ``/tracker/base_drf/pose``, ``/tracker/tool/pose`` and, with a patient in the scene,
-  ``/tracker/patient_drf/pose`` (PoseStamped, frame ``localizer``, sensor-data QoS, stamped with
-  the measurement time), only for a DRF whose pose was fitted;
+* ``/tracker/base_drf/pose``, ``/tracker/tool/pose`` and, with a patient and a pointer in the
+  scene, ``/tracker/patient_drf/pose`` and ``/tracker/pointer/pose`` (PoseStamped, frame
+  ``localizer``, sensor-data QoS, stamped with the measurement time), only for a body whose pose
+  was fitted;
 * ``/tracker/status`` (TrackerStatus) every frame, whether or not anything was fitted: per
   DRF its visibility and the predicted covariance of one frame's pose, and the tracker's
   noise figures (frame rate, correlation time and share of the drifting marker noise) that
   a consumer needs to know how much averaging frames helps.
 
-Without fresh ground truth (none received within ``ground_truth_timeout_s``, or only
-rejected messages) no pose is published and every DRF reports NO_GROUND_TRUTH with the
-reason; an old pose is never repeated (except by the injected ``fault_freeze_*`` fault).
+Without fresh ground truth of the robot (none received within ``ground_truth_timeout_s``, or
+only rejected messages) the robot's DRFs (base_drf, tool) are not published and report
+NO_GROUND_TRUTH with the reason; the patient DRF and the pointer, which the robot does not
+carry, are measured all the same. An old pose is never repeated (except by the injected
+``fault_freeze_*`` fault).
 """
 
 from __future__ import annotations
 
 import bisect
 import collections
+import dataclasses
 import math
 import threading
 import time
@@ -29,11 +35,12 @@ import time
 import numpy as np
 from builtin_interfaces.msg import Time as TimeMsg
 from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from targeting_core import contract, se3
-from targeting_core.contract import BASE_DRF, LOCALIZER, LWR_BASE, PATIENT_DRF, TOOL, DrfVisibility
+from targeting_core.contract import BASE_DRF, LOCALIZER, LWR_BASE, PATIENT_DRF, POINTER, TOOL, DrfVisibility
 from targeting_core.ros_conversions import pose_stamped_to_matrix
 from targeting_core.ros_node import Param, declare_parameters, run_node, topic_qos
 from targeting_core.ros_tf import (
@@ -47,6 +54,7 @@ from targeting_core.ros_tf import (
 )
 from targeting_interfaces.msg import DrfStatus, TrackerStatus
 from tracker_sim.camera import CameraMove
+from tracker_sim.hand import MAX_MISTOUCH_MM, MAX_TREMOR_MM, MODES, Hand, HandError, HandSettings
 from tracker_sim.optotrak import (
     BodyMeasurement,
     FaultConfig,
@@ -57,10 +65,12 @@ from tracker_sim.optotrak import (
     TrackerConfig,
     TrackerStream,
 )
-from tracker_sim.scene import load_scene
+from tracker_sim.scene import Scene, load_scene
 
 POSE_TOPICS = {BASE_DRF: contract.TRACKER_BASE_DRF_POSE, TOOL: contract.TRACKER_TOOL_POSE,
-               PATIENT_DRF: contract.TRACKER_PATIENT_DRF_POSE}
+               PATIENT_DRF: contract.TRACKER_PATIENT_DRF_POSE, POINTER: contract.TRACKER_POINTER_POSE}
+ROBOT_BODIES = (BASE_DRF, TOOL)
+"""The bodies measured only with the robot's ground truth (the robot's DRFs)."""
 
 
 def tracker_parameters(tracker: TrackerConfig) -> tuple[Param, ...]:
@@ -124,6 +134,25 @@ CAMERA_MOVE_PARAMETERS = (
 """Settable at run time (tracker_sim.camera.CameraMove)."""
 
 
+def hand_parameters(scene: Scene) -> tuple[Param, ...]:
+    """The simulated hand's parameters, settable at run time (``hand_<field>`` of
+    :class:`tracker_sim.hand.HandSettings`); the tremor defaults to the scene's."""
+    tremor_mm = scene.pointer_setup.tremor_mm if scene.pointer_setup is not None else 0.0
+    return (
+        Param("hand_mode", "away", f"what the simulated hand does with the pointer: {' | '.join(MODES)} (away: "
+              "out of view; pivot: tip in the divot, the handle sweeping a cone; touch: tip on hand_fiducial)"),
+        Param("hand_fiducial", "", "the scene fiducial the tip touches in hand_mode touch"),
+        Param("hand_tremor_mm", tremor_mm, "RMS magnitude of the tip's 3-D tremor while touching [mm]", 0.0,
+              MAX_TREMOR_MM),
+        Param("hand_mistouch_fiducial", "", "fault injection: the fiducial touched off its point ('': none)"),
+        Param("hand_mistouch_mm", 0.0, "how far off that fiducial the tip is placed, tangent to the head [mm]",
+              0.0, MAX_MISTOUCH_MM),
+    )
+
+
+HAND_PARAMETER_NAMES = tuple(f"hand_{field.name}" for field in dataclasses.fields(HandSettings))
+
+
 def quat_xyzw(rotation_matrix: np.ndarray) -> tuple[float, float, float, float]:
     """Unit quaternion (x, y, z, w), w >= 0, of one rotation matrix, in plain Python floats.
 
@@ -172,17 +201,20 @@ NO_COVARIANCE = np.zeros(36)
 NO_COVARIANCE.setflags(write=False)
 
 
-def make_status(frame_rate_hz: float, tracker: TrackerConfig) -> TrackerStatus:
-    """The TrackerStatus the node reuses every frame, with what does not change: frame, DRF
-    names and the tracker's noise figures."""
+def make_status(frame_rate_hz: float, tracker: TrackerConfig, absent: tuple[str, ...] = ()) -> TrackerStatus:
+    """The TrackerStatus the node reuses every frame, with what does not change: frame, body
+    names, the tracker's noise figures, and the bodies ``absent`` from the scene (NOT_VISIBLE,
+    no markers, for good)."""
     msg = TrackerStatus()
     msg.header.frame_id = LOCALIZER
-    msg.base_drf.name, msg.tool.name, msg.patient_drf.name = BASE_DRF, TOOL, PATIENT_DRF
     msg.frame_rate_hz = float(frame_rate_hz)
     msg.noise_correlation_time_s = float(tracker.noise_correlation_time_s)
     msg.noise_correlated_fraction = float(tracker.noise_correlated_fraction)
-    for drf in (msg.base_drf, msg.tool, msg.patient_drf):
-        drf.pose_covariance = NO_COVARIANCE
+    for name in POSE_TOPICS:
+        drf = getattr(msg, name)
+        drf.name, drf.pose_covariance = name, NO_COVARIANCE
+        if name in absent:
+            drf.status, drf.fit_rms_mm, drf.message = DrfVisibility.NOT_VISIBLE, float("nan"), f"no {name} in the scene"
     return msg
 
 
@@ -244,6 +276,11 @@ class TrackerSimNode(Node):
         self.camera = CameraMove(seed)
         self._camera_lock = threading.Lock()
         self._arm_camera_move(p["fault_camera_move_after_s"], p["fault_camera_move_mm"], p["fault_camera_move_deg"])
+        self._seed = seed
+        hand = declare_parameters(self, hand_parameters(self.scene))
+        self._hand = Hand(self.scene, self._hand_settings(hand), seed)  # a bad setting ends the start
+        self.get_logger().info(self._hand.describe())
+        self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._on_parameters_set)
 
         # Ground truth: (stamp [s], pose) in arrival order, plus the arrival time of the last one.
@@ -258,11 +295,13 @@ class TrackerSimNode(Node):
         self._pose_msgs = {name: PoseStamped() for name in POSE_TOPICS}
         for msg in self._pose_msgs.values():
             msg.header.frame_id = LOCALIZER
-        self._status_msg = make_status(self.frame_rate_hz, self.scene.tracker)
+        tracked = {body.name for body in self.scene.tracked_bodies}
+        self._status_msg = make_status(self.frame_rate_hz, self.scene.tracker,
+                                       tuple(name for name in POSE_TOPICS if name not in tracked))
         self.covariances = PoseCovarianceCache(self.scene.tracked_bodies, self.scene.tracker)
 
         self._pose_pubs = {name: self.create_publisher(PoseStamped, topic, topic_qos(topic))
-                           for name, topic in POSE_TOPICS.items()}
+                           for name, topic in POSE_TOPICS.items() if name in tracked}
         # Reliable with a deep queue: a reliable subscriber sees every status change; the
         # contract's sensor-data subscribers are matched by it too.
         status_qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
@@ -363,6 +402,36 @@ class TrackerSimNode(Node):
     def _on_parameters_set(self, parameters) -> None:
         if any(param.name in {p.name for p in CAMERA_MOVE_PARAMETERS} for param in parameters):
             self._arm_camera_move(*(float(self.get_parameter(p.name).value) for p in CAMERA_MOVE_PARAMETERS))
+        if any(param.name in HAND_PARAMETER_NAMES for param in parameters):
+            self._set_hand(self._hand_settings({name: self.get_parameter(name).value for name in HAND_PARAMETER_NAMES}))
+
+    # ------------------------------------------------------------------ the simulated hand
+
+    @staticmethod
+    def _hand_settings(values: dict) -> HandSettings:
+        return HandSettings(**{name.removeprefix("hand_"): value for name, value in values.items()
+                               if name in HAND_PARAMETER_NAMES})
+
+    def _check_parameters(self, parameters) -> SetParametersResult:
+        """Refuse, at set time, a hand setting the scene cannot carry out (naming the parameter)."""
+        changes = {param.name.removeprefix("hand_"): param.value for param in parameters
+                   if param.name in HAND_PARAMETER_NAMES}
+        if changes:
+            try:
+                dataclasses.replace(self._hand.settings, **changes).check(self.scene)
+            except HandError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _set_hand(self, settings: HandSettings) -> None:
+        """Swap in the hand for ``settings``; the frame thread takes it at its next frame."""
+        try:
+            hand = Hand(self.scene, settings, self._seed)
+        except HandError as exc:  # refused at set time already; never leave the old hand half-changed
+            self.get_logger().error(f"hand not changed: {exc}")
+            return
+        self._hand = hand
+        self.get_logger().info(hand.describe())
 
     def _camera_moved(self, loc_T_bodies: np.ndarray | None) -> np.ndarray | None:
         """The bodies' true poses seen from where the camera now is (it may jump this frame)."""
@@ -431,11 +500,15 @@ class TrackerSimNode(Node):
         meas_ns = now_ns - int(round(self.latency_s * 1e9))
         meas_s = meas_ns * 1e-9
         base_T_tcp, reason = self._ground_truth_at(meas_s)
-        loc_T_bodies = None
-        if base_T_tcp is not None:
-            loc_T_bodies = self.scene.true_tracked_poses(base_T_tcp)
-        loc_T_bodies = self._camera_moved(loc_T_bodies)
-        frame = self.stream.next_frame(meas_s, loc_T_bodies, reason)
+        hand = self._hand
+        patient_T_pointer = hand.patient_T_pointer(meas_s)  # the hand moves on the tracker's frame time
+        unmeasured = {}
+        if base_T_tcp is None:
+            unmeasured = {name: (DrfVisibility.NO_GROUND_TRUTH, reason) for name in ROBOT_BODIES}
+        if patient_T_pointer is None and self.scene.pointer is not None:
+            unmeasured[POINTER] = (DrfVisibility.NOT_VISIBLE, hand.away_reason)
+        loc_T_bodies = self._camera_moved(self.scene.true_tracked_poses(base_T_tcp, patient_T_pointer))
+        frame = self.stream.next_frame(meas_s, loc_T_bodies, reason, unmeasured)
         if frame is None:  # injected dropout: this frame never reaches the bus
             return
         stamp = TimeMsg(sec=meas_ns // 1_000_000_000, nanosec=meas_ns % 1_000_000_000)
