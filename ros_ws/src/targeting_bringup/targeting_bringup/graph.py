@@ -7,6 +7,7 @@ parameter file holds every node's section), its output in ``RUN_DIR/logs/NODE.lo
 
 from __future__ import annotations
 
+import ctypes
 import dataclasses
 import datetime
 import os
@@ -160,7 +161,7 @@ class Graph:
         self._logs[log_name] = log
         self._log_paths[log_name] = path
         return subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
-                                env=dict(os.environ))
+                                env=dict(os.environ), preexec_fn=_die_with_parent())
 
     def _recorder_output(self, restart: int) -> str | None:
         """The bag of the recorder's ``restart``-th start (a restart writes a new bag beside the
@@ -353,6 +354,25 @@ def _read(path: pathlib.Path) -> str:
         return path.read_text(errors="replace")
     except OSError:
         return ""
+
+
+PR_SET_PDEATHSIG = 1
+"""prctl(2) option: the signal a process gets when the thread that started it ends."""
+
+
+def _die_with_parent():
+    """A ``preexec_fn`` that has a node get SIGTERM (a clean stop: the recorder closes its bag)
+    when the launcher dies, even by SIGKILL: a killed ``make bench`` or test left its nodes running
+    on, a core busy for an hour. Only from the main thread (the death signal follows the starting
+    thread, and a worker thread ending must not stop the graph) and only on Linux."""
+    if not sys.platform.startswith("linux") or threading.current_thread() is not threading.main_thread():
+        return None
+    libc = ctypes.CDLL(None, use_errno=True)
+
+    def set_death_signal() -> None:
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+
+    return set_death_signal
 
 
 def _stop_process(proc: subprocess.Popen, timeout: float) -> None:
