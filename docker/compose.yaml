@@ -32,6 +32,10 @@ services:
     <<: *node
     command: ["targeting_core", "targeting", "--ros-args", "--params-file",
               "ros_ws/src/targeting_bringup/config/default.yaml"]
+  registration:
+    <<: *node
+    command: ["registration", "registration", "--ros-args", "--params-file",
+              "ros_ws/src/targeting_bringup/config/default.yaml"]
   recorder:
     <<: *node
     command: ["targeting_bag", "recorder", "--ros-args", "--params-file",

@@ -44,6 +44,7 @@ ROSDEP_KEYS = {
     "pytest": "python3-pytest",
     "hypothesis": "python3-hypothesis",
     "jsonschema": "python3-jsonschema",
+    "pyigtl": "python3-pyigtl-pip",
 }
 """rosdep key of every third-party Python import of the packages."""
 

@@ -18,6 +18,15 @@ lwr_sim:
     min_motion_duration: 3.0      # [s] real time, before time_scale (a correction takes ~3 s)
     ik_limit_margin_deg: 1.0      # IK solutions stay this far inside the joint limits
     claim_lease_s: 3.0            # a claim on the arm (/lwr/claim_arm) lapses this long after its last renewal [s]
+    joint_trajectory_controller:  # FollowJointTrajectory (README "FollowJointTrajectory")
+      action_monitor_rate: 20.0   # feedback [Hz]
+      update_rate: 100.0          # tolerance checks [Hz of trajectory time]
+      tracking_delay: 0.005       # the arm follows the setpoint this late [s]
+      constraints:
+        stopped_velocity_tolerance: 0.01  # default goal velocity tolerance [rad/s]
+        goal_time: 0.0            # default goal_time_tolerance [s] (0: no deadline)
+        trajectory: 0.0           # default path position tolerance [rad] (0: unchecked)
+        goal: 0.0                 # default goal position tolerance [rad] (0: unchecked)
     kinematic_error:
       seed: 7                     # draws the true robot's joint offsets / link errors
       position_mm: 1.18           # median true-vs-nominal flange position error (paper: 1.18 mm)

@@ -1,6 +1,7 @@
 """The ``/lwr_sim`` node: a simulated KUKA LWR 4+ that is as inaccurate as a real one.
 
-It serves ``/lwr/move_to_pose`` (IK on the nominal model, then a quintic joint trajectory),
+It serves ``/lwr/move_to_pose`` (IK on the nominal model, then a quintic joint trajectory) and
+FollowJointTrajectory (:mod:`lwr_sim.ros_trajectory_server`; the two share the one motion),
 and publishes ``/joint_states``, ``/lwr/tcp_pose`` (nominal FK: what the robot believes) and
 ``/lwr/ground_truth/tcp_pose`` (FK of the true model with its kinematic errors and the
 per-motion repeatability scatter: for the tracker simulation and evaluation only).
@@ -22,7 +23,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from lwr_sim import urdf_tree
+from lwr_sim import ros_trajectory_server, urdf_tree
 from lwr_sim.arm_claim import ArmClaim
 from lwr_sim.kinematics import (
     JOINT_NAMES,
@@ -93,7 +94,7 @@ class LwrSimNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__("lwr_sim", **kwargs)
-        declare_parameters(self, PARAMETERS)
+        declare_parameters(self, PARAMETERS + ros_trajectory_server.PARAMETERS)
         param = lambda name: self.get_parameter(name).value  # noqa: E731
 
         urdf = param("urdf_path") or None
@@ -159,10 +160,12 @@ class LwrSimNode(Node):
                             callback_group=ReentrantCallbackGroup())
         self.create_service(ClaimArm, contract.LWR_CLAIM_ARM, self._claim_arm, qos_profile=REQUEST_QOS,
                             callback_group=ReentrantCallbackGroup())
+        self._trajectory_server = ros_trajectory_server.TrajectoryServer(self)
         self._publisher_thread.start()
         ready = self._nominal.forward(q0)
         self.get_logger().info(
-            f"ready: action {contract.MOVE_TO_POSE}, service {contract.CHECK_REACH}, {contract.LWR_CLAIM_ARM}; "
+            f"ready: actions {contract.MOVE_TO_POSE}, {contract.LWR_FOLLOW_JOINT_TRAJECTORY}, "
+            f"service {contract.CHECK_REACH}, {contract.LWR_CLAIM_ARM}; "
             f"flange at "
             f"{np.round(ready[:3, 3] * 1e3, 2).tolist()} mm (nominal), "
             f"{np.round(self._true.forward(q0)[:3, 3] * 1e3, 2).tolist()} mm (true)")

@@ -40,6 +40,20 @@ POINTER = "pointer"
 POINTER_TIP = "pointer_tip"
 """The pointer's tip (origin only; found by pivot calibration)."""
 
+# ------------------------------------------------------------------------------ OpenIGTLink
+
+IGTL_DEFAULT_PORT = 18944
+"""PlusServer's default OpenIGTLink port: where /igtl_tracker connects by default."""
+IGTL_SERVER_PORT = 18945
+"""/igtl_server's default port (next to PLUS's, so both can run on one machine)."""
+IGTL_TRANSFORM_NAMES = {BASE_DRF: "BaseToTracker", TOOL: "ToolToTracker", PATIENT_DRF: "PatientToTracker",
+                        POINTER: "PointerToTracker"}
+"""The TRANSFORM device names (PLUS's ``<From>To<To>``, 4x4 in mm) of the tracked bodies in ``localizer``."""
+IGTL_GUIDE_TIP_TO_IMAGE = "GuideTipToImage"
+"""/igtl_server: the guide's tip (frame ``tip``) in ``image`` [mm], while a registration is in force."""
+IGTL_TARGET_TO_TRACKER = "TargetToTracker"
+"""/igtl_server: the running goal's target pose (frame ``target``) in ``localizer`` [mm]."""
+
 # ---------------------------------------------------------------------------------- topics
 
 TRACKER_BASE_DRF_POSE = "/tracker/base_drf/pose"
@@ -76,6 +90,8 @@ CHECK_REACH = "/lwr/check_reach"
 """Inverse kinematics on the nominal model for candidate flange poses, no motion."""
 LWR_CLAIM_ARM = "/lwr/claim_arm"
 """Claim the arm for a sequence of motions (ClaimArm): other owners' MoveToPose goals end BUSY."""
+LWR_FOLLOW_JOINT_TRAJECTORY = "/lwr/joint_trajectory_controller/follow_joint_trajectory"
+"""control_msgs/action/FollowJointTrajectory over lwr_joint_1..7 (joint_trajectory_controller semantics)."""
 REGISTRATION_PIVOT_CALIBRATE = "/registration/pivot_calibrate"
 """Pivot calibration of the pointer (PivotCalibrate): the tip in ``pointer`` from a pivoting motion."""
 REGISTRATION_TOUCH = "/registration/touch"

@@ -55,6 +55,7 @@ from targeting_core.ros_tf import (
 from targeting_interfaces.msg import DrfStatus, TrackerStatus
 from tracker_sim.camera import CameraMove
 from tracker_sim.hand import MAX_MISTOUCH_MM, MAX_TREMOR_MM, MODES, Hand, HandError, HandSettings
+from tracker_sim.igtl_out import PlusLikeServer
 from tracker_sim.optotrak import (
     BodyMeasurement,
     FaultConfig,
@@ -118,6 +119,9 @@ def tracker_parameters(tracker: TrackerConfig) -> tuple[Param, ...]:
               "after the first frame (fault injection; 0: off) [s]", 0.0, 1e6, read_only=True),
         Param("fault_freeze_duration_s", 0.0, "how long the freeze lasts; 0: for good [s]", 0.0, 1e6,
               read_only=True),
+        Param("igtl_port", 0, "also serve the measured poses as a PLUS-like OpenIGTLink server on this port "
+              "(127.0.0.1; TRANSFORMs ToolToTracker, BaseToTracker, PatientToTracker, PointerToTracker in mm); "
+              "0: off", 0, 65535, read_only=True),
         *CAMERA_MOVE_PARAMETERS,
     )
 
@@ -316,6 +320,9 @@ class TrackerSimNode(Node):
         self.frames_skipped = 0
         self._frame_thread = threading.Thread(target=self._frame_loop, name="tracker_frames", daemon=True)
         self._start_scene()
+        self.igtl = PlusLikeServer(p["igtl_port"]) if p["igtl_port"] else None
+        if self.igtl is not None:
+            self.get_logger().info(f"OpenIGTLink: serving the measured poses on 127.0.0.1:{self.igtl.port}")
 
         self.get_logger().info(
             f"tracker_sim: scene {self.scene.path}, frame rate {self.frame_rate_hz:g} Hz, latency "
@@ -362,6 +369,8 @@ class TrackerSimNode(Node):
         self._stop.set()
         if self._frame_thread.is_alive() and threading.current_thread() is not self._frame_thread:
             self._frame_thread.join(timeout=2.0)
+        if self.igtl is not None:
+            self.igtl.close()
         super().destroy_node()
 
     def _frame_loop(self) -> None:
@@ -518,6 +527,8 @@ class TrackerSimNode(Node):
                     fill_pose_stamped(self._pose_msgs[body.name], body.loc_T_body, stamp))
         self._status_pub.publish(fill_status(self._status_msg, frame, stamp, self.covariances))
         self._send_transforms(frame, stamp)
+        if self.igtl is not None:
+            self.igtl.send_frame({body.name: body.loc_T_body for body in frame.bodies}, meas_ns * 1e-9)
         for body in frame.bodies:
             if body.status != self._last_status[body.name]:
                 self._log_transition(body.name, body.status, body.message)

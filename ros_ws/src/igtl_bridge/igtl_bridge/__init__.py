@@ -1,0 +1,1 @@
+"""OpenIGTLink in and out: a PLUS-like stream to the tracker topics, the graph's state to Slicer."""

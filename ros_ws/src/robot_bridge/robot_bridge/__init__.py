@@ -1,0 +1,1 @@
+"""robot_bridge: the project's robot contract over any FollowJointTrajectory arm."""
