@@ -39,6 +39,9 @@ READY_LINES = {
     "registration": "]: registration ready",
     "tracker_sim": "]: tracker_sim: scene ",
     "recorder": "]: recording ",
+    "robot_bridge": "]: ready: ",
+    "igtl_tracker": "]: igtl_tracker: ",
+    "igtl_server": "]: igtl_server: serving on ",
 }
 """The log line that each node writes when it has finished starting, by executable name
 (rclpy's log format: ``[INFO] [stamp] [node]: message``)."""

@@ -19,6 +19,7 @@
   <exec_depend>pinocchio</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
+  <test_depend>action_msgs</test_depend>
   <test_depend>lwr_sim</test_depend>
   <test_depend>python3-pytest</test_depend>
 

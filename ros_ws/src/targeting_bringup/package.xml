@@ -16,6 +16,8 @@
   <exec_depend>calibration</exec_depend>
   <exec_depend>registration</exec_depend>
   <exec_depend>targeting_bag</exec_depend>
+  <exec_depend>robot_bridge</exec_depend>
+  <exec_depend>igtl_bridge</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>

@@ -34,3 +34,4 @@ lwr_sim:
     repeatability_mm: 0.05        # +-3 sigma flange scatter of every executed motion (LWR 4+: +-0.05 mm)
     repeatability_seed: 11        # -1: a different scatter on every start
     urdf_path: ""                 # empty: the installed share/lwr_sim/urdf/lwr4plus.urdf
+    serve_pose_interface: true    # false: no /lwr/move_to_pose, /lwr/check_reach, /lwr/claim_arm, /lwr/tcp_pose (robot_bridge serves them)

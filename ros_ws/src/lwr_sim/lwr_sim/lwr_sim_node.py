@@ -5,6 +5,9 @@ FollowJointTrajectory (:mod:`lwr_sim.ros_trajectory_server`; the two share the o
 and publishes ``/joint_states``, ``/lwr/tcp_pose`` (nominal FK: what the robot believes) and
 ``/lwr/ground_truth/tcp_pose`` (FK of the true model with its kinematic errors and the
 per-motion repeatability scatter: for the tracker simulation and evaluation only).
+With ``serve_pose_interface`` false it is an arm behind a standard controller only: no
+MoveToPose, CheckReach, ClaimArm or ``/lwr/tcp_pose`` (robot_bridge serves those over its
+FollowJointTrajectory); the trajectory action, joint states, URDF and ground truth stay.
 All kinematics live in :mod:`lwr_sim.kinematics`; this file is the ROS adapter.
 """
 
@@ -86,6 +89,10 @@ PARAMETERS = (
           read_only=True),
     Param("urdf_path", "", "URDF of the robot ('' = the installed share/lwr_sim/urdf/lwr4plus.urdf)",
           read_only=True),
+    Param("serve_pose_interface", True,
+          f"Serve {contract.MOVE_TO_POSE}, {contract.CHECK_REACH}, {contract.LWR_CLAIM_ARM} and publish "
+          f"{contract.LWR_TCP_POSE} (false: robot_bridge serves them over {contract.LWR_FOLLOW_JOINT_TRAJECTORY})",
+          read_only=True),
 )
 
 
@@ -132,7 +139,9 @@ class LwrSimNode(Node):
 
         self._joint_pub = self.create_publisher(JointState, contract.JOINT_STATES,
                                                 topic_qos(contract.JOINT_STATES))
-        self._tcp_pub = self.create_publisher(PoseStamped, contract.LWR_TCP_POSE, topic_qos(contract.LWR_TCP_POSE))
+        serve_pose_interface = bool(param("serve_pose_interface"))
+        self._tcp_pub = (self.create_publisher(PoseStamped, contract.LWR_TCP_POSE, topic_qos(contract.LWR_TCP_POSE))
+                         if serve_pose_interface else None)
         self._truth_pub = self.create_publisher(PoseStamped, contract.LWR_GROUND_TRUTH_TCP_POSE,
                                                 topic_qos(contract.LWR_GROUND_TRUTH_TCP_POSE))
         # The links in the tree (docs/design.md §9): the URDF as the model, fixed joints once,
@@ -151,6 +160,22 @@ class LwrSimNode(Node):
         self._stopping = threading.Event()
         self._publisher_thread = threading.Thread(target=self._publish_loop, name="lwr_sim_state",
                                                   daemon=True)
+        if serve_pose_interface:
+            self._serve_pose_interface()
+        self._trajectory_server = ros_trajectory_server.TrajectoryServer(self)
+        self._publisher_thread.start()
+        ready = self._nominal.forward(q0)
+        served = (f"actions {contract.MOVE_TO_POSE}, {contract.LWR_FOLLOW_JOINT_TRAJECTORY}, service "
+                  f"{contract.CHECK_REACH}, {contract.LWR_CLAIM_ARM}" if serve_pose_interface else
+                  f"action {contract.LWR_FOLLOW_JOINT_TRAJECTORY} only (serve_pose_interface false)")
+        self.get_logger().info(
+            f"ready: {served}; "
+            f"flange at "
+            f"{np.round(ready[:3, 3] * 1e3, 2).tolist()} mm (nominal), "
+            f"{np.round(self._true.forward(q0)[:3, 3] * 1e3, 2).tolist()} mm (true)")
+
+    def _serve_pose_interface(self) -> None:
+        """The project's own robot interface: MoveToPose, CheckReach, ClaimArm."""
         self._server = PromptActionServer(
             self, MoveToPose, contract.MOVE_TO_POSE, execute_callback=self._execute,
             goal_callback=self._on_goal, cancel_callback=self._on_cancel,
@@ -160,15 +185,6 @@ class LwrSimNode(Node):
                             callback_group=ReentrantCallbackGroup())
         self.create_service(ClaimArm, contract.LWR_CLAIM_ARM, self._claim_arm, qos_profile=REQUEST_QOS,
                             callback_group=ReentrantCallbackGroup())
-        self._trajectory_server = ros_trajectory_server.TrajectoryServer(self)
-        self._publisher_thread.start()
-        ready = self._nominal.forward(q0)
-        self.get_logger().info(
-            f"ready: actions {contract.MOVE_TO_POSE}, {contract.LWR_FOLLOW_JOINT_TRAJECTORY}, "
-            f"service {contract.CHECK_REACH}, {contract.LWR_CLAIM_ARM}; "
-            f"flange at "
-            f"{np.round(ready[:3, 3] * 1e3, 2).tolist()} mm (nominal), "
-            f"{np.round(self._true.forward(q0)[:3, 3] * 1e3, 2).tolist()} mm (true)")
 
     # ------------------------------------------------------------------ state
 
@@ -258,7 +274,8 @@ class LwrSimNode(Node):
     def _publish_poses(self) -> None:
         q, _, scatter = self._state()
         stamp = self.get_clock().now().to_msg()
-        self._tcp_pub.publish(matrix_to_pose_stamped(self._nominal.forward(q), contract.LWR_BASE, stamp))
+        if self._tcp_pub is not None:
+            self._tcp_pub.publish(matrix_to_pose_stamped(self._nominal.forward(q), contract.LWR_BASE, stamp))
         self._truth_pub.publish(matrix_to_pose_stamped(self._true.forward(q + scatter), contract.LWR_BASE, stamp))
 
     # ------------------------------------------------------------------ reach

@@ -53,15 +53,19 @@ CANCEL_WAIT_S = 2.0
 PARAMETERS = (
     Param("trajectory_action", contract.LWR_FOLLOW_JOINT_TRAJECTORY,
           "The arm's control_msgs/FollowJointTrajectory action (lbr_fri_ros2_stack: "
-          "/lbr/joint_trajectory_controller/follow_joint_trajectory)", read_only=True),
+          f"{contract.LBR_FOLLOW_JOINT_TRAJECTORY})", read_only=True),
     Param("joint_names", [""], "The controller's joints in its order ([''] = the URDF chain's from base_link to "
-          "tip_link; lbr_fri_ros2_stack: lbr_A1..lbr_A7)", read_only=True),
+          f"tip_link; lbr_fri_ros2_stack: {', '.join(contract.LBR_JOINT_NAMES)})", read_only=True),
     Param("base_link", contract.LWR_BASE, f"URDF link that is the contract's {contract.LWR_BASE} "
           "(lbr_fri_ros2_stack: lbr_link_0)", read_only=True),
     Param("tip_link", contract.LWR_TCP, f"URDF link that is the contract's {contract.LWR_TCP} "
           "(lbr_fri_ros2_stack: lbr_link_ee)", read_only=True),
-    Param("robot_description_file", "", f"URDF file ('' = the arm's {contract.ROBOT_DESCRIPTION} topic)",
-          read_only=True),
+    Param("robot_description_file", "", "URDF file ('' = the arm's robot_description_topic)", read_only=True),
+    Param("joint_states_topic", contract.JOINT_STATES,
+          f"The arm's sensor_msgs/JointState topic (lbr_fri_ros2_stack: {contract.LBR_JOINT_STATES})", read_only=True),
+    Param("robot_description_topic", contract.ROBOT_DESCRIPTION,
+          f"The arm's URDF topic, std_msgs/String, transient local (lbr_fri_ros2_stack: "
+          f"{contract.LBR_ROBOT_DESCRIPTION})", read_only=True),
     Param("time_scale", 1.0, "Motion time multiplier: 1.0 = real time, tests use ~0.01", 1e-4, 100.0),
     Param("velocity_scaling", 0.2, "Fraction of the URDF's joint speed limits a motion may use", 0.01, 1.0),
     Param("min_motion_duration", 3.0, "Shortest motion [s] in real time, before time_scale", 0.0, 60.0),
@@ -88,9 +92,9 @@ class RobotBridgeNode(Node):
         super().__init__("robot_bridge", **kwargs)
         declare_parameters(self, PARAMETERS)
         param = lambda name: self.get_parameter(name).value  # noqa: E731
-        self._action_name = str(param("trajectory_action"))
-        if not self._action_name.startswith("/") or " " in self._action_name:
-            raise ValueError(f"trajectory_action must be an absolute action name, got {self._action_name!r}")
+        self._action_name = _absolute_name(param, "trajectory_action")
+        self._joint_topic = _absolute_name(param, "joint_states_topic")
+        self._description_topic = _absolute_name(param, "robot_description_topic")
         self._joint_names = tuple(n for n in param("joint_names") if n)
         self._links = (str(param("base_link")), str(param("tip_link")))
         self._lock = threading.Lock()
@@ -107,9 +111,10 @@ class RobotBridgeNode(Node):
             except OSError as exc:
                 raise ValueError(f"robot_description_file {path}: {exc.strerror}") from None
         else:
-            self.create_subscription(String, contract.ROBOT_DESCRIPTION, self._on_description,
+            # The contract's QoS for the arm's topics under any name (the URDF latched).
+            self.create_subscription(String, self._description_topic, self._on_description,
                                      topic_qos(contract.ROBOT_DESCRIPTION), callback_group=group)
-        self.create_subscription(JointState, contract.JOINT_STATES, self._on_joints,
+        self.create_subscription(JointState, self._joint_topic, self._on_joints,
                                  topic_qos(contract.JOINT_STATES), callback_group=group)
         self._server = PromptActionServer(
             self, MoveToPose, contract.MOVE_TO_POSE, execute_callback=self._execute,
@@ -135,9 +140,9 @@ class RobotBridgeNode(Node):
 
     def _on_description(self, msg: String) -> None:
         try:
-            self._load(msg.data, f"on {contract.ROBOT_DESCRIPTION}")
+            self._load(msg.data, f"on {self._description_topic}")
         except ChainError as exc:
-            self.get_logger().error(f"{contract.ROBOT_DESCRIPTION} refused: {exc}")
+            self.get_logger().error(f"{self._description_topic} refused: {exc}")
 
     def _on_joints(self, msg: JointState) -> None:
         chain = self._chain
@@ -146,7 +151,7 @@ class RobotBridgeNode(Node):
         try:
             q = joints_from_state(list(msg.name), list(msg.position), chain.joint_names)
         except MotionError as exc:
-            self.get_logger().warning(f"ignoring {contract.JOINT_STATES}: {exc}", throttle_duration_sec=5.0)
+            self.get_logger().warning(f"ignoring {self._joint_topic}: {exc}", throttle_duration_sec=5.0)
             return
         with self._lock:
             self._joints = (time.monotonic(), q)
@@ -157,12 +162,11 @@ class RobotBridgeNode(Node):
         with self._lock:
             chain, joints = self._chain, self._joints
         if chain is None:
-            raise MotionError("robot failed: no robot model yet (waiting for the URDF on "
-                              f"{contract.ROBOT_DESCRIPTION})")
+            raise MotionError(f"robot failed: no robot model yet (waiting for the URDF on {self._description_topic})")
         limit = float(self.get_parameter("joint_state_timeout").value)
         if joints is None or time.monotonic() - joints[0] > limit:
             age = "none received" if joints is None else f"the last {time.monotonic() - joints[0]:.1f} s ago"
-            raise MotionError(f"robot failed: no {contract.JOINT_STATES} of the arm within {limit:g} s ({age})")
+            raise MotionError(f"robot failed: no {self._joint_topic} of the arm within {limit:g} s ({age})")
         return chain, joints[1]
 
     # ------------------------------------------------------------------ reach and claim
@@ -347,32 +351,52 @@ class RobotBridgeNode(Node):
 
     def _wait(self, future, goal_handle, timeout: float, trajectory_handle):
         """The future's result, or why there is none: 'canceled' (the client canceled; the
-        trajectory was canceled too), the controller gone for ``controller_timeout``, or no
+        trajectory was canceled too), the controller lost (its action unseen for
+        ``controller_timeout``, or the arm's joint states silent for ``joint_state_timeout``:
+        a killed controller stays on the graph for the middleware's lease, seconds), or no
         answer within ``timeout`` (the trajectory is then canceled)."""
         deadline = time.monotonic() + timeout
         gone_since = None
-        gone_limit = float(self.get_parameter("controller_timeout").value)
         while not self._trajectory.wait(future, 0.005):
             now = time.monotonic()
             if goal_handle.is_cancel_requested or not self.context.ok():
                 self._stop(trajectory_handle)
                 return "canceled"
-            if self._trajectory.server_is_ready():
-                gone_since = None
-            elif (gone_since := gone_since or now) and now - gone_since > gone_limit:
-                return (f"robot failed: controller {self._action_name} disappeared during the motion "
-                        f"(unseen for {now - gone_since:.2f} s)")
+            gone_since = None if self._trajectory.server_is_ready() else gone_since or now
+            if lost := self._lost(now, gone_since):
+                if trajectory_handle is not None:
+                    trajectory_handle.cancel_goal_async()  # in case it still runs; no answer awaited
+                return f"robot failed: controller {self._action_name} lost during the motion: {lost}"
             if now > deadline:
                 self._stop(trajectory_handle)
                 return (f"robot failed: controller {self._action_name}: no answer within {timeout:.2f} s; "
                         "trajectory canceled")
         return future.result()
 
+    def _lost(self, now: float, gone_since: float | None) -> str:
+        """Why the controller counts as lost at ``now`` ('' while it does not)."""
+        gone_limit = float(self.get_parameter("controller_timeout").value)
+        if gone_since is not None and now - gone_since > gone_limit:
+            return f"its action unseen for {now - gone_since:.2f} s"
+        with self._lock:
+            last = self._joints[0] if self._joints is not None else now
+        if now - last > float(self.get_parameter("joint_state_timeout").value):
+            return f"no {self._joint_topic} for {now - last:.2f} s"
+        return ""
+
     def _stop(self, trajectory_handle) -> None:
         """Cancel the controller's trajectory (the arm stops) and wait for it to confirm."""
         if trajectory_handle is not None:
             self._trajectory.wait(trajectory_handle.cancel_goal_async(), CANCEL_WAIT_S)
             self._trajectory.wait(trajectory_handle.get_result_async(), CANCEL_WAIT_S)
+
+
+def _absolute_name(param, name: str) -> str:
+    """The value of the parameter ``name``, which must be an absolute ROS name."""
+    value = str(param(name))
+    if not value.startswith("/") or " " in value:
+        raise ValueError(f"{name} must be an absolute ROS name, got {value!r}")
+    return value
 
 
 def _duration(seconds: float) -> Duration:

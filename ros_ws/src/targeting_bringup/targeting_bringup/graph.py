@@ -34,14 +34,29 @@ class NodeSpec:
     topics: tuple[str, ...] = ()
     services: tuple[str, ...] = ()
     actions: tuple[str, ...] = ()
+    switched: tuple[tuple[str, tuple[str, ...]], ...] = ()
+    """``(parameter, names)``: offers of the above that the node drops when its boolean
+    ``parameter`` is false (the simulators' ``serve_pose_interface``, ``publish_topics``)."""
+
+    def offers(self, params: dict) -> tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]]:
+        """The topics, services and actions the node offers with its parameters ``params``."""
+        off = {name for parameter, names in self.switched if params.get(parameter, True) is False for name in names}
+        return tuple(tuple(n for n in names if n not in off) for names in (self.topics, self.services, self.actions))
 
 
 NODES: dict[str, NodeSpec] = {spec.name: spec for spec in [
     NodeSpec("lwr_sim", contract.NODE_PACKAGES["lwr_sim"], "lwr_sim",
              topics=(contract.JOINT_STATES, contract.LWR_TCP_POSE, contract.LWR_GROUND_TRUTH_TCP_POSE),
-             actions=(contract.MOVE_TO_POSE,)),
+             actions=(contract.MOVE_TO_POSE, contract.LWR_FOLLOW_JOINT_TRAJECTORY),
+             switched=(("serve_pose_interface", (contract.LWR_TCP_POSE, contract.MOVE_TO_POSE)),)),
     NodeSpec("tracker_sim", contract.NODE_PACKAGES["tracker_sim"], "tracker_sim",
+             topics=(contract.TRACKER_STATUS,), switched=(("publish_topics", (contract.TRACKER_STATUS,)),)),
+    NodeSpec("robot_bridge", contract.NODE_PACKAGES["robot_bridge"], "robot_bridge",
+             topics=(contract.LWR_TCP_POSE,), services=(contract.CHECK_REACH, contract.LWR_CLAIM_ARM),
+             actions=(contract.MOVE_TO_POSE,)),
+    NodeSpec("igtl_tracker", contract.NODE_PACKAGES["igtl_tracker"], "igtl_tracker",
              topics=(contract.TRACKER_STATUS,)),
+    NodeSpec("igtl_server", contract.NODE_PACKAGES["igtl_server"], "igtl_server"),
     NodeSpec("calibration", contract.NODE_PACKAGES["calibration"], "calibration",
              topics=(contract.CALIBRATION_HAND_EYE,),
              services=(contract.CALIBRATION_ADD_SAMPLE, contract.CALIBRATION_COMPUTE),
@@ -56,10 +71,38 @@ NODES: dict[str, NodeSpec] = {spec.name: spec for spec in [
     NodeSpec("recorder", contract.NODE_PACKAGES["recorder"], "recorder"),
 ]}
 PROBE_NAME = "_bringup_probe"
-START_ORDER = ("recorder", "lwr_sim", "tracker_sim", "calibration", "registration", "targeting")
-STOP_ORDER = ("targeting", "registration", "calibration", "tracker_sim", "lwr_sim", "recorder")
+START_ORDER = ("recorder", "lwr_sim", "tracker_sim", "robot_bridge", "igtl_tracker", "calibration", "registration",
+               "targeting", "igtl_server")
+STOP_ORDER = ("igtl_server", "targeting", "registration", "calibration", "igtl_tracker", "robot_bridge",
+              "tracker_sim", "lwr_sim", "recorder")
 DEFAULT_NODES = ("lwr_sim", "tracker_sim", "calibration", "registration", "targeting")
-"""What ``scripts/bringup`` and ``make demo`` start (the recorder comes with a record folder)."""
+"""What ``scripts/bringup`` and ``make demo`` start with a config that names no nodes (the
+recorder comes with a record folder)."""
+BRINGUP_SECTION = "bringup"
+"""The config's section for the launcher, not a node: ``bringup: {ros__parameters: {nodes: [...]}}``
+names the nodes that config runs (no node is named so, so the nodes ignore it)."""
+
+
+def config_nodes(config: pathlib.Path) -> tuple[str, ...]:
+    """The nodes a config names in its :data:`BRINGUP_SECTION`, else :data:`DEFAULT_NODES`."""
+    section = _config_sections(config).get(BRINGUP_SECTION) or {}
+    nodes = (section.get("ros__parameters") or {}).get("nodes")
+    if nodes is None:
+        return DEFAULT_NODES
+    if not isinstance(nodes, list) or not all(isinstance(n, str) and n for n in nodes):
+        raise ValueError(f"{config}: {BRINGUP_SECTION}.ros__parameters.nodes must be a list of node names, "
+                         f"got {nodes!r}")
+    return tuple(nodes)
+
+
+def _config_sections(config: pathlib.Path) -> dict:
+    """The parameter file's top-level sections (node name: section)."""
+    import yaml
+
+    sections = yaml.safe_load(pathlib.Path(config).read_text()) or {}
+    if not isinstance(sections, dict):
+        raise ValueError(f"{config}: not a ROS parameter file (its top level is no mapping)")
+    return sections
 
 
 def default_config() -> pathlib.Path:
@@ -99,22 +142,22 @@ class Graph:
     ``BAG_N`` that starts where the dead one's last flush ended, instead of a cold start that
     would lose seconds of every topic."""
 
-    def __init__(self, nodes: Iterable[str] = DEFAULT_NODES,
+    def __init__(self, nodes: Iterable[str] | None = None,
                  config: pathlib.Path | None = None, run_dir: pathlib.Path | None = None,
                  record_dir: pathlib.Path | None = None, extra_params: dict[str, dict] | None = None,
                  log=print, respawn: int = 0) -> None:
         if respawn < 0:
             raise ValueError(f"respawn must be >= 0 restarts per node, got {respawn}")
-        names = list(nodes)
+        self.config = pathlib.Path(config) if config else default_config()
+        if not self.config.is_file():
+            raise FileNotFoundError(f"config file {self.config} does not exist")
+        names = list(config_nodes(self.config) if nodes is None else nodes)
         if record_dir is not None and "recorder" not in names:
             names.append("recorder")
         unknown = [n for n in names if n not in NODES]
         if unknown:
             raise ValueError(f"unknown node(s) {unknown}; known: {sorted(NODES)}")
         self.names = [n for n in START_ORDER if n in names]
-        self.config = pathlib.Path(config) if config else default_config()
-        if not self.config.is_file():
-            raise FileNotFoundError(f"config file {self.config} does not exist")
         stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
         self.run_dir = pathlib.Path(run_dir) if run_dir else pathlib.Path.cwd() / "runs" / stamp
         self.record_dir = pathlib.Path(record_dir) if record_dir else None
@@ -200,7 +243,7 @@ class Graph:
         """``--params-file`` of the config's recorder section for the renamed node ``node``."""
         import yaml
 
-        section = (yaml.safe_load(self.config.read_text()) or {}).get("recorder")
+        section = _config_sections(self.config).get("recorder")
         if not section:
             return ()
         path = self.run_dir / "logs" / f"{node}.params.yaml"
@@ -277,15 +320,15 @@ class Graph:
         probe = GraphClient(PROBE_NAME, num_threads=1)
         deadline = time.monotonic() + timeout
         refresh = time.monotonic() + 15.0
-        pending = {name: NODES[name] for name in self.names}
+        pending = {name: NODES[name].offers(self.node_params(name)) for name in self.names}
         try:
             while pending:
                 self.check_alive()
                 nodes, topics, services = probe.graph()
-                for name, spec in list(pending.items()):
-                    ok = (name in nodes and all(t in topics for t in spec.topics)
-                          and all(s in services for s in spec.services)
-                          and all(f"{a}/_action/send_goal" in services for a in spec.actions))
+                for name, (want_topics, want_services, want_actions) in list(pending.items()):
+                    ok = (name in nodes and all(t in topics for t in want_topics)
+                          and all(s in services for s in want_services)
+                          and all(f"{a}/_action/send_goal" in services for a in want_actions))
                     if ok:
                         self._log(f"{name} is up")
                         del pending[name]
@@ -302,6 +345,11 @@ class Graph:
         finally:
             probe.close()
         self._log(f"graph is up: {', '.join(self.names)} (logs in {self.run_dir / 'logs'})")
+
+    def node_params(self, name: str) -> dict:
+        """Node ``name``'s parameters as started: its config section, then ``extra_params``."""
+        section = _config_sections(self.config).get(name) or {}
+        return {**(section.get("ros__parameters") or {}), **self.extra_params.get(name, {})}
 
     def check_alive(self) -> None:
         """Raise NodeDied naming the first node that exited."""
@@ -419,9 +467,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--record", type=pathlib.Path, metavar="DIR", default=None,
                         help="also start /recorder, writing an MCAP bag into DIR (relative: to the current "
                              "directory)")
-    parser.add_argument("--nodes", default=",".join(DEFAULT_NODES),
-                        help="comma-separated subset of nodes to start (default: %(default)s; "
-                             "'recorder' is added by --record)")
+    parser.add_argument("--nodes", default=None,
+                        help="comma-separated nodes to start (default: the config's "
+                             f"{BRINGUP_SECTION}.ros__parameters.nodes, else {','.join(DEFAULT_NODES)}; "
+                             f"known: {','.join(START_ORDER)}; 'recorder' is added by --record)")
     parser.add_argument("--run-dir", type=pathlib.Path, default=None,
                         help="folder for node logs (default: runs/TIMESTAMP under the current directory, "
                              "not the repository's; the path is printed at start)")
@@ -436,7 +485,8 @@ def main(argv: list[str] | None = None) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     try:
-        graph = Graph(nodes=[n.strip() for n in args.nodes.split(",") if n.strip()], config=args.config,
+        nodes = None if args.nodes is None else [n.strip() for n in args.nodes.split(",") if n.strip()]
+        graph = Graph(nodes=nodes, config=args.config,
                       run_dir=args.run_dir, record_dir=args.record,
                       log=lambda m: print(f"[bringup] {m}", flush=True), respawn=args.respawn)
     except (ValueError, FileNotFoundError, RuntimeError) as exc:

@@ -92,6 +92,14 @@ LWR_CLAIM_ARM = "/lwr/claim_arm"
 """Claim the arm for a sequence of motions (ClaimArm): other owners' MoveToPose goals end BUSY."""
 LWR_FOLLOW_JOINT_TRAJECTORY = "/lwr/joint_trajectory_controller/follow_joint_trajectory"
 """control_msgs/action/FollowJointTrajectory over lwr_joint_1..7 (joint_trajectory_controller semantics)."""
+LBR_FOLLOW_JOINT_TRAJECTORY = "/lbr/joint_trajectory_controller/follow_joint_trajectory"
+"""A KUKA LBR's FollowJointTrajectory under lbr_fri_ros2_stack (robot_bridge's ``trajectory_action`` there)."""
+LBR_JOINT_NAMES = tuple(f"lbr_A{i}" for i in range(1, 8))
+"""The LBR's joints under lbr_fri_ros2_stack, base to flange."""
+LBR_JOINT_STATES = "/lbr/joint_states"
+"""The LBR's sensor_msgs/JointState under lbr_fri_ros2_stack (robot_bridge's ``joint_states_topic``)."""
+LBR_ROBOT_DESCRIPTION = "/lbr/robot_description"
+"""The LBR's URDF under lbr_fri_ros2_stack (robot_bridge's ``robot_description_topic``)."""
 REGISTRATION_PIVOT_CALIBRATE = "/registration/pivot_calibrate"
 """Pivot calibration of the pointer (PivotCalibrate): the tip in ``pointer`` from a pivoting motion."""
 REGISTRATION_TOUCH = "/registration/touch"
@@ -111,10 +119,12 @@ def action_status_topic(action: str) -> str:
 
 # -------------------------------------------------------------------------------- nodes
 
-NODES = ("tracker_sim", "lwr_sim", "calibration", "targeting", "registration", "recorder")
+NODES = ("tracker_sim", "lwr_sim", "calibration", "targeting", "registration", "recorder", "robot_bridge",
+         "igtl_tracker", "igtl_server")
 """Node names (one process each); the executable has the node's name."""
 NODE_PACKAGES = {"tracker_sim": "tracker_sim", "lwr_sim": "lwr_sim", "calibration": "calibration",
-                 "targeting": "targeting_core", "registration": "registration", "recorder": "targeting_bag"}
+                 "targeting": "targeting_core", "registration": "registration", "recorder": "targeting_bag",
+                 "robot_bridge": "robot_bridge", "igtl_tracker": "igtl_bridge", "igtl_server": "igtl_bridge"}
 
 
 def set_parameters_service(node: str) -> str:

@@ -122,6 +122,8 @@ def tracker_parameters(tracker: TrackerConfig) -> tuple[Param, ...]:
         Param("igtl_port", 0, "also serve the measured poses as a PLUS-like OpenIGTLink server on this port "
               "(127.0.0.1; TRANSFORMs ToolToTracker, BaseToTracker, PatientToTracker, PointerToTracker in mm); "
               "0: off", 0, 65535, read_only=True),
+        Param("publish_topics", True, "publish the tracker topics (/tracker/*/pose, /tracker/status); false: "
+              "the measured poses leave only over OpenIGTLink (igtl_port), as from a real tracker", read_only=True),
         *CAMERA_MOVE_PARAMETERS,
     )
 
@@ -304,12 +306,14 @@ class TrackerSimNode(Node):
                                        tuple(name for name in POSE_TOPICS if name not in tracked))
         self.covariances = PoseCovarianceCache(self.scene.tracked_bodies, self.scene.tracker)
 
+        self.publish_topics = p["publish_topics"]
         self._pose_pubs = {name: self.create_publisher(PoseStamped, topic, topic_qos(topic))
-                           for name, topic in POSE_TOPICS.items() if name in tracked}
+                           for name, topic in POSE_TOPICS.items() if name in tracked and self.publish_topics}
         # Reliable with a deep queue: a reliable subscriber sees every status change; the
         # contract's sensor-data subscribers are matched by it too.
         status_qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
-        self._status_pub = self.create_publisher(TrackerStatus, contract.TRACKER_STATUS, status_qos)
+        self._status_pub = (self.create_publisher(TrackerStatus, contract.TRACKER_STATUS, status_qos)
+                            if self.publish_topics else None)
         self.create_subscription(PoseStamped, contract.LWR_GROUND_TRUTH_TCP_POSE, self._on_ground_truth,
                                  topic_qos(contract.TRACKER_TOOL_POSE))
         # Frames come from a dedicated thread on an absolute schedule rather than an rclpy
@@ -323,6 +327,9 @@ class TrackerSimNode(Node):
         self.igtl = PlusLikeServer(p["igtl_port"]) if p["igtl_port"] else None
         if self.igtl is not None:
             self.get_logger().info(f"OpenIGTLink: serving the measured poses on 127.0.0.1:{self.igtl.port}")
+        if not self.publish_topics:
+            self.get_logger().info("publish_topics false: no tracker topics, "
+                                   + ("OpenIGTLink only" if self.igtl else "and no igtl_port: nothing is served"))
 
         self.get_logger().info(
             f"tracker_sim: scene {self.scene.path}, frame rate {self.frame_rate_hz:g} Hz, latency "
@@ -521,11 +528,12 @@ class TrackerSimNode(Node):
         if frame is None:  # injected dropout: this frame never reaches the bus
             return
         stamp = TimeMsg(sec=meas_ns // 1_000_000_000, nanosec=meas_ns % 1_000_000_000)
-        for body in frame.bodies:
-            if body.loc_T_body is not None:
-                self._pose_pubs[body.name].publish(
-                    fill_pose_stamped(self._pose_msgs[body.name], body.loc_T_body, stamp))
-        self._status_pub.publish(fill_status(self._status_msg, frame, stamp, self.covariances))
+        if self.publish_topics:
+            for body in frame.bodies:
+                if body.loc_T_body is not None:
+                    self._pose_pubs[body.name].publish(
+                        fill_pose_stamped(self._pose_msgs[body.name], body.loc_T_body, stamp))
+            self._status_pub.publish(fill_status(self._status_msg, frame, stamp, self.covariances))
         self._send_transforms(frame, stamp)
         if self.igtl is not None:
             self.igtl.send_frame({body.name: body.loc_T_body for body in frame.bodies}, meas_ns * 1e-9)
