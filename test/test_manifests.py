@@ -98,8 +98,8 @@ def required(package: str, files, ros_names) -> tuple[dict[str, str], list[str]]
     keys, unknown = {}, []
     for path in files:
         for imp in pi.imports(path):
-            if imp.top == package:
-                continue
+            if imp.top == package or (pathlib.Path(path).parent / f"{imp.top}.py").is_file():
+                continue  # the package itself, or a support module beside the test (a test dir is no package)
             try:
                 key = rosdep_key(imp.top, ros_names)
             except KeyError:
