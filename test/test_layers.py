@@ -62,13 +62,13 @@ RCLPY_ALLOWED = {
 
 ROS_FREE = {
     "targeting_core": ("contract", "se3", "law", "loop", "adaptive", "sweep", "line", "plan", "reference", "safety",
-                       "alignment", "share_files", "domains", "markups"),
+                       "alignment", "share_files", "domains", "markups", "arm_claim"),
     "targeting_study": ("perturbations", "study", "study_figures", "sweep_cli"),
     "tracker_sim": ("optotrak", "tracker_config", "pose_fit", "scene", "camera", "hand", "igtl_out"),
     "igtl_bridge": ("stream", "link", "live_state"),
     "registration": ("solvers", "tre", "touching"),
     "lwr_sim": ("kinematics", "kinematic_errors", "trajectory", "urdf_tree", "jtc"),
-    "robot_bridge": ("chain", "motion", "arm_claim"),
+    "robot_bridge": ("chain", "motion"),
     "calibration": ("solvers", "refinement", "planning", "sampling", "storage", "synthetic", "procedure"),
     "targeting_bag": ("analysis", "bagfile", "playback", "report", "synthetic", "topics", "tf_tree", "cell_view",
                       "browser", "records", "summary", "truth", "registration_view", "synthetic_plan"),

@@ -27,7 +27,6 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from lwr_sim import ros_trajectory_server, urdf_tree
-from lwr_sim.arm_claim import ArmClaim
 from lwr_sim.kinematics import (
     JOINT_NAMES,
     READY,
@@ -45,6 +44,7 @@ from lwr_sim.trajectory import (
     scaled_duration_problem,
 )
 from targeting_core import contract, se3
+from targeting_core.arm_claim import ArmClaim
 from targeting_core.ros_actions import REQUEST_QOS, PromptActionServer
 from targeting_core.ros_conversions import matrix_to_pose_stamped, pose_msg_to_matrix, pose_stamped_to_matrix
 from targeting_core.ros_node import Param, declare_parameters, run_node, topic_qos
@@ -319,7 +319,7 @@ class LwrSimNode(Node):
     # ------------------------------------------------------------------ claim
 
     def _claim_arm(self, request, response):
-        """Take, renew or give up the claim on the arm (:mod:`lwr_sim.arm_claim`)."""
+        """Take, renew or give up the claim on the arm (:mod:`targeting_core.arm_claim`)."""
         with self._lock:
             now = time.monotonic()
             self._log_lapsed_claim(now)

@@ -27,7 +27,6 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from robot_bridge.arm_claim import ArmClaim
 from robot_bridge.chain import ArmChain, ChainError, IkStatus
 from robot_bridge.motion import (
     MotionError,
@@ -38,6 +37,7 @@ from robot_bridge.motion import (
     quintic_path,
 )
 from targeting_core import contract, se3
+from targeting_core.arm_claim import ArmClaim
 from targeting_core.ros_actions import REQUEST_QOS, PromptActionServer, SafeActionClient
 from targeting_core.ros_conversions import matrix_to_pose_stamped, pose_msg_to_matrix, pose_stamped_to_matrix
 from targeting_core.ros_node import Param, declare_parameters, run_node, topic_qos
@@ -196,7 +196,7 @@ class RobotBridgeNode(Node):
         return response
 
     def _claim_arm(self, request, response):
-        """Take, renew or give up the claim on the arm (:mod:`robot_bridge.arm_claim`)."""
+        """Take, renew or give up the claim on the arm (:mod:`targeting_core.arm_claim`)."""
         with self._lock:
             ask = self._claim.release if request.release else self._claim.claim
             answer = ask(request.owner, time.monotonic())

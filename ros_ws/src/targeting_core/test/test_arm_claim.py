@@ -2,7 +2,7 @@
 
 import pytest
 
-from lwr_sim.arm_claim import MAX_OWNER_CHARS, ArmClaim
+from targeting_core.arm_claim import MAX_OWNER_CHARS, ArmClaim
 
 
 def test_one_holder_at_a_time_and_only_it_may_move_or_release():
