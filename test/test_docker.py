@@ -9,7 +9,7 @@ import subprocess
 import pytest
 import yaml
 
-from targeting_bringup.graph import NODES
+from targeting_bringup.graph import BRINGUP_SECTION, DEFAULT_NODES, NODES
 
 DOCKER = pathlib.Path(__file__).resolve().parents[1] / "docker"
 
@@ -32,7 +32,7 @@ def test_dockerfile_builds_with_make_setup_on_plain_ubuntu():
 def test_compose_runs_every_node_in_its_own_container():
     compose = yaml.safe_load((DOCKER / "compose.yaml").read_text())
     services = compose["services"]
-    assert set(services) == set(NODES)
+    assert set(services) == set(DEFAULT_NODES) | {"recorder"}  # the default graph, recorded
     for name, service in services.items():
         spec = NODES[name]
         assert service["command"][:2] == [spec.package, spec.executable], name
@@ -48,4 +48,4 @@ BRINGUP_CONFIGS = sorted(p for p in (DOCKER.parent / "ros_ws/src/targeting_bring
 @pytest.mark.parametrize("config", BRINGUP_CONFIGS)
 def test_bringup_configs_name_only_known_nodes(config):
     sections = yaml.safe_load(config.read_text())
-    assert set(sections) <= set(NODES), config
+    assert set(sections) - {BRINGUP_SECTION} <= set(NODES), config

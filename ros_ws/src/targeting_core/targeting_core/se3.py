@@ -33,6 +33,11 @@ __all__ = [
 
 _SMALL = 1e-8
 
+SERIES_BELOW_RAD = 1e-2
+"""Below this rotation angle the left Jacobian's coefficients are taken from their Taylor series
+(truncation < 1e-16 there): their closed forms cancel, and (1 - θ sin θ / (2 (1 - cos θ))) / θ² in
+se3_log had a relative error of order 1 at θ = 1e-4 (a power of a near-translation off by 1e-8 m)."""
+
 
 class PoseError(ValueError):
     """An array that should be a rigid transform (or unit quaternion) is not one."""
@@ -226,11 +231,11 @@ def se3_exp(xi: np.ndarray) -> np.ndarray:
     v, omega = xi[..., :3], xi[..., 3:]
     theta2 = np.sum(omega * omega, axis=-1)
     theta = np.sqrt(theta2)
-    small = theta < 1e-4
+    small = theta < SERIES_BELOW_RAD
     safe = np.where(small, 1.0, theta)
-    b = np.where(small, 0.5 - theta2 / 24.0 + theta2 ** 2 / 720.0,
+    b = np.where(small, 0.5 - theta2 / 24.0 + theta2 ** 2 / 720.0 - theta2 ** 3 / 40320.0,
                  (1.0 - np.cos(safe)) / (safe * safe))
-    c = np.where(small, 1.0 / 6.0 - theta2 / 120.0 + theta2 ** 2 / 5040.0,
+    c = np.where(small, 1.0 / 6.0 - theta2 / 120.0 + theta2 ** 2 / 5040.0 - theta2 ** 3 / 362880.0,
                  (safe - np.sin(safe)) / (safe ** 3))
     k = skew(omega)
     left_jacobian = np.eye(3) + b[..., None, None] * k + c[..., None, None] * (k @ k)
@@ -243,10 +248,10 @@ def se3_log(a_T_b: np.ndarray) -> np.ndarray:
     omega = so3_log(a_T_b[..., :3, :3])
     theta2 = np.sum(omega * omega, axis=-1)
     theta = np.sqrt(theta2)
-    small = theta < 1e-4
+    small = theta < SERIES_BELOW_RAD
     safe = np.where(small, 1.0, theta)
     # Coefficient of K^2 in the inverse left Jacobian: (1 - theta sin / (2 (1 - cos))) / theta^2
-    d = np.where(small, 1.0 / 12.0 + theta2 / 720.0 + theta2 ** 2 / 30240.0,
+    d = np.where(small, 1.0 / 12.0 + theta2 / 720.0 + theta2 ** 2 / 30240.0 + theta2 ** 3 / 1209600.0,
                  (1.0 - safe * np.sin(safe) / (2.0 * (1.0 - np.cos(safe)))) / (safe * safe))
     k = skew(omega)
     inv_left_jacobian = np.eye(3) - 0.5 * k + d[..., None, None] * (k @ k)

@@ -204,6 +204,18 @@ def test_distance_broadcasts_one_pose_against_many():
 
 # --------------------------------------------------------------------------- power
 
+@pytest.mark.parametrize("angle", [0.9e-4, 1.0e-4, 1.1e-4, 3e-3, 0.99e-2, 1.01e-2, 0.1])
+def test_power_is_exact_about_the_series_threshold(angle):
+    """Hypothesis found 1e-8 m of error at 1e-4 rad with a 3.5 m translation (se3_log's K² term);
+    now under 1e-11 on both sides of the series threshold."""
+    axis = np.array([0.0, 1.0, 1.0]) / np.sqrt(2.0)
+    a_T_b = se3.make_pose(se3.axis_angle_rotation(axis, angle), [2.0, 2.0, 2.0])
+    for k in (0.3, 0.5, 0.9):
+        assert_pose_close(se3.power(a_T_b, k) @ se3.power(a_T_b, 1.0 - k), a_T_b, atol=1e-11)
+    xi = se3.se3_log(a_T_b)
+    assert_pose_close(se3.se3_exp(xi), a_T_b, atol=1e-11)
+
+
 @given(poses(max_angle=np.pi - 1e-3), st.floats(0.0, 1.0))
 def test_power_composes_additively(a_T_b, k):
     assert_pose_close(se3.power(a_T_b, k) @ se3.power(a_T_b, 1.0 - k), a_T_b, atol=1e-8)
