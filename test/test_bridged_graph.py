@@ -119,6 +119,9 @@ def test_targeting_reaches_the_simulators_only_through_the_boundaries(bridged):
                              (contract.LWR_TCP_POSE, "robot_bridge")):
         assert publishers(bridged, topic) == {publisher}, topic
     goal_service = f"{contract.MOVE_TO_POSE}/_action/send_goal"
+    simulators = {"lwr_sim", "robot_bridge", "tracker_sim"}  # asked by name: discovered first
+    bridged.ros.wait_until(lambda: simulators <= set(node.get_node_names()), timeout=10.0,
+                           what="lwr_sim, robot_bridge and tracker_sim discovered")
     servers = {name for name in ("lwr_sim", "robot_bridge", "tracker_sim")
                if goal_service in dict(node.get_service_names_and_types_by_node(name, "/"))}
     assert servers == {"robot_bridge"}
