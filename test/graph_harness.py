@@ -48,9 +48,16 @@ READY_LINES = {
 CALIBRATION_RECEIVED = "]: calibration received: "
 """/targeting's log line once it has stored a calibration from /calibration/hand_eye."""
 
-__all__ = ["CALIBRATION_RECEIVED", "READY_LINES", "REPO_ROOT", "DomainLease", "LiveGraph", "NodeProcess",
-           "RosHarness", "TwoHosts", "child_pids", "count_lines", "kill_processes", "private_domain", "remove_new_shm",
-           "ros_args", "shm_snapshot", "wait_for_line", "wait_until"]
+__all__ = ["CALIBRATION_RECEIVED", "default_sigint", "READY_LINES", "REPO_ROOT", "DomainLease", "LiveGraph",
+           "NodeProcess", "RosHarness", "TwoHosts", "child_pids", "count_lines", "kill_processes", "private_domain",
+           "remove_new_shm", "ros_args", "shm_snapshot", "wait_for_line", "wait_until"]
+
+
+def default_sigint() -> None:
+    """A ``preexec_fn`` for a program a test will Ctrl-C: SIGINT back to its default. A background
+    job of a non-interactive shell (``make test &``, nohup) ignores SIGINT, and an ignored signal
+    is inherited through exec, so the program would never see the test's Ctrl-C."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 # ------------------------------------------------------------------ waiting

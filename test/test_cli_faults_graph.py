@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from sensor_msgs.msg import JointState
 
-from graph_harness import REPO_ROOT, LiveGraph, wait_until
+from graph_harness import REPO_ROOT, LiveGraph, default_sigint, wait_until
 from targeting_core import contract, se3
 from targeting_core.ros_conversions import stamp_to_seconds
 from targeting_interfaces.msg import TargetingIteration, TargetingResult
@@ -36,7 +36,8 @@ def graph(tmp_path):
 
 def _script(name: str, *args: str) -> subprocess.Popen:
     return subprocess.Popen([str(REPO_ROOT / "scripts" / name), *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=dict(os.environ), start_new_session=True)
+                            stderr=subprocess.PIPE, text=True, env=dict(os.environ), start_new_session=True,
+                            preexec_fn=default_sigint)
 
 
 def _target_args(graph) -> list[str]:

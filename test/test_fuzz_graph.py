@@ -37,7 +37,7 @@ from sensor_msgs.msg import JointState
 
 import fuzz_requests as kinds
 from calibration import storage, synthetic
-from graph_harness import REPO_ROOT, LiveGraph, wait_for_line
+from graph_harness import REPO_ROOT, LiveGraph, default_sigint, wait_for_line
 from lwr_sim.kinematics import READY_BASE_T_TCP
 from targeting_core import contract, se3
 from targeting_core.contract import Status
@@ -399,7 +399,7 @@ def start_client(live, name: str) -> tuple[subprocess.Popen, pathlib.Path]:
     fields = json.dumps({"loc_T_target": live.scene.loc_T_tool(READY_BASE_T_TCP @ NEAR_READY).tolist(), **SLOW})
     with open(out, "w") as stdout, open(err, "w") as stderr:
         proc = subprocess.Popen([str(REPO_ROOT / "scripts" / "ros"), "python", "-c", kinds.CLIENT, fields],
-                                stdout=stdout, stderr=stderr, start_new_session=True)
+                                stdout=stdout, stderr=stderr, start_new_session=True, preexec_fn=default_sigint)
 
     def running():
         assert proc.poll() is None, f"the client exited {proc.returncode}: {err.read_text()[-2000:]}"
