@@ -390,6 +390,22 @@ def write_achieved(path: pathlib.Path, achieved: dict, plan: pl.Plan) -> None:
     print(f"achieved lines: {path} ({len(lines)} Slicer Line markups)", flush=True)
 
 
+GROUND_TRUTH_DISCOVERY_S = 3.0
+"""How long scripts/plan looks for the simulator's ground truth on the graph [s] (without it the
+true errors are not reported: on hardware this wait is spent once)."""
+
+
+def ground_truth_on_graph(client, wait_s: float = GROUND_TRUTH_DISCOVERY_S) -> bool:
+    """Whether ``/lwr/ground_truth/tcp_pose`` is on the graph: seen within ``wait_s`` (discovery
+    takes a moment; a fixed half-second sleep missed it once on a loaded machine)."""
+    try:
+        client.wait_until(lambda: contract.LWR_GROUND_TRUTH_TCP_POSE in client.graph()[1], wait_s,
+                          contract.LWR_GROUND_TRUTH_TCP_POSE)
+    except GraphError:
+        return False
+    return True
+
+
 def registration_in_force(client) -> plan_image.Registration:
     """The registration on ``/registration/result``; GraphError when there is none."""
     try:
@@ -450,10 +466,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         with GraphClient("plan_client", num_threads=3) as client:
-            scene = None
-            time.sleep(0.5)  # discovery: is ground truth on the graph?
-            if contract.LWR_GROUND_TRUTH_TCP_POSE in client.graph()[1]:
-                scene = load_scene(args.scene)
+            scene = load_scene(args.scene) if ground_truth_on_graph(client) else None
             registration = registration_in_force(client) if plan.frame == contract.IMAGE else None
             print(f"plan {plan.path}: {len(plan)} trajectories in {plan.frame}"
                   f"{f' (registered, FRE {registration.fre_mm:.2f} mm)' if registration else ''}"
