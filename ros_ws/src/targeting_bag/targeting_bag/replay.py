@@ -155,6 +155,9 @@ def _publishers(node, plans) -> dict:
 
 UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
 """rmw's node name of an endpoint discovered before its node's name."""
+NAMING_WAIT_S = 3.0
+"""How long a live publisher found before its node's name is given to be named (1 s was too
+short once on a loaded machine: the refusal said "a node not yet named")."""
 
 
 def _live_publishers(node, topics) -> dict[str, list[str]]:
@@ -173,7 +176,7 @@ def _live_publishers(node, topics) -> dict[str, list[str]]:
 def _wait_to_start(args, node, topics, stop: _StopFlag) -> dict[str, list[str]]:
     """Wait ``--delay`` (at least LIVE_CHECK_S unless ``--into-live-graph``) for subscribers to
     discover the publishers, watching for live publishers of ``topics``; returns those found
-    (once their nodes' names are known, or a second later), empty when the replay may start."""
+    (once their nodes' names are known, or :data:`NAMING_WAIT_S` later), empty when the replay may start."""
     from targeting_bag.playback import LIVE_CHECK_S
 
     if args.into_live_graph:
@@ -185,7 +188,7 @@ def _wait_to_start(args, node, topics, stop: _StopFlag) -> dict[str, list[str]]:
         if live and not any("a node not yet named" in nodes for nodes in live.values()):
             return live
         if live:
-            deadline = min(deadline, time.monotonic() + 1.0)
+            deadline = min(deadline, time.monotonic() + NAMING_WAIT_S)
         left = deadline - time.monotonic()
         if left <= 0:
             return live
