@@ -248,8 +248,8 @@ class Optotrak:
         measured at ``time_s`` [s] (needed only for the drift to run on between frames).
 
         ``unmeasured`` names bodies whose true pose is unknown this frame (no robot pose for the
-        tool, the pointer put away), each with the status and message to report; their poses
-        are placeholders and nothing is reported for them. Their noise is drawn all the same,
+        tool, the pointer put away), each with the status and message to report; their entries
+        in ``loc_T_bodies`` are ignored and no pose is reported for them. Their noise is drawn all the same,
         so the other bodies' measurements do not depend on which bodies are unmeasured."""
         unmeasured = unmeasured or {}
         poses = self._as_poses(loc_T_bodies)
